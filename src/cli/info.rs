@@ -1,0 +1,223 @@
+//! `kpa info`: what a sequence folder holds.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use crate::io::sequence::{AssociationSummary, OpenOptions, Sequence, Sourced, TrajectorySummary};
+use crate::io::sequence_config::Layout;
+use crate::model::{Intrinsics, Problem, ReconstructionKind, Severity};
+
+/// Arguments of `kpa info`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InfoArgs {
+    /// The sequence and its options.
+    #[command(flatten)]
+    pub sequence: super::SequenceArgs,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Decode every frame (slow) instead of a sample, to find every corrupt image.
+    #[arg(long)]
+    pub verify: bool,
+}
+
+/// What `kpa info` reports; also its JSON form.
+#[derive(Debug, Clone, Serialize)]
+pub struct InfoReport {
+    /// The folder.
+    pub sequence: PathBuf,
+    /// Its layout.
+    pub layout: Layout,
+    /// Number of frames.
+    pub frames: usize,
+    /// Frames that later steps skip (missing or corrupt images).
+    pub unusable_frames: usize,
+    /// Width and height, pixels.
+    pub resolution_px: [u32; 2],
+    /// Raw depth units per metre and where that came from.
+    pub depth_units_per_m: Sourced<f64>,
+    /// Median depth of sampled frames.
+    pub median_depth_m: Option<f64>,
+    /// Camera intrinsics and their source.
+    pub intrinsics: Sourced<Intrinsics>,
+    /// RGB ↔ depth pairing (TUM layout).
+    pub association: Option<AssociationSummary>,
+    /// Trajectory coverage.
+    pub trajectory: Option<TrajectorySummary>,
+    /// The reconstruction.
+    pub reconstruction: Option<ReconstructionReport>,
+    /// Everything found wrong or assumed.
+    pub problems: Vec<Problem>,
+}
+
+/// The reconstruction part of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReconstructionReport {
+    /// The file.
+    pub path: PathBuf,
+    /// Why this file.
+    pub chosen_because: String,
+    /// Mesh, surfels, point cloud (`None` when unreadable).
+    pub kind: Option<ReconstructionKind>,
+    /// Vertex or surfel count.
+    pub vertices: usize,
+    /// Triangle count.
+    pub triangles: usize,
+    /// Bounding box minimum, metres, world frame.
+    pub bbox_min_m: Option<[f32; 3]>,
+    /// Bounding box maximum.
+    pub bbox_max_m: Option<[f32; 3]>,
+    /// Whether normals were in the file or computed, and how.
+    pub normals: Option<crate::model::reconstruction::NormalSource>,
+    /// Whether it has colours.
+    pub colored: bool,
+}
+
+/// Opens the sequence and builds the report.
+pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::SequenceError> {
+    let options = OpenOptions {
+        trajectory: args.sequence.trajectory.clone(),
+    };
+    let mut sequence = Sequence::open(&args.sequence.sequence, &options)?;
+    if args.verify {
+        let problems = sequence.verify_frames();
+        sequence.problems.extend(problems);
+    }
+    let chosen_reconstruction = sequence.reconstruction.clone();
+    let reconstruction = chosen_reconstruction.as_ref().map(|chosen| {
+        let mut report = ReconstructionReport {
+            path: chosen.value.clone(),
+            chosen_because: chosen.source.clone(),
+            kind: None,
+            vertices: 0,
+            triangles: 0,
+            bbox_min_m: None,
+            bbox_max_m: None,
+            normals: None,
+            colored: false,
+        };
+        match sequence.load_reconstruction() {
+            Some(Ok((mesh, problems))) => {
+                sequence.problems.extend(problems);
+                let bbox = mesh.bounding_box_m();
+                report.kind = Some(mesh.kind);
+                report.vertices = mesh.positions_m.len();
+                report.triangles = mesh.triangles.len();
+                report.bbox_min_m = bbox.map(|b| b.0.to_array());
+                report.bbox_max_m = bbox.map(|b| b.1.to_array());
+                report.normals = Some(mesh.normal_source);
+                report.colored = mesh.colors_rgb.is_some();
+            }
+            Some(Err(e)) => sequence
+                .problems
+                .push(Problem::error(Some(chosen.value.clone()), None, e.to_string())),
+            None => {}
+        }
+        report
+    });
+    let k = sequence.intrinsics.value;
+    Ok(InfoReport {
+        sequence: sequence.root.clone(),
+        layout: sequence.layout,
+        frames: sequence.frames.len(),
+        unusable_frames: sequence.frames.iter().filter(|f| f.unusable.is_some()).count(),
+        resolution_px: [k.width_px, k.height_px],
+        depth_units_per_m: sequence.depth_units_per_m.clone(),
+        median_depth_m: sequence.median_depth_m,
+        intrinsics: sequence.intrinsics.clone(),
+        association: sequence.association.clone(),
+        trajectory: sequence.trajectory.clone(),
+        reconstruction,
+        problems: sequence.problems.clone(),
+    })
+}
+
+/// The report as text for a terminal.
+#[must_use]
+pub fn format_text(report: &InfoReport) -> String {
+    let mut out = String::new();
+    let layout = match report.layout {
+        Layout::Tum => "TUM RGB-D lists",
+        Layout::Klg => "ElasticFusion .klg log",
+        Layout::Frames => "7-Scenes / 3DMatch frame files",
+    };
+    let _ = writeln!(out, "sequence        {} ({layout})", report.sequence.display());
+    let _ = write!(out, "frames          {}", report.frames);
+    if report.unusable_frames > 0 {
+        let _ = write!(out, " ({} unusable)", report.unusable_frames);
+    }
+    out.push('\n');
+    if let Some(a) = &report.association {
+        let _ = writeln!(
+            out,
+            "association     {} RGB, {} depth images -> {} pairs within {} s",
+            a.rgb_images, a.depth_images, a.pairs, a.max_difference_s
+        );
+    }
+    let _ = writeln!(out, "resolution      {}x{} px", report.resolution_px[0], report.resolution_px[1]);
+    let _ = write!(
+        out,
+        "depth scale     {} units/m ({})",
+        report.depth_units_per_m.value, report.depth_units_per_m.source
+    );
+    if let Some(median) = report.median_depth_m {
+        let _ = write!(out, ", median depth {median:.3} m");
+    }
+    out.push('\n');
+    let k = &report.intrinsics.value;
+    let _ = writeln!(
+        out,
+        "intrinsics      fx {:.3} fy {:.3} cx {:.3} cy {:.3} px ({})",
+        k.fx_px, k.fy_px, k.cx_px, k.cy_px, report.intrinsics.source
+    );
+    match &report.trajectory {
+        Some(t) => {
+            let _ = writeln!(
+                out,
+                "trajectory      {}: {} poses, {}/{} frames with a pose, largest gap {:.3} s",
+                t.source, t.poses, t.frames_with_pose, t.frames, t.largest_gap_s
+            );
+        }
+        None => out.push_str("trajectory      none\n"),
+    }
+    match &report.reconstruction {
+        Some(r) => {
+            let _ = writeln!(out, "reconstruction  {} ({})", r.path.display(), r.chosen_because);
+            if let Some(kind) = r.kind {
+                let kind = match kind {
+                    ReconstructionKind::Mesh => format!("mesh, {} vertices, {} triangles", r.vertices, r.triangles),
+                    ReconstructionKind::Surfels => format!("surfel map, {} surfels", r.vertices),
+                    ReconstructionKind::PointCloud => format!("point cloud, {} points", r.vertices),
+                };
+                let _ = writeln!(out, "                {kind}");
+                if let (Some(lo), Some(hi)) = (r.bbox_min_m, r.bbox_max_m) {
+                    let _ = writeln!(
+                        out,
+                        "                bounding box [{:.3}, {:.3}, {:.3}] .. [{:.3}, {:.3}, {:.3}] m",
+                        lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+                    );
+                }
+                let normals = match r.normals {
+                    Some(crate::model::reconstruction::NormalSource::File) => "from the file",
+                    Some(crate::model::reconstruction::NormalSource::ComputedFromFaces) => "computed from faces",
+                    Some(crate::model::reconstruction::NormalSource::ComputedFromNeighbours) => {
+                        "computed from neighbouring points"
+                    }
+                    None => "none",
+                };
+                let colours = if r.colored { "with colours" } else { "no colours" };
+                let _ = writeln!(out, "                normals {normals}, {colours}");
+            }
+        }
+        None => out.push_str("reconstruction  none\n"),
+    }
+    let errors = report.problems.iter().filter(|p| p.severity == Severity::Error).count();
+    let warnings = report.problems.len() - errors;
+    let _ = writeln!(out, "problems        {errors} errors, {warnings} warnings");
+    for problem in &report.problems {
+        let _ = writeln!(out, "  {problem}");
+    }
+    out
+}

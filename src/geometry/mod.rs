@@ -1,0 +1,3 @@
+//! Geometry on reconstructions: normals now; projection, rendering and visibility build on it.
+
+pub mod normals;

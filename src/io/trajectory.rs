@@ -1,0 +1,163 @@
+//! TUM `groundtruth.txt` and ElasticFusion `*.freiburg` trajectories: one line per pose,
+//! `t tx ty tz qx qy qz qw`, `world_from_camera`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use glam::DAffine3;
+
+use crate::io::text_table;
+use crate::model::pose::{pose_from_tum, pose_to_tum};
+use crate::model::{Location, Problem};
+
+/// A timestamped `world_from_camera` pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedPose {
+    /// Seconds, in the clock of the recording.
+    pub timestamp_s: f64,
+    /// Camera to world.
+    pub world_from_camera: DAffine3,
+}
+
+/// A trajectory read from a file, sorted by time, with what was wrong in the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// Poses sorted by timestamp (rejected lines left out).
+    pub poses: Vec<TimedPose>,
+    /// Lines that were rejected and why.
+    pub problems: Vec<Problem>,
+}
+
+/// Reads a TUM/freiburg trajectory. Lines that are not 8 numbers, non-finite poses and
+/// quaternions far from unit norm are rejected with a problem naming the line; the file is
+/// unusable (an error) only when it cannot be read at all.
+pub fn read_tum_trajectory(path: &Path) -> Result<Trajectory, crate::io::FileError> {
+    let text = crate::io::read_text(path)?;
+    Ok(parse_tum_trajectory(path, &text))
+}
+
+/// Parses trajectory text; see [`read_tum_trajectory`].
+#[must_use]
+pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
+    let mut poses = Vec::new();
+    let mut problems = Vec::new();
+    let reject = |line: usize, message: String| {
+        Problem::error(Some(path.to_owned()), Some(Location::Line(line)), format!("pose rejected: {message}"))
+    };
+    for row in text_table::rows(text) {
+        let values = match text_table::parse_floats(&row) {
+            Ok(values) => values,
+            Err(message) => {
+                problems.push(reject(row.line, message));
+                continue;
+            }
+        };
+        if values.len() != 8 {
+            problems.push(reject(
+                row.line,
+                format!("expected 8 numbers (t tx ty tz qx qy qz qw), found {}", values.len()),
+            ));
+            continue;
+        }
+        if !values[0].is_finite() {
+            problems.push(reject(row.line, "timestamp is not finite".to_owned()));
+            continue;
+        }
+        match pose_from_tum(
+            [values[1], values[2], values[3]],
+            [values[4], values[5], values[6], values[7]],
+        ) {
+            Ok(world_from_camera) => poses.push(TimedPose {
+                timestamp_s: values[0],
+                world_from_camera,
+            }),
+            Err(e) => problems.push(reject(row.line, e.to_string())),
+        }
+    }
+    let sorted = poses.windows(2).all(|w| w[0].timestamp_s <= w[1].timestamp_s);
+    if !sorted {
+        problems.push(Problem::warning(
+            Some(path.to_owned()),
+            None,
+            "timestamps are not in increasing order; sorted them",
+        ));
+        poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
+    }
+    Trajectory {
+        path: path.to_owned(),
+        poses,
+        problems,
+    }
+}
+
+/// Formats poses as TUM lines (`t tx ty tz qx qy qz qw`), timestamps with 6 decimals as
+/// ElasticFusion writes them.
+#[must_use]
+pub fn format_tum_trajectory(poses: &[TimedPose]) -> String {
+    let mut text = String::new();
+    for pose in poses {
+        let (t, q) = pose_to_tum(&pose.world_from_camera);
+        let _ = writeln!(
+            text,
+            "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+            pose.timestamp_s, t[0], t[1], t[2], q[0], q[1], q[2], q[3]
+        );
+    }
+    text
+}
+
+impl Trajectory {
+    /// The pose nearest in time to `timestamp_s`, if one lies within `max_difference_s`.
+    #[must_use]
+    pub fn nearest(&self, timestamp_s: f64, max_difference_s: f64) -> Option<&TimedPose> {
+        let after = self.poses.partition_point(|p| p.timestamp_s < timestamp_s);
+        let candidates = [after.checked_sub(1), Some(after)];
+        candidates
+            .into_iter()
+            .flatten()
+            .filter_map(|i| self.poses.get(i))
+            .filter(|p| (p.timestamp_s - timestamp_s).abs() <= max_difference_s)
+            .min_by(|a, b| {
+                (a.timestamp_s - timestamp_s)
+                    .abs()
+                    .total_cmp(&(b.timestamp_s - timestamp_s).abs())
+            })
+    }
+
+    /// The largest time between consecutive poses, seconds (0 with fewer than two poses).
+    #[must_use]
+    pub fn largest_gap_s(&self) -> f64 {
+        self.poses
+            .windows(2)
+            .map(|w| w[1].timestamp_s - w[0].timestamp_s)
+            .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_rejections() {
+        let text = "# t tx ty tz qx qy qz qw\n\
+                    1.0 0 0 0 0 0 0 1\n\
+                    2.0 1 2 3 0 0 0.7071068 0.7071068\n\
+                    3.0 nan 0 0 0 0 0 1\n\
+                    4.0 0 0 0 0 0 0 2\n\
+                    5.0 0 0 0 0 0 1\n";
+        let trajectory = parse_tum_trajectory(Path::new("t.txt"), text);
+        assert_eq!(trajectory.poses.len(), 2);
+        assert_eq!(trajectory.problems.len(), 3);
+        assert_eq!(trajectory.problems[0].location, Some(Location::Line(4)));
+        let again = parse_tum_trajectory(Path::new("t.txt"), &format_tum_trajectory(&trajectory.poses));
+        for (a, b) in trajectory.poses.iter().zip(&again.poses) {
+            assert!(a.world_from_camera.abs_diff_eq(b.world_from_camera, 1e-8));
+        }
+        assert_eq!(trajectory.nearest(2.01, 0.02).map(|p| p.timestamp_s), Some(2.0));
+        assert!(trajectory.nearest(1.5, 0.02).is_none());
+        assert!((trajectory.largest_gap_s() - 1.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,14 @@
+//! kpa: semi-automatic keypoint annotation of RGB-D sequences.
+//!
+//! Crate map, data flowing top to bottom:
+//! - [`cli`]: one file per subcommand of the `kpa` binary;
+//! - [`io`]: readers and writers, one file per format, and sequence discovery;
+//! - [`geometry`]: normals, and later projection, rendering and visibility;
+//! - [`model`]: plain data: cameras, poses, depth images, reconstructions, problems.
+//!
+//! Nothing in the library needs a display or a GPU.
+
+pub mod cli;
+pub mod geometry;
+pub mod io;
+pub mod model;

@@ -1,0 +1,97 @@
+//! Pinhole camera intrinsics.
+//!
+//! Convention (FORMATS.md): camera frame x right, y down, z forward; pixel (u, v) has its
+//! origin at the centre of the top-left pixel, so `u = fx·x/z + cx`, `v = fy·y/z + cy`.
+//!
+//! ```
+//! use kpa::model::Intrinsics;
+//! let k = Intrinsics { fx_px: 500.0, fy_px: 500.0, cx_px: 320.0, cy_px: 240.0, width_px: 640, height_px: 480 };
+//! // A point straight ahead lands on the principal point; x to the right increases u.
+//! assert_eq!(k.project(glam::DVec3::new(0.0, 0.0, 2.0)), Some(glam::DVec2::new(320.0, 240.0)));
+//! assert!(k.project(glam::DVec3::new(0.1, 0.0, 1.0)).unwrap().x > 320.0);
+//! // Behind the camera there is no pixel.
+//! assert_eq!(k.project(glam::DVec3::new(0.0, 0.0, -1.0)), None);
+//! ```
+
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Pinhole intrinsics in pixels, with the image size they belong to.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    /// Focal length along x, pixels.
+    pub fx_px: f64,
+    /// Focal length along y, pixels.
+    pub fy_px: f64,
+    /// Principal point x, pixels (origin at the centre of the top-left pixel).
+    pub cx_px: f64,
+    /// Principal point y, pixels.
+    pub cy_px: f64,
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+}
+
+impl Intrinsics {
+    /// ElasticFusion's defaults (528, 528, 320, 240) at 640×480.
+    pub const ELASTIC_FUSION_DEFAULT: Self = Self {
+        fx_px: 528.0,
+        fy_px: 528.0,
+        cx_px: 320.0,
+        cy_px: 240.0,
+        width_px: 640,
+        height_px: 480,
+    };
+
+    /// Projects a point in the camera frame to a pixel; `None` when it is not in front of
+    /// the camera (z ≤ 0 or not finite). The pixel may lie outside the image.
+    #[must_use]
+    pub fn project(&self, point_in_camera: DVec3) -> Option<DVec2> {
+        if !(point_in_camera.z > 0.0) || !point_in_camera.is_finite() {
+            return None;
+        }
+        Some(DVec2::new(
+            self.fx_px * point_in_camera.x / point_in_camera.z + self.cx_px,
+            self.fy_px * point_in_camera.y / point_in_camera.z + self.cy_px,
+        ))
+    }
+
+    /// The point in the camera frame at pixel (u, v) and depth z (metres along the axis).
+    #[must_use]
+    pub fn unproject(&self, pixel: DVec2, depth_m: f64) -> DVec3 {
+        DVec3::new(
+            (pixel.x - self.cx_px) / self.fx_px * depth_m,
+            (pixel.y - self.cy_px) / self.fy_px * depth_m,
+            depth_m,
+        )
+    }
+
+    /// Whether a pixel position lies on the image (within half a pixel of the outer pixel
+    /// centres).
+    #[must_use]
+    pub fn contains(&self, pixel: DVec2) -> bool {
+        pixel.x >= -0.5
+            && pixel.y >= -0.5
+            && pixel.x < f64::from(self.width_px) - 0.5
+            && pixel.y < f64::from(self.height_px) - 0.5
+    }
+
+    /// Checks that the numbers describe a usable camera; returns what is wrong otherwise.
+    pub fn validate(&self) -> Result<(), String> {
+        let values = [self.fx_px, self.fy_px, self.cx_px, self.cy_px];
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(format!("intrinsics are not finite: {values:?}"));
+        }
+        if self.fx_px <= 0.0 || self.fy_px <= 0.0 {
+            return Err(format!(
+                "focal lengths must be positive (fx {}, fy {})",
+                self.fx_px, self.fy_px
+            ));
+        }
+        if self.width_px == 0 || self.height_px == 0 {
+            return Err("image size is zero".to_owned());
+        }
+        Ok(())
+    }
+}
