@@ -4,6 +4,7 @@
 //! - [`cli`]: one file per subcommand of the `kpa` binary;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
+//! - [`synth`]: synthetic recordings with known ground truth;
 //! - [`model`]: plain data: cameras, poses, depth images, reconstructions, problems.
 //!
 //! Nothing in the library needs a display or a GPU.
@@ -12,3 +13,4 @@ pub mod cli;
 pub mod geometry;
 pub mod io;
 pub mod model;
+pub mod synth;

@@ -110,9 +110,11 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
                 report.normals = Some(mesh.normal_source);
                 report.colored = mesh.colors_rgb.is_some();
             }
-            Some(Err(e)) => sequence
-                .problems
-                .push(Problem::error(Some(chosen.value.clone()), None, e.to_string())),
+            Some(Err(e)) => sequence.problems.push(Problem::error(
+                Some(chosen.value.clone()),
+                None,
+                e.to_string(),
+            )),
             None => {}
         }
         report
@@ -122,7 +124,11 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
         sequence: sequence.root.clone(),
         layout: sequence.layout,
         frames: sequence.frames.len(),
-        unusable_frames: sequence.frames.iter().filter(|f| f.unusable.is_some()).count(),
+        unusable_frames: sequence
+            .frames
+            .iter()
+            .filter(|f| f.unusable.is_some())
+            .count(),
         resolution_px: [k.width_px, k.height_px],
         depth_units_per_m: sequence.depth_units_per_m.clone(),
         median_depth_m: sequence.median_depth_m,
@@ -143,7 +149,11 @@ pub fn format_text(report: &InfoReport) -> String {
         Layout::Klg => "ElasticFusion .klg log",
         Layout::Frames => "7-Scenes / 3DMatch frame files",
     };
-    let _ = writeln!(out, "sequence        {} ({layout})", report.sequence.display());
+    let _ = writeln!(
+        out,
+        "sequence        {} ({layout})",
+        report.sequence.display()
+    );
     let _ = write!(out, "frames          {}", report.frames);
     if report.unusable_frames > 0 {
         let _ = write!(out, " ({} unusable)", report.unusable_frames);
@@ -156,7 +166,11 @@ pub fn format_text(report: &InfoReport) -> String {
             a.rgb_images, a.depth_images, a.pairs, a.max_difference_s
         );
     }
-    let _ = writeln!(out, "resolution      {}x{} px", report.resolution_px[0], report.resolution_px[1]);
+    let _ = writeln!(
+        out,
+        "resolution      {}x{} px",
+        report.resolution_px[0], report.resolution_px[1]
+    );
     let _ = write!(
         out,
         "depth scale     {} units/m ({})",
@@ -184,36 +198,52 @@ pub fn format_text(report: &InfoReport) -> String {
     }
     match &report.reconstruction {
         Some(r) => {
-            let _ = writeln!(out, "reconstruction  {} ({})", r.path.display(), r.chosen_because);
+            let _ = writeln!(
+                out,
+                "reconstruction  {} ({})",
+                r.path.display(),
+                r.chosen_because
+            );
             if let Some(kind) = r.kind {
                 let kind = match kind {
-                    ReconstructionKind::Mesh => format!("mesh, {} vertices, {} triangles", r.vertices, r.triangles),
+                    ReconstructionKind::Mesh => {
+                        format!("mesh, {} vertices, {} triangles", r.vertices, r.triangles)
+                    }
                     ReconstructionKind::Surfels => format!("surfel map, {} surfels", r.vertices),
                     ReconstructionKind::PointCloud => format!("point cloud, {} points", r.vertices),
                 };
                 let _ = writeln!(out, "                {kind}");
-                if let (Some(lo), Some(hi)) = (r.bbox_min_m, r.bbox_max_m) {
+                if let (Some([x0, y0, z0]), Some([x1, y1, z1])) = (r.bbox_min_m, r.bbox_max_m) {
                     let _ = writeln!(
                         out,
-                        "                bounding box [{:.3}, {:.3}, {:.3}] .. [{:.3}, {:.3}, {:.3}] m",
-                        lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+                        "                bounding box [{x0:.3}, {y0:.3}, {z0:.3}] .. [{x1:.3}, {y1:.3}, {z1:.3}] m"
                     );
                 }
                 let normals = match r.normals {
                     Some(crate::model::reconstruction::NormalSource::File) => "from the file",
-                    Some(crate::model::reconstruction::NormalSource::ComputedFromFaces) => "computed from faces",
+                    Some(crate::model::reconstruction::NormalSource::ComputedFromFaces) => {
+                        "computed from faces"
+                    }
                     Some(crate::model::reconstruction::NormalSource::ComputedFromNeighbours) => {
                         "computed from neighbouring points"
                     }
                     None => "none",
                 };
-                let colours = if r.colored { "with colours" } else { "no colours" };
+                let colours = if r.colored {
+                    "with colours"
+                } else {
+                    "no colours"
+                };
                 let _ = writeln!(out, "                normals {normals}, {colours}");
             }
         }
         None => out.push_str("reconstruction  none\n"),
     }
-    let errors = report.problems.iter().filter(|p| p.severity == Severity::Error).count();
+    let errors = report
+        .problems
+        .iter()
+        .filter(|p| p.severity == Severity::Error)
+        .count();
     let warnings = report.problems.len() - errors;
     let _ = writeln!(out, "problems        {errors} errors, {warnings} warnings");
     for problem in &report.problems {

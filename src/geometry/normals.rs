@@ -52,11 +52,16 @@ pub fn point_normals_from_neighbours(positions_m: &[Vec3], viewpoint_m: Vec3) ->
                 }
             }
             if neighbours.len() > NEIGHBOURS_PER_NORMAL {
-                neighbours.select_nth_unstable_by(NEIGHBOURS_PER_NORMAL, |a, b| a.0.total_cmp(&b.0));
+                neighbours
+                    .select_nth_unstable_by(NEIGHBOURS_PER_NORMAL, |a, b| a.0.total_cmp(&b.0));
                 neighbours.truncate(NEIGHBOURS_PER_NORMAL);
             }
             let normal = least_spread_direction(neighbours.iter().map(|n| n.1));
-            if normal.dot(viewpoint_m - p) < 0.0 { -normal } else { normal }
+            if normal.dot(viewpoint_m - p) < 0.0 {
+                -normal
+            } else {
+                normal
+            }
         })
         .collect()
 }
@@ -66,7 +71,9 @@ pub fn point_normals_from_neighbours(positions_m: &[Vec3], viewpoint_m: Vec3) ->
 fn cell_size_for_neighbours(positions_m: &[Vec3], target: usize) -> f32 {
     let (lo, hi) = positions_m
         .iter()
-        .fold((positions_m[0], positions_m[0]), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+        .fold((positions_m[0], positions_m[0]), |(lo, hi), p| {
+            (lo.min(*p), hi.max(*p))
+        });
     let mut cell_m = ((hi - lo).length() / (positions_m.len() as f32).cbrt()).max(1e-6);
     // A block of 27 cells on a surface covers about 9 cells' worth of points.
     let wanted_per_cell = (target as f32 / 9.0).max(1.0);
@@ -81,7 +88,9 @@ fn cell_size_for_neighbours(positions_m: &[Vec3], target: usize) -> f32 {
 fn grid_of(positions_m: &[Vec3], cell_m: f32) -> HashMap<glam::IVec3, Vec<u32>> {
     let mut grid: HashMap<glam::IVec3, Vec<u32>> = HashMap::new();
     for (i, p) in positions_m.iter().enumerate() {
-        grid.entry((*p / cell_m).floor().as_ivec3()).or_default().push(i as u32);
+        grid.entry((*p / cell_m).floor().as_ivec3())
+            .or_default()
+            .push(i as u32);
     }
     grid
 }
@@ -93,7 +102,10 @@ fn least_spread_direction(points: impl Iterator<Item = Vec3> + Clone) -> Vec3 {
     if count < 3 {
         return Vec3::ZERO;
     }
-    let mean = points.clone().fold(glam::DVec3::ZERO, |s, p| s + p.as_dvec3()) / count as f64;
+    let mean = points
+        .clone()
+        .fold(glam::DVec3::ZERO, |s, p| s + p.as_dvec3())
+        / count as f64;
     let mut covariance = nalgebra::Matrix3::<f64>::zeros();
     for p in points {
         let d = p.as_dvec3() - mean;

@@ -9,7 +9,11 @@ use crate::model::Intrinsics;
 
 /// Reads a calibration file. The image size comes from the file when it has six numbers,
 /// otherwise from `width_px`, `height_px` (the images).
-pub fn read_calibration(path: &Path, width_px: u32, height_px: u32) -> Result<Intrinsics, MatrixFileError> {
+pub fn read_calibration(
+    path: &Path,
+    width_px: u32,
+    height_px: u32,
+) -> Result<Intrinsics, MatrixFileError> {
     let text = crate::io::read_text(path)?;
     parse_calibration(&text, width_px, height_px).map_err(|message| MatrixFileError::Invalid {
         path: path.to_owned(),
@@ -42,7 +46,9 @@ pub fn parse_calibration(text: &str, width_px: u32, height_px: u32) -> Result<In
         width_px,
         height_px,
     };
-    intrinsics.validate().map_err(|m| format!("line {}: {m}", row.line))?;
+    intrinsics
+        .validate()
+        .map_err(|m| format!("line {}: {m}", row.line))?;
     Ok(intrinsics)
 }
 

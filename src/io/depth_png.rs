@@ -81,7 +81,12 @@ pub fn read_depth_png(path: &Path, units_per_m: f64) -> Result<DepthImage, Image
             ),
         });
     };
-    Ok(depth_from_raw(gray.width(), gray.height(), gray.as_raw(), units_per_m))
+    Ok(depth_from_raw(
+        gray.width(),
+        gray.height(),
+        gray.as_raw(),
+        units_per_m,
+    ))
 }
 
 /// Converts raw sensor units to a [`DepthImage`] in metres.
@@ -105,12 +110,21 @@ pub fn depth_from_raw(width_px: u32, height_px: u32, raw: &[u16], units_per_m: f
 }
 
 /// Writes raw depth units as a 16-bit grayscale PNG.
-pub fn write_depth_png(path: &Path, width_px: u32, height_px: u32, raw: &[u16]) -> Result<(), ImageFileError> {
-    let buffer = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width_px, height_px, raw.to_vec())
-        .ok_or_else(|| ImageFileError::Unexpected {
-            path: path.to_owned(),
-            message: format!("{} depth values do not fill {width_px}×{height_px}", raw.len()),
-        })?;
+pub fn write_depth_png(
+    path: &Path,
+    width_px: u32,
+    height_px: u32,
+    raw: &[u16],
+) -> Result<(), ImageFileError> {
+    let buffer =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width_px, height_px, raw.to_vec())
+            .ok_or_else(|| ImageFileError::Unexpected {
+                path: path.to_owned(),
+                message: format!(
+                    "{} depth values do not fill {width_px}×{height_px}",
+                    raw.len()
+                ),
+            })?;
     buffer.save(path).map_err(|e| ImageFileError::Decode {
         path: path.to_owned(),
         message: e.to_string(),

@@ -107,10 +107,12 @@ impl KlgLog {
         let file_len = file.metadata().map_err(io)?.len();
         let mut reader = std::io::BufReader::new(&mut file);
         let mut count = [0u8; 4];
-        reader.read_exact(&mut count).map_err(|_| KlgError::NotALog {
-            path: path.to_owned(),
-            message: format!("{file_len} bytes is too short for the frame count"),
-        })?;
+        reader
+            .read_exact(&mut count)
+            .map_err(|_| KlgError::NotALog {
+                path: path.to_owned(),
+                message: format!("{file_len} bytes is too short for the frame count"),
+            })?;
         let declared_frames = i32::from_le_bytes(count);
         if declared_frames < 0 {
             return Err(KlgError::NotALog {
@@ -202,7 +204,9 @@ impl KlgLog {
             use std::os::windows::fs::FileExt as _;
             let mut done = 0;
             while done < length {
-                let n = self.file.seek_read(&mut bytes[done..], offset + done as u64)?;
+                let n = self
+                    .file
+                    .seek_read(&mut bytes[done..], offset + done as u64)?;
                 if n == 0 {
                     return Err(std::io::ErrorKind::UnexpectedEof.into());
                 }
@@ -217,7 +221,10 @@ impl KlgLog {
             path: self.path.clone(),
             frame,
             offset: 0,
-            message: format!("no such frame: the log has {} whole frames", self.frames.len()),
+            message: format!(
+                "no such frame: the log has {} whole frames",
+                self.frames.len()
+            ),
         })
     }
 
@@ -241,11 +248,15 @@ impl KlgLog {
         let raw = if bytes.len() == pixels * 2 {
             bytes
         } else {
-            let mut decoder = flate2::read::ZlibDecoder::new(bytes.as_slice()).take(pixels as u64 * 2 + 1);
+            let mut decoder =
+                flate2::read::ZlibDecoder::new(bytes.as_slice()).take(pixels as u64 * 2 + 1);
             let mut raw = Vec::with_capacity(pixels * 2);
-            decoder
-                .read_to_end(&mut raw)
-                .map_err(|e| damaged(format!("depth is neither {} raw bytes nor valid zlib: {e}", pixels * 2)))?;
+            decoder.read_to_end(&mut raw).map_err(|e| {
+                damaged(format!(
+                    "depth is neither {} raw bytes nor valid zlib: {e}",
+                    pixels * 2
+                ))
+            })?;
             if raw.len() != pixels * 2 {
                 return Err(damaged(format!(
                     "depth decompresses to {} bytes, expected {} for {}×{}",
@@ -302,7 +313,11 @@ impl KlgLog {
             message,
         };
         let decoded = crate::io::depth_png::decode_bytes(&self.path, &bytes)
-            .map_err(|e| damaged(format!("image is neither raw RGB nor a decodable JPEG: {e}")))?
+            .map_err(|e| {
+                damaged(format!(
+                    "image is neither raw RGB nor a decodable JPEG: {e}"
+                ))
+            })?
             .into_rgb8();
         if decoded.width() != self.width_px || decoded.height() != self.height_px {
             return Err(damaged(format!(
@@ -329,7 +344,9 @@ impl KlgLog {
         let entry = log.frames.iter().find(|e| e.image_size > 0)?;
         let offset = entry.header_offset + FRAME_HEADER_BYTES + u64::from(entry.depth_size);
         let bytes = log.read_at(offset, entry.image_size as usize).ok()?;
-        let reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().ok()?;
+        let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .ok()?;
         if reader.format() != Some(image::ImageFormat::Jpeg) {
             return None;
         }
@@ -394,11 +411,16 @@ pub fn write_klg(
     })?;
     out.write_all(&count.to_le_bytes()).map_err(io)?;
     for frame in frames {
-        let depth_bytes: Vec<u8> = frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let depth_bytes: Vec<u8> = frame
+            .depth_mm
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
         let depth = match depth_encoding {
             KlgDepthEncoding::Raw => depth_bytes,
             KlgDepthEncoding::Zlib => {
-                let mut encoder = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+                let mut encoder =
+                    flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
                 encoder.write_all(&depth_bytes).map_err(io)?;
                 encoder.finish().map_err(io)?
             }
@@ -411,14 +433,22 @@ pub fn write_klg(
                 swap_red_blue(&mut swapped);
                 let mut jpeg = Vec::new();
                 image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
-                    .encode(&swapped, width_px, height_px, image::ExtendedColorType::Rgb8)
+                    .encode(
+                        &swapped,
+                        width_px,
+                        height_px,
+                        image::ExtendedColorType::Rgb8,
+                    )
                     .map_err(|e| io(std::io::Error::other(e.to_string())))?;
                 jpeg
             }
         };
-        out.write_all(&frame.timestamp_us.to_le_bytes()).map_err(io)?;
-        out.write_all(&(depth.len() as i32).to_le_bytes()).map_err(io)?;
-        out.write_all(&(image.len() as i32).to_le_bytes()).map_err(io)?;
+        out.write_all(&frame.timestamp_us.to_le_bytes())
+            .map_err(io)?;
+        out.write_all(&(depth.len() as i32).to_le_bytes())
+            .map_err(io)?;
+        out.write_all(&(image.len() as i32).to_le_bytes())
+            .map_err(io)?;
         out.write_all(&depth).map_err(io)?;
         out.write_all(&image).map_err(io)?;
     }

@@ -37,18 +37,19 @@ pub fn read_obj(path: &Path) -> Result<(Reconstruction, Vec<Problem>), ObjError>
         triangulate: true,
         ignore_points: true,
         ignore_lines: true,
-        ..Default::default()
     };
     let file = std::fs::File::open(path).map_err(|e| ObjError::Parse {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
     let mut reader = std::io::BufReader::new(file);
-    let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| Err(tobj::LoadError::OpenFileFailed))
-        .map_err(|e| ObjError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+    let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| ObjError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     let content = |message: String| ObjError::Content {
         path: path.to_owned(),
         message,
@@ -65,13 +66,20 @@ pub fn read_obj(path: &Path) -> Result<(Reconstruction, Vec<Problem>), ObjError>
         let count = mesh.positions.len() / 3;
         for p in mesh.positions.chunks_exact(3) {
             if p.iter().any(|v| !v.is_finite()) {
-                return Err(content(format!("object {:?} has a non-finite vertex", model.name)));
+                return Err(content(format!(
+                    "object {:?} has a non-finite vertex",
+                    model.name
+                )));
             }
             positions_m.push(Vec3::new(p[0], p[1], p[2]));
         }
         all_have_normals &= mesh.normals.len() == count * 3;
         all_have_colors &= mesh.vertex_color.len() == count * 3;
-        file_normals.extend(mesh.normals.chunks_exact(3).map(|n| Vec3::new(n[0], n[1], n[2]).normalize_or_zero()));
+        file_normals.extend(
+            mesh.normals
+                .chunks_exact(3)
+                .map(|n| Vec3::new(n[0], n[1], n[2]).normalize_or_zero()),
+        );
         colors.extend(
             mesh.vertex_color
                 .chunks_exact(3)

@@ -230,28 +230,41 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, PlyError> {
         let words: Vec<&str> = line.split_ascii_whitespace().collect();
         if line_number == 1 {
             if words != ["ply"] {
-                return Err(header_error(1, format!("expected `ply`, found {line:?}: not a PLY file")));
+                return Err(header_error(
+                    1,
+                    format!("expected `ply`, found {line:?}: not a PLY file"),
+                ));
             }
             continue;
         }
         match words.as_slice() {
-            [] => {}
-            ["comment" | "obj_info", ..] => {}
+            [] | ["comment" | "obj_info", ..] => {}
             ["format", name, version] => {
                 if *version != "1.0" {
-                    return Err(header_error(line_number, format!("unsupported version {version}")));
+                    return Err(header_error(
+                        line_number,
+                        format!("unsupported version {version}"),
+                    ));
                 }
                 format = Some(match *name {
                     "ascii" => PlyFormat::Ascii,
                     "binary_little_endian" => PlyFormat::BinaryLittleEndian,
                     "binary_big_endian" => PlyFormat::BinaryBigEndian,
-                    other => return Err(header_error(line_number, format!("unknown format {other:?}"))),
+                    other => {
+                        return Err(header_error(
+                            line_number,
+                            format!("unknown format {other:?}"),
+                        ));
+                    }
                 });
             }
             ["element", name, count] => {
-                let count = count
-                    .parse::<u64>()
-                    .map_err(|_| header_error(line_number, format!("element count {count:?} is not a whole number")))?;
+                let count = count.parse::<u64>().map_err(|_| {
+                    header_error(
+                        line_number,
+                        format!("element count {count:?} is not a whole number"),
+                    )
+                })?;
                 elements.push(Element {
                     name: (*name).to_owned(),
                     count,
@@ -259,15 +272,19 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, PlyError> {
                 });
             }
             ["property", "list", count, item, name] => {
-                let element = elements
-                    .last_mut()
-                    .ok_or_else(|| header_error(line_number, "property before any element".to_owned()))?;
+                let element = elements.last_mut().ok_or_else(|| {
+                    header_error(line_number, "property before any element".to_owned())
+                })?;
                 let parse = |t: &str| {
-                    ScalarType::parse(t).ok_or_else(|| header_error(line_number, format!("unknown type {t:?}")))
+                    ScalarType::parse(t)
+                        .ok_or_else(|| header_error(line_number, format!("unknown type {t:?}")))
                 };
                 let count = parse(count)?;
                 if !count.is_integer() {
-                    return Err(header_error(line_number, "list count type must be an integer".to_owned()));
+                    return Err(header_error(
+                        line_number,
+                        "list count type must be an integer".to_owned(),
+                    ));
                 }
                 element.properties.push(Property {
                     name: (*name).to_owned(),
@@ -278,9 +295,9 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, PlyError> {
                 });
             }
             ["property", kind, name] => {
-                let element = elements
-                    .last_mut()
-                    .ok_or_else(|| header_error(line_number, "property before any element".to_owned()))?;
+                let element = elements.last_mut().ok_or_else(|| {
+                    header_error(line_number, "property before any element".to_owned())
+                })?;
                 let kind = ScalarType::parse(kind)
                     .ok_or_else(|| header_error(line_number, format!("unknown type {kind:?}")))?;
                 element.properties.push(Property {
@@ -334,9 +351,15 @@ impl ValueSource for BinarySource<'_> {
             ScalarType::U8 => f64::from(buffer[0]),
             ScalarType::I16 => f64::from(i16::from_le_bytes([buffer[0], buffer[1]])),
             ScalarType::U16 => f64::from(u16::from_le_bytes([buffer[0], buffer[1]])),
-            ScalarType::I32 => f64::from(i32::from_le_bytes([buffer[0], buffer[1], buffer[2], buffer[3]])),
-            ScalarType::U32 => f64::from(u32::from_le_bytes([buffer[0], buffer[1], buffer[2], buffer[3]])),
-            ScalarType::F32 => f64::from(f32::from_le_bytes([buffer[0], buffer[1], buffer[2], buffer[3]])),
+            ScalarType::I32 => f64::from(i32::from_le_bytes([
+                buffer[0], buffer[1], buffer[2], buffer[3],
+            ])),
+            ScalarType::U32 => f64::from(u32::from_le_bytes([
+                buffer[0], buffer[1], buffer[2], buffer[3],
+            ])),
+            ScalarType::F32 => f64::from(f32::from_le_bytes([
+                buffer[0], buffer[1], buffer[2], buffer[3],
+            ])),
             ScalarType::F64 => f64::from_le_bytes(buffer),
         })
     }
@@ -368,7 +391,11 @@ impl ValueSource for AsciiSource<'_> {
             self.position += 1;
         }
         let start = self.position;
-        while self.text.get(self.position).is_some_and(|b| !b.is_ascii_whitespace()) {
+        while self
+            .text
+            .get(self.position)
+            .is_some_and(|b| !b.is_ascii_whitespace())
+        {
             self.position += 1;
         }
         if start == self.position {
@@ -414,12 +441,17 @@ impl VertexLayout {
                 .property(names)
                 .filter(|&i| matches!(element.properties[i].kind, PropertyType::Scalar(_)))
         };
-        let triple = |a: &[&str], b: &[&str], c: &[&str]| Some([scalar(a)?, scalar(b)?, scalar(c)?]);
+        let triple =
+            |a: &[&str], b: &[&str], c: &[&str]| Some([scalar(a)?, scalar(b)?, scalar(c)?]);
         let position = triple(&["x"], &["y"], &["z"]).ok_or_else(|| PlyError::Content {
             path: path.to_owned(),
             message: "the vertex element has no x, y, z properties".to_owned(),
         })?;
-        let normal = triple(&["nx", "normal_x"], &["ny", "normal_y"], &["nz", "normal_z"]);
+        let normal = triple(
+            &["nx", "normal_x"],
+            &["ny", "normal_y"],
+            &["nz", "normal_z"],
+        );
         let color = triple(
             &["red", "r", "diffuse_red"],
             &["green", "g", "diffuse_green"],
@@ -461,7 +493,7 @@ pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<(Reconstruction, Vec<Probl
             &mut AsciiSource {
                 text: body,
                 position: 0,
-                line: bytes[..header.header_bytes].iter().filter(|&&b| b == b'\n').count() + 1,
+                line: header_lines(&bytes[..header.header_bytes]) + 1,
             },
         ),
         PlyFormat::BinaryLittleEndian | PlyFormat::BinaryBigEndian => parse_body(
@@ -475,6 +507,10 @@ pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<(Reconstruction, Vec<Probl
             },
         ),
     }
+}
+
+fn header_lines(header: &[u8]) -> usize {
+    header.split(|&b| b == b'\n').count() - 1
 }
 
 fn parse_body(
@@ -510,7 +546,9 @@ fn parse_body(
         } else {
             element.min_binary_record_bytes().max(1)
         };
-        let capacity = element.count.min((source.remaining_bytes() / min_record) as u64 + 1);
+        let capacity = element
+            .count
+            .min((source.remaining_bytes() / min_record) as u64 + 1);
         if element.count > capacity {
             return Err(data_error(
                 source,
@@ -551,13 +589,19 @@ fn parse_body(
                     PropertyType::List { count, item } => {
                         let n = source.scalar(count).map_err(|m| data_error(source, m))?;
                         if n < 0.0 || n.fract() != 0.0 {
-                            return Err(data_error(source, format!("{} {record}: list length {n} is invalid", element.name)));
+                            return Err(data_error(
+                                source,
+                                format!("{} {record}: list length {n} is invalid", element.name),
+                            ));
                         }
                         let n = n as usize;
                         if n.saturating_mul(item.size().min(2)) > source.remaining_bytes() {
                             return Err(data_error(
                                 source,
-                                format!("{} {record}: list of {n} items runs past the end of the file", element.name),
+                                format!(
+                                    "{} {record}: list of {n} items runs past the end of the file",
+                                    element.name
+                                ),
                             ));
                         }
                         let keep = Some(property_index) == face_list;
@@ -567,7 +611,10 @@ fn parse_body(
                         for _ in 0..n {
                             let index = source.scalar(item).map_err(|m| data_error(source, m))?;
                             if keep {
-                                if index < 0.0 || index >= vertex_count as f64 || index.fract() != 0.0 {
+                                if index < 0.0
+                                    || index >= vertex_count as f64
+                                    || index.fract() != 0.0
+                                {
                                     return Err(data_error(
                                         source,
                                         format!(
@@ -593,7 +640,10 @@ fn parse_body(
             if is_vertex {
                 let p = layout.position.map(|i| values[i]);
                 if p.iter().any(|v| !v.is_finite()) {
-                    return Err(data_error(source, format!("vertex {record} has non-finite coordinates {p:?}")));
+                    return Err(data_error(
+                        source,
+                        format!("vertex {record} has non-finite coordinates {p:?}"),
+                    ));
                 }
                 positions_m.push(Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32));
                 if let Some(n) = layout.normal {
@@ -740,6 +790,9 @@ pub fn to_binary_ply(reconstruction: &Reconstruction) -> Vec<u8> {
 }
 
 /// Writes [`to_binary_ply`] atomically.
-pub fn write_binary_ply(path: &Path, reconstruction: &Reconstruction) -> Result<(), crate::io::FileError> {
+pub fn write_binary_ply(
+    path: &Path,
+    reconstruction: &Reconstruction,
+) -> Result<(), crate::io::FileError> {
     crate::io::write_atomically(path, &to_binary_ply(reconstruction))
 }

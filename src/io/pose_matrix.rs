@@ -2,6 +2,7 @@
 //! `frame-XXXXXX.pose.txt`) and 3×3 intrinsics matrices (`camera-intrinsics.txt`,
 //! `intrinsics.K.txt`).
 
+use std::fmt::Write as _;
 use std::path::Path;
 
 use glam::DAffine3;
@@ -37,13 +38,21 @@ fn read_matrix<const N: usize>(path: &Path) -> Result<[[f64; N]; N], MatrixFileE
 pub fn parse_matrix<const N: usize>(text: &str) -> Result<[[f64; N]; N], String> {
     let rows = text_table::rows(text);
     if rows.len() != N {
-        return Err(format!("expected {N} rows of {N} numbers, found {} non-empty rows", rows.len()));
+        return Err(format!(
+            "expected {N} rows of {N} numbers, found {} non-empty rows",
+            rows.len()
+        ));
     }
     let mut matrix = [[0.0; N]; N];
     for (r, row) in rows.iter().enumerate() {
-        let values = text_table::parse_floats(row).map_err(|m| format!("line {}: {m}", row.line))?;
+        let values =
+            text_table::parse_floats(row).map_err(|m| format!("line {}: {m}", row.line))?;
         if values.len() != N {
-            return Err(format!("line {}: expected {N} numbers, found {}", row.line, values.len()));
+            return Err(format!(
+                "line {}: expected {N} numbers, found {}",
+                row.line,
+                values.len()
+            ));
         }
         matrix[r].copy_from_slice(&values);
     }
@@ -63,12 +72,16 @@ pub fn read_pose_matrix(path: &Path) -> Result<DAffine3, MatrixFileError> {
 #[must_use]
 pub fn format_pose_matrix(pose: &DAffine3) -> String {
     let m = glam::DMat4::from(*pose);
-    (0..4)
-        .map(|r| {
-            let row = m.row(r);
-            format!("{:.9e} {:.9e} {:.9e} {:.9e}\n", row.x, row.y, row.z, row.w)
-        })
-        .collect()
+    let mut text = String::new();
+    for r in 0..4 {
+        let row = m.row(r);
+        let _ = writeln!(
+            text,
+            "{:.9e} {:.9e} {:.9e} {:.9e}",
+            row.x, row.y, row.z, row.w
+        );
+    }
+    text
 }
 
 /// Reads a 3×3 intrinsics matrix `[fx s cx; 0 fy cy; 0 0 1]`. The image size is not in the

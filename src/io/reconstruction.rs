@@ -28,7 +28,9 @@ pub enum ReconstructionError {
 }
 
 /// Reads a `.ply` or `.obj` reconstruction.
-pub fn read_reconstruction(path: &Path) -> Result<(Reconstruction, Vec<Problem>), ReconstructionError> {
+pub fn read_reconstruction(
+    path: &Path,
+) -> Result<(Reconstruction, Vec<Problem>), ReconstructionError> {
     match extension(path).as_deref() {
         Some("ply") => Ok(read_ply(path)?),
         Some("obj") => Ok(read_obj(path)?),
@@ -37,7 +39,8 @@ pub fn read_reconstruction(path: &Path) -> Result<(Reconstruction, Vec<Problem>)
 }
 
 fn extension(path: &Path) -> Option<String> {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase())
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
 }
 
 /// A reconstruction file found in a folder, with the kind its header announces.
@@ -68,20 +71,30 @@ pub fn find_reconstructions(folder: &Path) -> (Vec<ReconstructionCandidate>, Vec
         .collect();
     paths.sort();
     for path in paths {
-        let size_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        let size_bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
         let kind = if extension(&path).as_deref() == Some("obj") {
             Some(ReconstructionKind::Mesh)
         } else {
-            match read_header_prefix(&path).and_then(|bytes| parse_header(&path, &bytes).map_err(|e| e.to_string())) {
+            match read_header_prefix(&path)
+                .and_then(|bytes| parse_header(&path, &bytes).map_err(|e| e.to_string()))
+            {
                 Ok(header) => Some(header.kind()),
                 Err(message) => {
-                    problems.push(Problem::error(Some(path.clone()), None, format!("unreadable PLY header: {message}")));
+                    problems.push(Problem::error(
+                        Some(path.clone()),
+                        None,
+                        format!("unreadable PLY header: {message}"),
+                    ));
                     None
                 }
             }
         };
         if let Some(kind) = kind {
-            candidates.push(ReconstructionCandidate { path, kind, size_bytes });
+            candidates.push(ReconstructionCandidate {
+                path,
+                kind,
+                size_bytes,
+            });
         }
     }
     let rank = |kind: ReconstructionKind| match kind {
@@ -103,6 +116,8 @@ fn read_header_prefix(path: &Path) -> Result<Vec<u8>, String> {
     use std::io::Read as _;
     let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
     let mut bytes = Vec::new();
-    file.take(64 * 1024).read_to_end(&mut bytes).map_err(|e| e.to_string())?;
+    file.take(64 * 1024)
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
     Ok(bytes)
 }

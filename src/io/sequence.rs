@@ -200,7 +200,9 @@ impl Sequence {
         let config = SequenceConfig::read_in(root)?.unwrap_or_default();
         let layout = match config.layout {
             Some(layout) => layout,
-            None => detect_layout(root).ok_or_else(|| SequenceError::NoRecording(root.to_owned()))?,
+            None => {
+                detect_layout(root).ok_or_else(|| SequenceError::NoRecording(root.to_owned()))?
+            }
         };
         let mut problems = Vec::new();
         let mut association = None;
@@ -210,7 +212,14 @@ impl Sequence {
                 let (frames, summary) = tum_frames(root, &config, &mut problems)?;
                 association = Some(summary);
                 let size = first_image_size(root, &frames, &mut problems);
-                (frames, Sourced { value: TUM_DEPTH_UNITS_PER_M, source: "TUM RGB-D default".to_owned() }, size)
+                (
+                    frames,
+                    Sourced {
+                        value: TUM_DEPTH_UNITS_PER_M,
+                        source: "TUM RGB-D default".to_owned(),
+                    },
+                    size,
+                )
             }
             Layout::Frames => {
                 let frames = numbered_frames(root, &mut problems);
@@ -218,14 +227,22 @@ impl Sequence {
                     return Err(SequenceError::NoRecording(root.to_owned()));
                 }
                 let size = first_image_size(root, &frames, &mut problems);
-                (frames, Sourced { value: FRAMES_DEPTH_UNITS_PER_M, source: "7-Scenes / 3DMatch: millimetres".to_owned() }, size)
+                (
+                    frames,
+                    Sourced {
+                        value: FRAMES_DEPTH_UNITS_PER_M,
+                        source: "7-Scenes / 3DMatch: millimetres".to_owned(),
+                    },
+                    size,
+                )
             }
             Layout::Klg => {
                 let log = open_klg(root, &config, &mut problems)?;
                 let frames = (0..log.frames.len())
                     .map(|i| Frame {
                         depth_timestamp_s: log.frames[i].timestamp_s(),
-                        rgb_timestamp_s: (log.frames[i].image_size > 0).then(|| log.frames[i].timestamp_s()),
+                        rgb_timestamp_s: (log.frames[i].image_size > 0)
+                            .then(|| log.frames[i].timestamp_s()),
                         depth: ImageSource::Klg(i),
                         rgb: (log.frames[i].image_size > 0).then_some(ImageSource::Klg(i)),
                         world_from_camera: None,
@@ -234,19 +251,41 @@ impl Sequence {
                     .collect();
                 let size = Some((log.width_px, log.height_px));
                 klg = Some(log);
-                (frames, Sourced { value: KLG_DEPTH_UNITS_PER_M, source: "ElasticFusion .klg: millimetres".to_owned() }, size)
+                (
+                    frames,
+                    Sourced {
+                        value: KLG_DEPTH_UNITS_PER_M,
+                        source: "ElasticFusion .klg: millimetres".to_owned(),
+                    },
+                    size,
+                )
             }
         };
         let (width_px, height_px) = size.unwrap_or((640, 480));
         if size.is_none() {
-            problems.push(Problem::warning(None, None, "no image could be read to find the resolution; assumed 640×480"));
+            problems.push(Problem::warning(
+                None,
+                None,
+                "no image could be read to find the resolution; assumed 640×480",
+            ));
         }
         let depth_units_per_m = match config.depth_units_per_m {
-            Some(value) => Sourced { value, source: "sequence.toml".to_owned() },
+            Some(value) => Sourced {
+                value,
+                source: "sequence.toml".to_owned(),
+            },
             None => default_units,
         };
         let intrinsics = find_intrinsics(root, &config, width_px, height_px, &mut problems);
-        let trajectory = attach_trajectory(root, layout, &config, options, klg.as_ref(), &mut frames, &mut problems);
+        let trajectory = attach_trajectory(
+            root,
+            layout,
+            &config,
+            options,
+            klg.as_ref(),
+            &mut frames,
+            &mut problems,
+        );
         let reconstruction = choose_reconstruction(root, &config, &mut problems);
         let mut sequence = Self {
             root: root.to_owned(),
@@ -273,7 +312,10 @@ impl Sequence {
 
     /// Decodes frame `frame`'s depth, metres.
     pub fn load_depth(&self, frame: usize) -> Result<DepthImage, FrameError> {
-        let entry = self.frames.get(frame).ok_or(FrameError::NoSuchFrame(frame))?;
+        let entry = self
+            .frames
+            .get(frame)
+            .ok_or(FrameError::NoSuchFrame(frame))?;
         let depth = match (&entry.depth, &self.klg) {
             (ImageSource::File(relative), _) => {
                 let path = self.path_of(relative);
@@ -284,7 +326,12 @@ impl Sequence {
             }
             (ImageSource::Klg(index), Some(log)) => {
                 let raw = log.read_depth_raw(*index)?;
-                depth_png::depth_from_raw(log.width_px, log.height_px, &raw, self.depth_units_per_m.value)
+                depth_png::depth_from_raw(
+                    log.width_px,
+                    log.height_px,
+                    &raw,
+                    self.depth_units_per_m.value,
+                )
             }
             (ImageSource::Klg(_), None) => return Err(FrameError::NoSuchFrame(frame)),
         };
@@ -293,12 +340,16 @@ impl Sequence {
 
     /// Decodes frame `frame`'s colour; `Ok(None)` when the frame has none.
     pub fn load_rgb(&self, frame: usize) -> Result<Option<RgbImage>, FrameError> {
-        let entry = self.frames.get(frame).ok_or(FrameError::NoSuchFrame(frame))?;
+        let entry = self
+            .frames
+            .get(frame)
+            .ok_or(FrameError::NoSuchFrame(frame))?;
         match (&entry.rgb, &self.klg) {
             (None, _) => Ok(None),
             (Some(ImageSource::File(relative)), _) => {
                 let path = self.path_of(relative);
-                let image = depth_png::read_rgb(&path).map_err(|source| FrameError::Image { frame, source })?;
+                let image = depth_png::read_rgb(&path)
+                    .map_err(|source| FrameError::Image { frame, source })?;
                 self.check_size(frame, &path, image.width_px, image.height_px)?;
                 Ok(Some(image))
             }
@@ -307,7 +358,13 @@ impl Sequence {
         }
     }
 
-    fn check_size(&self, frame: usize, path: &Path, width_px: u32, height_px: u32) -> Result<(), FrameError> {
+    fn check_size(
+        &self,
+        frame: usize,
+        path: &Path,
+        width_px: u32,
+        height_px: u32,
+    ) -> Result<(), FrameError> {
         let k = &self.intrinsics.value;
         if (width_px, height_px) == (k.width_px, k.height_px) {
             Ok(())
@@ -324,8 +381,13 @@ impl Sequence {
     }
 
     /// Reads the chosen reconstruction.
-    pub fn load_reconstruction(&self) -> Option<Result<(Reconstruction, Vec<Problem>), ReconstructionError>> {
-        self.reconstruction.as_ref().map(|r| read_reconstruction(&r.value))
+    #[must_use]
+    pub fn load_reconstruction(
+        &self,
+    ) -> Option<Result<(Reconstruction, Vec<Problem>), ReconstructionError>> {
+        self.reconstruction
+            .as_ref()
+            .map(|r| read_reconstruction(&r.value))
     }
 
     /// Decodes every frame and returns a problem for each that fails (a slow, complete
@@ -338,10 +400,18 @@ impl Sequence {
                 continue;
             }
             if let Err(e) = self.load_depth(index) {
-                problems.push(Problem::error(None, Some(Location::Frame(index)), e.to_string()));
+                problems.push(Problem::error(
+                    None,
+                    Some(Location::Frame(index)),
+                    e.to_string(),
+                ));
             }
             if let Err(e) = self.load_rgb(index) {
-                problems.push(Problem::error(None, Some(Location::Frame(index)), e.to_string()));
+                problems.push(Problem::error(
+                    None,
+                    Some(Location::Frame(index)),
+                    e.to_string(),
+                ));
             }
         }
         problems
@@ -356,7 +426,9 @@ impl Sequence {
     }
 
     fn check_depth_scale(&mut self) {
-        let usable: Vec<usize> = (0..self.frames.len()).filter(|&i| self.frames[i].unusable.is_none()).collect();
+        let usable: Vec<usize> = (0..self.frames.len())
+            .filter(|&i| self.frames[i].unusable.is_none())
+            .collect();
         if usable.is_empty() {
             return;
         }
@@ -367,7 +439,11 @@ impl Sequence {
             match self.load_depth(frame) {
                 Ok(depth) => medians.extend(depth.median_valid_depth_m().map(f64::from)),
                 Err(e) => {
-                    self.problems.push(Problem::error(None, Some(Location::Frame(frame)), e.to_string()));
+                    self.problems.push(Problem::error(
+                        None,
+                        Some(Location::Frame(frame)),
+                        e.to_string(),
+                    ));
                     self.frames[frame].unusable = Some(e.to_string());
                 }
             }
@@ -397,13 +473,22 @@ fn detect_layout(root: &Path) -> Option<Layout> {
         return Some(Layout::Tum);
     }
     let names = file_names(root);
-    if names.iter().any(|n| n.ends_with(".klg")) {
+    if names.iter().any(|n| is_klg(n)) {
         return Some(Layout::Klg);
     }
-    if names.iter().any(|n| frame_number(n, ".depth.png").is_some()) {
+    if names
+        .iter()
+        .any(|n| frame_number(n, ".depth.png").is_some())
+    {
         return Some(Layout::Frames);
     }
     None
+}
+
+fn is_klg(name: &str) -> bool {
+    Path::new(name)
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("klg"))
 }
 
 fn file_names(root: &Path) -> Vec<String> {
@@ -422,7 +507,10 @@ fn file_names(root: &Path) -> Vec<String> {
 
 /// `frame-000012.depth.png` → 12.
 fn frame_number(name: &str, suffix: &str) -> Option<u64> {
-    name.strip_prefix("frame-")?.strip_suffix(suffix)?.parse().ok()
+    name.strip_prefix("frame-")?
+        .strip_suffix(suffix)?
+        .parse()
+        .ok()
 }
 
 fn tum_frames(
@@ -442,15 +530,25 @@ fn tum_frames(
                 Some(list)
             }
             Err(e) => {
-                problems.push(Problem::error(Some(rgb_path.clone()), None, format!("{e}; frames have no colour")));
+                problems.push(Problem::error(
+                    Some(rgb_path.clone()),
+                    None,
+                    format!("{e}; frames have no colour"),
+                ));
                 None
             }
         }
     } else {
-        problems.push(Problem::warning(Some(rgb_path.clone()), None, "no rgb.txt: frames have depth only"));
+        problems.push(Problem::warning(
+            Some(rgb_path.clone()),
+            None,
+            "no rgb.txt: frames have depth only",
+        ));
         None
     };
-    let max_difference_s = config.rgb_depth_max_difference_s.unwrap_or(DEFAULT_RGB_DEPTH_MAX_DIFFERENCE_S);
+    let max_difference_s = config
+        .rgb_depth_max_difference_s
+        .unwrap_or(DEFAULT_RGB_DEPTH_MAX_DIFFERENCE_S);
     let offset_s = config.rgb_depth_offset_s.unwrap_or(0.0);
     let mut frames: Vec<Frame> = match &rgb_list {
         Some(rgb_list) => {
@@ -542,13 +640,20 @@ fn numbered_frames(root: &Path, problems: &mut Vec<Problem>) -> Vec<Frame> {
 fn mark_missing_files(root: &Path, frames: &mut [Frame], problems: &mut Vec<Problem>) {
     let mut missing = 0usize;
     for (index, frame) in frames.iter_mut().enumerate() {
-        for source in [Some(&frame.depth), frame.rgb.as_ref()].into_iter().flatten() {
+        for source in [Some(&frame.depth), frame.rgb.as_ref()]
+            .into_iter()
+            .flatten()
+        {
             if let ImageSource::File(relative) = source {
                 let path = root.join(relative);
                 if !path.is_file() {
                     missing += 1;
                     if missing <= PROBLEMS_LISTED_PER_KIND {
-                        problems.push(Problem::error(Some(path.clone()), Some(Location::Frame(index)), "image file is missing; frame skipped"));
+                        problems.push(Problem::error(
+                            Some(path.clone()),
+                            Some(Location::Frame(index)),
+                            "image file is missing; frame skipped",
+                        ));
                     }
                     frame.unusable = Some(format!("missing {}", path.display()));
                 }
@@ -559,14 +664,23 @@ fn mark_missing_files(root: &Path, frames: &mut [Frame], problems: &mut Vec<Prob
         problems.push(Problem::error(
             None,
             None,
-            format!("{missing} image files are missing in all ({} more not listed)", missing - PROBLEMS_LISTED_PER_KIND),
+            format!(
+                "{missing} image files are missing in all ({} more not listed)",
+                missing - PROBLEMS_LISTED_PER_KIND
+            ),
         ));
     }
 }
 
-fn first_image_size(root: &Path, frames: &[Frame], problems: &mut Vec<Problem>) -> Option<(u32, u32)> {
+fn first_image_size(
+    root: &Path,
+    frames: &[Frame],
+    problems: &mut Vec<Problem>,
+) -> Option<(u32, u32)> {
     let frame = frames.iter().find(|f| f.unusable.is_none())?;
-    let ImageSource::File(depth) = &frame.depth else { return None };
+    let ImageSource::File(depth) = &frame.depth else {
+        return None;
+    };
     let depth_path = root.join(depth);
     let depth_size = image::image_dimensions(&depth_path);
     let rgb_size = match &frame.rgb {
@@ -584,18 +698,28 @@ fn first_image_size(root: &Path, frames: &[Frame], problems: &mut Vec<Problem>) 
         }
         (Ok(d), _) => Some(d),
         (Err(e), c) => {
-            problems.push(Problem::error(Some(depth_path), None, format!("cannot read image size: {e}")));
+            problems.push(Problem::error(
+                Some(depth_path),
+                None,
+                format!("cannot read image size: {e}"),
+            ));
             c
         }
     }
 }
 
-fn open_klg(root: &Path, config: &SequenceConfig, problems: &mut Vec<Problem>) -> Result<KlgLog, SequenceError> {
+fn open_klg(
+    root: &Path,
+    config: &SequenceConfig,
+    problems: &mut Vec<Problem>,
+) -> Result<KlgLog, SequenceError> {
     let path = if let Some(name) = &config.klg {
         root.join(name)
     } else {
-        let logs: Vec<String> = file_names(root).into_iter().filter(|n| n.ends_with(".klg")).collect();
-        let first = logs.first().ok_or_else(|| SequenceError::NoRecording(root.to_owned()))?;
+        let logs: Vec<String> = file_names(root).into_iter().filter(|n| is_klg(n)).collect();
+        let first = logs
+            .first()
+            .ok_or_else(|| SequenceError::NoRecording(root.to_owned()))?;
         if logs.len() > 1 {
             problems.push(Problem::warning(
                 None,
@@ -636,7 +760,10 @@ fn open_klg(root: &Path, config: &SequenceConfig, problems: &mut Vec<Problem>) -
         ));
     }
     if log.frames.is_empty() {
-        return Err(SequenceError::Required(format!("{}: the log holds no whole frame", path.display())));
+        return Err(SequenceError::Required(format!(
+            "{}: the log holds no whole frame",
+            path.display()
+        )));
     }
     Ok(log)
 }
@@ -649,30 +776,51 @@ fn find_intrinsics(
     problems: &mut Vec<Problem>,
 ) -> Sourced<Intrinsics> {
     if let Some(k) = config.intrinsics {
-        let intrinsics = Intrinsics { fx_px: k.fx, fy_px: k.fy, cx_px: k.cx, cy_px: k.cy, width_px, height_px };
+        let intrinsics = Intrinsics {
+            fx_px: k.fx,
+            fy_px: k.fy,
+            cx_px: k.cx,
+            cy_px: k.cy,
+            width_px,
+            height_px,
+        };
         match intrinsics.validate() {
-            Ok(()) => return Sourced { value: intrinsics, source: "sequence.toml [intrinsics]".to_owned() },
-            Err(message) => problems.push(file_problem(&root.join("sequence.toml"), format!("[intrinsics]: {message}"))),
+            Ok(()) => {
+                return Sourced {
+                    value: intrinsics,
+                    source: "sequence.toml [intrinsics]".to_owned(),
+                };
+            }
+            Err(message) => problems.push(file_problem(
+                &root.join("sequence.toml"),
+                format!("[intrinsics]: {message}"),
+            )),
         }
     }
     let candidates: Vec<PathBuf> = match &config.intrinsics_file {
         Some(name) => vec![root.join(name)],
-        None => ["calibration.txt", "camera-intrinsics.txt", "intrinsics.K.txt"]
-            .iter()
-            .map(|n| root.join(n))
-            .filter(|p| p.is_file())
-            .collect(),
+        None => [
+            "calibration.txt",
+            "camera-intrinsics.txt",
+            "intrinsics.K.txt",
+        ]
+        .iter()
+        .map(|n| root.join(n))
+        .filter(|p| p.is_file())
+        .collect(),
     };
     for path in candidates {
         // One line of 4 or 6 numbers is ElasticFusion's format; three rows a 3×3 matrix.
         let result = match crate::io::read_text(&path) {
             Ok(text) if crate::io::text_table::rows(&text).len() == 3 => {
-                pose_matrix::read_intrinsics_matrix(&path, width_px, height_px).map(|(k, warning)| {
-                    if let Some(warning) = warning {
-                        problems.push(Problem::warning(Some(path.clone()), None, warning));
-                    }
-                    k
-                })
+                pose_matrix::read_intrinsics_matrix(&path, width_px, height_px).map(
+                    |(k, warning)| {
+                        if let Some(warning) = warning {
+                            problems.push(Problem::warning(Some(path.clone()), None, warning));
+                        }
+                        k
+                    },
+                )
             }
             Ok(_) => calibration::read_calibration(&path, width_px, height_px),
             Err(e) => Err(e.into()),
@@ -691,7 +839,10 @@ fn find_intrinsics(
                     intrinsics.width_px = width_px;
                     intrinsics.height_px = height_px;
                 }
-                return Sourced { value: intrinsics, source: path.display().to_string() };
+                return Sourced {
+                    value: intrinsics,
+                    source: path.display().to_string(),
+                };
             }
             Err(e) => problems.push(file_problem(&path, e.to_string())),
         }
@@ -709,7 +860,11 @@ fn find_intrinsics(
         ));
     }
     Sourced {
-        value: Intrinsics { width_px, height_px, ..Intrinsics::ELASTIC_FUSION_DEFAULT },
+        value: Intrinsics {
+            width_px,
+            height_px,
+            ..Intrinsics::ELASTIC_FUSION_DEFAULT
+        },
         source: "ElasticFusion default (no calibration file)".to_owned(),
     }
 }
@@ -723,7 +878,9 @@ fn attach_trajectory(
     frames: &mut [Frame],
     problems: &mut Vec<Problem>,
 ) -> Option<TrajectorySummary> {
-    let max_difference_s = config.trajectory_max_difference_s.unwrap_or(DEFAULT_TRAJECTORY_MAX_DIFFERENCE_S);
+    let max_difference_s = config
+        .trajectory_max_difference_s
+        .unwrap_or(DEFAULT_TRAJECTORY_MAX_DIFFERENCE_S);
     let chosen = if let Some(path) = &options.trajectory {
         Some((path.clone(), "--trajectory".to_owned()))
     } else if let Some(name) = &config.trajectory {
@@ -750,9 +907,18 @@ fn attach_trajectory(
         }
     };
     let rejected = trajectory.problems.len();
-    problems.extend(trajectory.problems.iter().take(PROBLEMS_LISTED_PER_KIND).cloned());
+    problems.extend(
+        trajectory
+            .problems
+            .iter()
+            .take(PROBLEMS_LISTED_PER_KIND)
+            .cloned(),
+    );
     if rejected > PROBLEMS_LISTED_PER_KIND {
-        problems.push(file_problem(&path, format!("{rejected} poses rejected in all")));
+        problems.push(file_problem(
+            &path,
+            format!("{rejected} poses rejected in all"),
+        ));
     }
     let mut without_pose = Vec::new();
     for (index, frame) in frames.iter_mut().enumerate() {
@@ -775,10 +941,17 @@ fn attach_trajectory(
 
 /// `*.freiburg` (the reconstruction's own estimate; the log's namesake first) before
 /// `groundtruth.txt`.
-fn discovered_trajectory(root: &Path, klg: Option<&KlgLog>, problems: &mut Vec<Problem>) -> Option<(PathBuf, String)> {
+fn discovered_trajectory(
+    root: &Path,
+    klg: Option<&KlgLog>,
+    problems: &mut Vec<Problem>,
+) -> Option<(PathBuf, String)> {
     let names = file_names(root);
     let mut freiburg: Vec<&String> = names.iter().filter(|n| n.ends_with(".freiburg")).collect();
-    if let Some(stem) = klg.and_then(|log| log.path().file_stem()).map(|s| s.to_string_lossy().into_owned()) {
+    if let Some(stem) = klg
+        .and_then(|log| log.path().file_stem())
+        .map(|s| s.to_string_lossy().into_owned())
+    {
         freiburg.sort_by_key(|n| n.strip_suffix(".freiburg") != Some(stem.as_str()));
     }
     if let Some(first) = freiburg.first() {
@@ -789,8 +962,15 @@ fn discovered_trajectory(root: &Path, klg: Option<&KlgLog>, problems: &mut Vec<P
                 format!("several .freiburg trajectories; using {first} (choose with --trajectory or sequence.toml)"),
             ));
         }
-        let also = if names.iter().any(|n| n == "groundtruth.txt") { "; groundtruth.txt also present" } else { "" };
-        return Some((root.join(first), format!("discovered: the reconstruction's estimate{also}")));
+        let also = if names.iter().any(|n| n == "groundtruth.txt") {
+            "; groundtruth.txt also present"
+        } else {
+            ""
+        };
+        return Some((
+            root.join(first),
+            format!("discovered: the reconstruction's estimate{also}"),
+        ));
     }
     names
         .iter()
@@ -798,11 +978,17 @@ fn discovered_trajectory(root: &Path, klg: Option<&KlgLog>, problems: &mut Vec<P
         .then(|| (root.join("groundtruth.txt"), "discovered".to_owned()))
 }
 
-fn per_frame_poses(root: &Path, frames: &mut [Frame], problems: &mut Vec<Problem>) -> TrajectorySummary {
+fn per_frame_poses(
+    root: &Path,
+    frames: &mut [Frame],
+    problems: &mut Vec<Problem>,
+) -> TrajectorySummary {
     let mut without_pose = Vec::new();
     let mut listed = 0;
     for (index, frame) in frames.iter_mut().enumerate() {
-        let ImageSource::File(depth) = &frame.depth else { continue };
+        let ImageSource::File(depth) = &frame.depth else {
+            continue;
+        };
         let name = depth.to_string_lossy().replace(".depth.png", ".pose.txt");
         let path = root.join(name);
         match pose_matrix::read_pose_matrix(&path) {
@@ -811,29 +997,57 @@ fn per_frame_poses(root: &Path, frames: &mut [Frame], problems: &mut Vec<Problem
                 without_pose.push(index);
                 listed += 1;
                 if listed <= PROBLEMS_LISTED_PER_KIND {
-                    problems.push(Problem::error(Some(path), Some(Location::Frame(index)), format!("pose rejected: {e}")));
+                    problems.push(Problem::error(
+                        Some(path),
+                        Some(Location::Frame(index)),
+                        format!("pose rejected: {e}"),
+                    ));
                 }
             }
         }
     }
     report_frames_without_pose(&without_pose, frames.len(), 0.0, problems);
-    let timestamps: Vec<f64> = frames.iter().filter(|f| f.world_from_camera.is_some()).map(|f| f.depth_timestamp_s).collect();
+    let timestamps: Vec<f64> = frames
+        .iter()
+        .filter(|f| f.world_from_camera.is_some())
+        .map(|f| f.depth_timestamp_s)
+        .collect();
     TrajectorySummary {
         source: "frame-XXXXXX.pose.txt files".to_owned(),
         poses: timestamps.len(),
         frames_with_pose: timestamps.len(),
         frames: frames.len(),
-        largest_gap_s: timestamps.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max),
+        largest_gap_s: timestamps
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(0.0, f64::max),
     }
 }
 
-fn report_frames_without_pose(without_pose: &[usize], total: usize, max_difference_s: f64, problems: &mut Vec<Problem>) {
+fn report_frames_without_pose(
+    without_pose: &[usize],
+    total: usize,
+    max_difference_s: f64,
+    problems: &mut Vec<Problem>,
+) {
     if without_pose.is_empty() {
         return;
     }
-    let shown: Vec<String> = without_pose.iter().take(PROBLEMS_LISTED_PER_KIND).map(ToString::to_string).collect();
-    let more = if without_pose.len() > shown.len() { ", …" } else { "" };
-    let within = if max_difference_s > 0.0 { format!(" within {max_difference_s} s") } else { String::new() };
+    let shown: Vec<String> = without_pose
+        .iter()
+        .take(PROBLEMS_LISTED_PER_KIND)
+        .map(ToString::to_string)
+        .collect();
+    let more = if without_pose.len() > shown.len() {
+        ", …"
+    } else {
+        ""
+    };
+    let within = if max_difference_s > 0.0 {
+        format!(" within {max_difference_s} s")
+    } else {
+        String::new()
+    };
     problems.push(Problem::warning(
         None,
         None,
@@ -845,19 +1059,33 @@ fn report_frames_without_pose(without_pose: &[usize], total: usize, max_differen
     ));
 }
 
-fn choose_reconstruction(root: &Path, config: &SequenceConfig, problems: &mut Vec<Problem>) -> Option<Sourced<PathBuf>> {
+fn choose_reconstruction(
+    root: &Path,
+    config: &SequenceConfig,
+    problems: &mut Vec<Problem>,
+) -> Option<Sourced<PathBuf>> {
     if let Some(name) = &config.reconstruction {
         let path = root.join(name);
         if !path.is_file() {
-            problems.push(file_problem(&path, "reconstruction named in sequence.toml does not exist"));
+            problems.push(file_problem(
+                &path,
+                "reconstruction named in sequence.toml does not exist",
+            ));
             return None;
         }
-        return Some(Sourced { value: path, source: "sequence.toml".to_owned() });
+        return Some(Sourced {
+            value: path,
+            source: "sequence.toml".to_owned(),
+        });
     }
     let (candidates, header_problems) = find_reconstructions(root);
     problems.extend(header_problems);
     let Some(best) = candidates.first() else {
-        problems.push(Problem::warning(None, None, "no reconstruction (.ply or .obj) in the folder"));
+        problems.push(Problem::warning(
+            None,
+            None,
+            "no reconstruction (.ply or .obj) in the folder",
+        ));
         return None;
     };
     let source = if candidates.len() == 1 {
@@ -865,12 +1093,21 @@ fn choose_reconstruction(root: &Path, config: &SequenceConfig, problems: &mut Ve
     } else {
         let others: Vec<String> = candidates[1..]
             .iter()
-            .map(|c| c.path.file_name().unwrap_or_default().to_string_lossy().into_owned())
+            .map(|c| {
+                c.path
+                    .file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            })
             .collect();
         format!(
             "chosen over {} by the rule: meshes, then surfel maps, then point clouds; larger files first (set `reconstruction` in sequence.toml to choose)",
             others.join(", ")
         )
     };
-    Some(Sourced { value: best.path.clone(), source })
+    Some(Sourced {
+        value: best.path.clone(),
+        source,
+    })
 }

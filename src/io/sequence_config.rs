@@ -115,9 +115,9 @@ impl SequenceConfig {
     /// Parses the text of a config file named `path`.
     pub fn parse(path: &Path, text: &str) -> Result<Self, SequenceConfigError> {
         let config: Self = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map_or(1, |span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            let line = e.span().map_or(1, |span| {
+                text[..span.start.min(text.len())].matches('\n').count() + 1
+            });
             SequenceConfigError::Invalid {
                 path: path.to_owned(),
                 line,
@@ -133,8 +133,14 @@ impl SequenceConfig {
             _ => Ok(()),
         };
         positive(config.depth_units_per_m, "depth_units_per_m")?;
-        positive(config.rgb_depth_max_difference_s, "rgb_depth_max_difference_s")?;
-        positive(config.trajectory_max_difference_s, "trajectory_max_difference_s")?;
+        positive(
+            config.rgb_depth_max_difference_s,
+            "rgb_depth_max_difference_s",
+        )?;
+        positive(
+            config.trajectory_max_difference_s,
+            "trajectory_max_difference_s",
+        )?;
         Ok(config)
     }
 }
@@ -151,8 +157,11 @@ mod tests {
 
     #[test]
     fn a_typo_is_an_error_with_its_line() {
-        let error = SequenceConfig::parse(Path::new("sequence.toml"), "layout = \"tum\"\ndepth_unit_per_m = 1000\n")
-            .unwrap_err();
+        let error = SequenceConfig::parse(
+            Path::new("sequence.toml"),
+            "layout = \"tum\"\ndepth_unit_per_m = 1000\n",
+        )
+        .unwrap_err();
         let text = error.to_string();
         assert!(text.contains("line 2"), "{text}");
         assert!(text.contains("depth_unit_per_m"), "{text}");
@@ -166,6 +175,6 @@ mod tests {
         )
         .unwrap();
         assert_eq!(config.layout, Some(Layout::Klg));
-        assert_eq!(config.intrinsics.unwrap().cy, 4.0);
+        assert!((config.intrinsics.unwrap().cy - 4.0).abs() < 1e-12);
     }
 }

@@ -44,7 +44,11 @@ pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
     let mut poses = Vec::new();
     let mut problems = Vec::new();
     let reject = |line: usize, message: String| {
-        Problem::error(Some(path.to_owned()), Some(Location::Line(line)), format!("pose rejected: {message}"))
+        Problem::error(
+            Some(path.to_owned()),
+            Some(Location::Line(line)),
+            format!("pose rejected: {message}"),
+        )
     };
     for row in text_table::rows(text) {
         let values = match text_table::parse_floats(&row) {
@@ -57,7 +61,10 @@ pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
         if values.len() != 8 {
             problems.push(reject(
                 row.line,
-                format!("expected 8 numbers (t tx ty tz qx qy qz qw), found {}", values.len()),
+                format!(
+                    "expected 8 numbers (t tx ty tz qx qy qz qw), found {}",
+                    values.len()
+                ),
             ));
             continue;
         }
@@ -76,7 +83,9 @@ pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
             Err(e) => problems.push(reject(row.line, e.to_string())),
         }
     }
-    let sorted = poses.windows(2).all(|w| w[0].timestamp_s <= w[1].timestamp_s);
+    let sorted = poses
+        .windows(2)
+        .all(|w| w[0].timestamp_s <= w[1].timestamp_s);
     if !sorted {
         problems.push(Problem::warning(
             Some(path.to_owned()),
@@ -152,11 +161,17 @@ mod tests {
         assert_eq!(trajectory.poses.len(), 2);
         assert_eq!(trajectory.problems.len(), 3);
         assert_eq!(trajectory.problems[0].location, Some(Location::Line(4)));
-        let again = parse_tum_trajectory(Path::new("t.txt"), &format_tum_trajectory(&trajectory.poses));
+        let again = parse_tum_trajectory(
+            Path::new("t.txt"),
+            &format_tum_trajectory(&trajectory.poses),
+        );
         for (a, b) in trajectory.poses.iter().zip(&again.poses) {
             assert!(a.world_from_camera.abs_diff_eq(b.world_from_camera, 1e-8));
         }
-        assert_eq!(trajectory.nearest(2.01, 0.02).map(|p| p.timestamp_s), Some(2.0));
+        assert_eq!(
+            trajectory.nearest(2.01, 0.02).map(|p| p.timestamp_s),
+            Some(2.0)
+        );
         assert!(trajectory.nearest(1.5, 0.02).is_none());
         assert!((trajectory.largest_gap_s() - 1.0).abs() < 1e-12);
     }

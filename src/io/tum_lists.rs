@@ -19,7 +19,9 @@ pub struct ListedImage {
 }
 
 /// Reads a list file; malformed lines are reported and left out.
-pub fn read_image_list(path: &Path) -> Result<(Vec<ListedImage>, Vec<Problem>), crate::io::FileError> {
+pub fn read_image_list(
+    path: &Path,
+) -> Result<(Vec<ListedImage>, Vec<Problem>), crate::io::FileError> {
     let text = crate::io::read_text(path)?;
     Ok(parse_image_list(path, &text))
 }
@@ -64,7 +66,12 @@ pub fn format_image_list(header: &str, images: &[(f64, &str)]) -> String {
 /// `|a − (b + offset_s)| < max_difference_s` is a candidate, candidates are taken greedily
 /// from the smallest difference, each entry used once. Returns index pairs sorted by `a`.
 #[must_use]
-pub fn associate(a_s: &[f64], b_s: &[f64], offset_s: f64, max_difference_s: f64) -> Vec<(usize, usize)> {
+pub fn associate(
+    a_s: &[f64],
+    b_s: &[f64],
+    offset_s: f64,
+    max_difference_s: f64,
+) -> Vec<(usize, usize)> {
     let mut b_order: Vec<usize> = (0..b_s.len()).collect();
     b_order.sort_by(|&i, &j| b_s[i].total_cmp(&b_s[j]));
     let shifted: Vec<f64> = b_order.iter().map(|&j| b_s[j] + offset_s).collect();
@@ -114,7 +121,10 @@ mod tests {
 
     #[test]
     fn malformed_lines_are_reported_with_their_line() {
-        let (images, problems) = parse_image_list(Path::new("rgb.txt"), "# c\n1.0 rgb/1.png\nx rgb/2.png\n3.0\n");
+        let (images, problems) = parse_image_list(
+            Path::new("rgb.txt"),
+            "# c\n1.0 rgb/1.png\nx rgb/2.png\n3.0\n",
+        );
         assert_eq!(images.len(), 1);
         assert_eq!(problems.len(), 2);
         assert_eq!(problems[0].location, Some(Location::Line(3)));

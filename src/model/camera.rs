@@ -48,7 +48,7 @@ impl Intrinsics {
     /// the camera (z ≤ 0 or not finite). The pixel may lie outside the image.
     #[must_use]
     pub fn project(&self, point_in_camera: DVec3) -> Option<DVec2> {
-        if !(point_in_camera.z > 0.0) || !point_in_camera.is_finite() {
+        if point_in_camera.z <= 0.0 || !point_in_camera.is_finite() {
             return None;
         }
         Some(DVec2::new(

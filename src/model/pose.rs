@@ -48,8 +48,15 @@ pub enum PoseError {
 
 /// Builds `world_from_camera` from a TUM/ElasticFusion translation and quaternion
 /// `(qx, qy, qz, qw)`; small norm errors are normalised away.
-pub fn pose_from_tum(translation: [f64; 3], quaternion_xyzw: [f64; 4]) -> Result<DAffine3, PoseError> {
-    if translation.iter().chain(&quaternion_xyzw).any(|v| !v.is_finite()) {
+pub fn pose_from_tum(
+    translation: [f64; 3],
+    quaternion_xyzw: [f64; 4],
+) -> Result<DAffine3, PoseError> {
+    if translation
+        .iter()
+        .chain(&quaternion_xyzw)
+        .any(|v| !v.is_finite())
+    {
         return Err(PoseError::NonFinite);
     }
     let q = DQuat::from_array(quaternion_xyzw);
@@ -78,7 +85,10 @@ pub fn pose_from_matrix_rows(rows: [[f64; 4]; 4]) -> Result<DAffine3, PoseError>
         DVec3::new(rows[0][2], rows[1][2], rows[2][2]),
     );
     let gram = rotation.transpose() * rotation - DMat3::IDENTITY;
-    let deviation = gram.to_cols_array().iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let deviation = gram
+        .to_cols_array()
+        .iter()
+        .fold(0.0_f64, |m, v| m.max(v.abs()));
     let determinant = rotation.determinant();
     if deviation > ROTATION_ORTHONORMALITY_TOLERANCE || determinant <= 0.0 {
         return Err(PoseError::NotRotation {
@@ -95,7 +105,7 @@ pub fn pose_from_matrix_rows(rows: [[f64; 4]; 4]) -> Result<DAffine3, PoseError>
 /// The quaternion `(qx, qy, qz, qw)` and translation of a rigid pose, as TUM lines store it.
 #[must_use]
 pub fn pose_to_tum(pose: &DAffine3) -> ([f64; 3], [f64; 4]) {
-    let q = DQuat::from_mat3(&pose.matrix3.into()).normalize();
+    let q = DQuat::from_mat3(&pose.matrix3).normalize();
     // A canonical sign keeps files stable.
     let q = if q.w < 0.0 { -q } else { q };
     (pose.translation.to_array(), q.to_array())

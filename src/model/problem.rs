@@ -53,7 +53,11 @@ pub struct Problem {
 impl Problem {
     /// A warning about a file (or the sequence, with `file = None`).
     #[must_use]
-    pub fn warning(file: Option<PathBuf>, location: Option<Location>, message: impl Into<String>) -> Self {
+    pub fn warning(
+        file: Option<PathBuf>,
+        location: Option<Location>,
+        message: impl Into<String>,
+    ) -> Self {
         Self {
             severity: Severity::Warning,
             file,
@@ -64,7 +68,11 @@ impl Problem {
 
     /// An error about a file.
     #[must_use]
-    pub fn error(file: Option<PathBuf>, location: Option<Location>, message: impl Into<String>) -> Self {
+    pub fn error(
+        file: Option<PathBuf>,
+        location: Option<Location>,
+        message: impl Into<String>,
+    ) -> Self {
         Self {
             severity: Severity::Error,
             file,
