@@ -83,7 +83,8 @@ impl BoxScene {
         if direction.z.abs() > 1e-12 {
             let t = -origin.z / direction.z;
             let p = origin + t * direction;
-            if t > 0.0 && p.x.abs() <= self.floor_half_size_m && p.y.abs() <= self.floor_half_size_m {
+            if t > 0.0 && p.x.abs() <= self.floor_half_size_m && p.y.abs() <= self.floor_half_size_m
+            {
                 best = Some((t, Surface::Floor));
             }
         }
@@ -101,7 +102,11 @@ impl BoxScene {
                 continue;
             }
             let (t0, t1) = ((lo - o) / d, (hi - o) / d);
-            let (entry, exit, face) = if t0 < t1 { (t0, t1, 2 * axis) } else { (t1, t0, 2 * axis + 1) };
+            let (entry, exit, face) = if t0 < t1 {
+                (t0, t1, 2 * axis)
+            } else {
+                (t1, t0, 2 * axis + 1)
+            };
             if entry > t_near {
                 t_near = entry;
                 near_face = face;
@@ -119,7 +124,11 @@ impl BoxScene {
             Surface::Floor => {
                 // A 5 cm checkerboard.
                 let cell = ((point.x / 0.05).floor() + (point.y / 0.05).floor()) as i64;
-                if cell.rem_euclid(2) == 0 { [170, 170, 170] } else { [90, 90, 90] }
+                if cell.rem_euclid(2) == 0 {
+                    [170, 170, 170]
+                } else {
+                    [90, 90, 90]
+                }
             }
             Surface::BoxFace(face) => BOX_FACE_COLORS[face],
         }
@@ -127,7 +136,11 @@ impl BoxScene {
 
     /// Renders exact depth (metres, 0 = nothing within range) and colour for a camera.
     #[must_use]
-    pub fn render(&self, intrinsics: &Intrinsics, world_from_camera: &DAffine3) -> (Vec<f32>, Vec<u8>) {
+    pub fn render(
+        &self,
+        intrinsics: &Intrinsics,
+        world_from_camera: &DAffine3,
+    ) -> (Vec<f32>, Vec<u8>) {
         let (w, h) = (intrinsics.width_px as usize, intrinsics.height_px as usize);
         let mut depth_m = vec![0.0f32; w * h];
         let mut rgb = vec![0u8; 3 * w * h];
@@ -142,7 +155,8 @@ impl BoxScene {
                 {
                     let i = v * w + u;
                     depth_m[i] = t as f32;
-                    rgb[3 * i..3 * i + 3].copy_from_slice(&self.color_at(surface, origin + t * direction));
+                    rgb[3 * i..3 * i + 3]
+                        .copy_from_slice(&self.color_at(surface, origin + t * direction));
                 }
             }
         }
@@ -162,7 +176,11 @@ impl BoxScene {
         let s = self.floor_half_size_m;
         for j in 0..=n {
             for i in 0..=n {
-                let p = DVec3::new(-s + 2.0 * s * i as f64 / n as f64, -s + 2.0 * s * j as f64 / n as f64, 0.0);
+                let p = DVec3::new(
+                    -s + 2.0 * s * i as f64 / n as f64,
+                    -s + 2.0 * s * j as f64 / n as f64,
+                    0.0,
+                );
                 positions.push(p.as_vec3());
                 normals.push(Vec3::Z);
                 colors.push(self.color_at(Surface::Floor, p + DVec3::splat(1e-6)));

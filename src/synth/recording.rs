@@ -129,19 +129,38 @@ impl SyntheticRecording {
             let depth_name = format!("depth/{:.6}.png", frame.timestamp_s);
             let rgb_time = frame.timestamp_s + RGB_LAG_S;
             let rgb_name = format!("rgb/{rgb_time:.6}.png");
-            depth_png::write_depth_png(&folder.join(&depth_name), w, h, &to_units(&frame.depth_m, 5000.0))?;
+            depth_png::write_depth_png(
+                &folder.join(&depth_name),
+                w,
+                h,
+                &to_units(&frame.depth_m, 5000.0),
+            )?;
             depth_png::write_rgb(&folder.join(&rgb_name), &self.rgb_image(frame))?;
             depth_list.push((frame.timestamp_s, depth_name));
             rgb_list.push((rgb_time, rgb_name));
         }
-        let write = |name: &str, text: String| crate::io::write_atomically(&folder.join(name), text.as_bytes());
-        write("rgb.txt", tum_lists::format_image_list("color images", &as_refs(&rgb_list)))?;
-        write("depth.txt", tum_lists::format_image_list("depth maps", &as_refs(&depth_list)))?;
+        let write = |name: &str, text: String| {
+            crate::io::write_atomically(&folder.join(name), text.as_bytes())
+        };
+        write(
+            "rgb.txt",
+            tum_lists::format_image_list("color images", &as_refs(&rgb_list)),
+        )?;
+        write(
+            "depth.txt",
+            tum_lists::format_image_list("depth maps", &as_refs(&depth_list)),
+        )?;
         write(
             "groundtruth.txt",
-            format!("# timestamp tx ty tz qx qy qz qw\n{}", format_tum_trajectory(&self.timed_poses())),
+            format!(
+                "# timestamp tx ty tz qx qy qz qw\n{}",
+                format_tum_trajectory(&self.timed_poses())
+            ),
         )?;
-        write("calibration.txt", calibration::format_calibration(&self.intrinsics))?;
+        write(
+            "calibration.txt",
+            calibration::format_calibration(&self.intrinsics),
+        )?;
         ply::write_binary_ply(&folder.join("mesh.ply"), &self.reconstruction)?;
         Ok(())
     }
@@ -155,7 +174,11 @@ impl SyntheticRecording {
         depth_encoding: KlgDepthEncoding,
         image_encoding: KlgImageEncoding,
     ) -> Result<(), WriteError> {
-        let depth_mm: Vec<Vec<u16>> = self.frames.iter().map(|f| to_units(&f.depth_m, 1000.0)).collect();
+        let depth_mm: Vec<Vec<u16>> = self
+            .frames
+            .iter()
+            .map(|f| to_units(&f.depth_m, 1000.0))
+            .collect();
         let frames: Vec<KlgFrameToWrite<'_>> = self
             .frames
             .iter()
@@ -167,7 +190,14 @@ impl SyntheticRecording {
             })
             .collect();
         let (w, h) = (self.intrinsics.width_px, self.intrinsics.height_px);
-        write_klg(&folder.join(format!("{name}.klg")), w, h, &frames, depth_encoding, image_encoding)?;
+        write_klg(
+            &folder.join(format!("{name}.klg")),
+            w,
+            h,
+            &frames,
+            depth_encoding,
+            image_encoding,
+        )?;
         let poses: Vec<TimedPose> = frames
             .iter()
             .zip(&self.frames)
@@ -189,13 +219,18 @@ impl SyntheticRecording {
     }
 
     /// Writes the 7-Scenes / 3DMatch layout: `frame-XXXXXX.{color.png,depth.png,pose.txt}`
-    /// (depth in millimetres) and `camera-intrinsics.txt`.
+    /// (depth in millimetres), `camera-intrinsics.txt` and `mesh.ply`.
     pub fn write_frames(&self, folder: &Path) -> Result<(), WriteError> {
         let (w, h) = (self.intrinsics.width_px, self.intrinsics.height_px);
         for (i, frame) in self.frames.iter().enumerate() {
             let stem = folder.join(format!("frame-{i:06}"));
             let with = |suffix: &str| stem.with_file_name(format!("frame-{i:06}{suffix}"));
-            depth_png::write_depth_png(&with(".depth.png"), w, h, &to_units(&frame.depth_m, 1000.0))?;
+            depth_png::write_depth_png(
+                &with(".depth.png"),
+                w,
+                h,
+                &to_units(&frame.depth_m, 1000.0),
+            )?;
             depth_png::write_rgb(&with(".color.png"), &self.rgb_image(frame))?;
             crate::io::write_atomically(
                 &with(".pose.txt"),
@@ -205,8 +240,13 @@ impl SyntheticRecording {
         let k = &self.intrinsics;
         crate::io::write_atomically(
             &folder.join("camera-intrinsics.txt"),
-            format!("{} 0 {}\n0 {} {}\n0 0 1\n", k.fx_px, k.cx_px, k.fy_px, k.cy_px).as_bytes(),
+            format!(
+                "{} 0 {}\n0 {} {}\n0 0 1\n",
+                k.fx_px, k.cx_px, k.fy_px, k.cy_px
+            )
+            .as_bytes(),
         )?;
+        ply::write_binary_ply(&folder.join("mesh.ply"), &self.reconstruction)?;
         Ok(())
     }
 }
