@@ -1,4 +1,6 @@
 //! The 7-Scenes / 3DMatch frame layout: numbered files, per-frame 4×4 poses, 3×3 intrinsics.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 
@@ -57,7 +59,14 @@ fn saturated_depth_is_no_measurement_and_bad_pose_files_are_rejected_with_their_
     kpa::io::depth_png::write_depth_png(&dir.path().join("frame-000000.depth.png"), 160, 120, &raw)
         .unwrap();
     let sequence = Sequence::open(dir.path(), &OpenOptions::default()).unwrap();
-    assert_eq!(sequence.load_depth(0).unwrap().valid_fraction(), 0.0);
+    assert!(
+        sequence
+            .load_depth(0)
+            .unwrap()
+            .depth_m
+            .iter()
+            .all(|d| *d == 0.0)
+    );
     assert!(
         sequence.frames[1].world_from_camera.is_none()
             && sequence.frames[2].world_from_camera.is_none()

@@ -1,4 +1,6 @@
 //! ElasticFusion `.klg` logs: both depth encodings, every image encoding, damage.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 

@@ -1,6 +1,8 @@
 //! Property tests: every parser, fed real and written files mutated in seeded random ways
 //! (bit flips, overwritten ranges, boundary values in length fields, truncation, spliced
 //! chunks, hostile numbers in text), returns a value or an error and never panics.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 
@@ -14,7 +16,18 @@ use kpa::synth::SyntheticRecording;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-const HOSTILE_TEXT: [&str; 10] = ["nan", "-inf", "1e309", "-1", "0", "4294967296", "99999999999999999999", "#", ",", "\n"];
+const HOSTILE_TEXT: [&str; 10] = [
+    "nan",
+    "-inf",
+    "1e309",
+    "-1",
+    "0",
+    "4294967296",
+    "99999999999999999999",
+    "#",
+    ",",
+    "\n",
+];
 const HOSTILE_WORDS: [u32; 5] = [0, u32::MAX, i32::MAX as u32, 0x8000_0000, 0x0001_0000];
 
 fn mutate(rng: &mut ChaCha8Rng, original: &[u8]) -> Vec<u8> {
@@ -79,7 +92,11 @@ fn never_panics(name: &str, original: &[u8], iterations: u64, parse: impl Fn(&[u
             panicked.push(path);
         }
     }
-    assert!(panicked.is_empty(), "{name}: {} inputs panicked: {panicked:?}", panicked.len());
+    assert!(
+        panicked.is_empty(),
+        "{name}: {} inputs panicked: {panicked:?}",
+        panicked.len()
+    );
 }
 
 fn with_file<T>(name: &str, bytes: &[u8], f: impl FnOnce(&Path) -> T) -> T {
@@ -91,7 +108,9 @@ fn with_file<T>(name: &str, bytes: &[u8], f: impl FnOnce(&Path) -> T) -> T {
 
 fn tiny_tum() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    SyntheticRecording::box_orbit(SMALL_CAMERA, 3).write_tum(dir.path()).unwrap();
+    SyntheticRecording::box_orbit(SMALL_CAMERA, 3)
+        .write_tum(dir.path())
+        .unwrap();
     dir
 }
 
@@ -118,7 +137,9 @@ fn ply_parser_survives_mutated_meshes_and_surfel_maps() {
 
 #[test]
 fn ply_parser_survives_the_mutated_real_reconstruction() {
-    let Some(folder) = shared_data("apc-tabletop-realsense") else { return };
+    let Some(folder) = shared_data("apc-tabletop-realsense") else {
+        return;
+    };
     let bytes = std::fs::read(folder.join("reconstruction_tsdf.ply")).unwrap();
     never_panics("reconstruction_tsdf.ply", &bytes, 100, |input| {
         let _ = kpa::io::ply::parse_ply(Path::new("reconstruction_tsdf.ply"), input);
@@ -133,12 +154,14 @@ fn klg_reader_survives_mutated_logs() {
         (KlgDepthEncoding::Zlib, KlgImageEncoding::Jpeg),
         (KlgDepthEncoding::Raw, KlgImageEncoding::Raw),
     ] {
-        recording.write_klg_folder(dir.path(), "log", depth, image).unwrap();
+        recording
+            .write_klg_folder(dir.path(), "log", depth, image)
+            .unwrap();
         let bytes = std::fs::read(dir.path().join("log.klg")).unwrap();
         never_panics("log.klg", &bytes, 1500, |input| {
             with_file("log.klg", input, |path| {
                 if let Ok(log) = KlgLog::open(path, 160, 120) {
-                    for frame in 0..log.frames.len() + 1 {
+                    for frame in 0..=log.frames.len() {
                         let _ = log.read_depth(frame);
                         let _ = log.read_rgb(frame);
                     }
@@ -170,7 +193,8 @@ fn text_parsers_survive_mutated_lists_trajectories_matrices_and_config() {
         let _ = kpa::io::tum_lists::parse_image_list(Path::new("rgb.txt"), &text(input));
     });
     never_panics("groundtruth.txt", &trajectory, 2000, |input| {
-        let _ = kpa::io::trajectory::parse_tum_trajectory(Path::new("groundtruth.txt"), &text(input));
+        let _ =
+            kpa::io::trajectory::parse_tum_trajectory(Path::new("groundtruth.txt"), &text(input));
     });
     never_panics("calibration.txt", &calibration, 2000, |input| {
         let _ = kpa::io::calibration::parse_calibration(&text(input), 640, 480);
@@ -186,20 +210,29 @@ fn text_parsers_survive_mutated_lists_trajectories_matrices_and_config() {
         });
     });
     never_panics("sequence.toml", config, 2000, |input| {
-        let _ = kpa::io::sequence_config::SequenceConfig::parse(Path::new("sequence.toml"), &text(input));
+        let _ = kpa::io::sequence_config::SequenceConfig::parse(
+            Path::new("sequence.toml"),
+            &text(input),
+        );
     });
 }
 
 #[test]
 fn image_and_obj_readers_survive_mutated_files() {
-    let depth_png = match shared_data("apc-tabletop-realsense") {
-        Some(folder) => std::fs::read(folder.join("frame-000031.depth.png")).unwrap(),
-        None => {
-            let dir = tiny_tum();
-            let list = std::fs::read_to_string(dir.path().join("depth.txt")).unwrap();
-            let name = list.lines().find(|l| !l.starts_with('#')).unwrap().split(' ').nth(1).unwrap().to_owned();
-            std::fs::read(dir.path().join(name)).unwrap()
-        }
+    let depth_png = if let Some(folder) = shared_data("apc-tabletop-realsense") {
+        std::fs::read(folder.join("frame-000031.depth.png")).unwrap()
+    } else {
+        let dir = tiny_tum();
+        let list = std::fs::read_to_string(dir.path().join("depth.txt")).unwrap();
+        let name = list
+            .lines()
+            .find(|l| !l.starts_with('#'))
+            .unwrap()
+            .split(' ')
+            .nth(1)
+            .unwrap()
+            .to_owned();
+        std::fs::read(dir.path().join(name)).unwrap()
     };
     never_panics("depth.png", &depth_png, 400, |input| {
         with_file("depth.png", input, |path| {
@@ -219,8 +252,19 @@ fn image_and_obj_readers_survive_mutated_files() {
 #[test]
 fn opening_a_sequence_survives_mutated_list_trajectory_and_config_files() {
     let dir = tiny_tum();
-    std::fs::write(dir.path().join("sequence.toml"), "rgb_depth_max_difference_s = 0.02\n").unwrap();
-    for name in ["depth.txt", "rgb.txt", "groundtruth.txt", "calibration.txt", "sequence.toml", "mesh.ply"] {
+    std::fs::write(
+        dir.path().join("sequence.toml"),
+        "rgb_depth_max_difference_s = 0.02\n",
+    )
+    .unwrap();
+    for name in [
+        "depth.txt",
+        "rgb.txt",
+        "groundtruth.txt",
+        "calibration.txt",
+        "sequence.toml",
+        "mesh.ply",
+    ] {
         let path = dir.path().join(name);
         let original = std::fs::read(&path).unwrap();
         let iterations = if name == "mesh.ply" { 60 } else { 120 };
@@ -242,5 +286,8 @@ fn the_harness_reports_a_parser_that_panics() {
             assert!(!input.contains(&b'\n'), "a newline");
         });
     });
-    assert!(outcome.is_err(), "a parser that panics on a hostile newline must fail the property");
+    assert!(
+        outcome.is_err(),
+        "a parser that panics on a hostile newline must fail the property"
+    );
 }

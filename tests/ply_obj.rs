@@ -1,6 +1,9 @@
 //! PLY in every encoding and type, ElasticFusion surfel maps byte for byte, OBJ, and the
 //! reconstruction choice rule.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
+use std::fmt::Write as _;
 use std::path::Path;
 
 use glam::Vec3;
@@ -10,9 +13,16 @@ use kpa::model::reconstruction::NormalSource;
 use kpa::model::{Location, ReconstructionKind};
 
 /// A unit square in z = 0 as two triangles (or one quad), written in many ways.
-const SQUARE: [[f64; 3]; 4] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
+const SQUARE: [[f64; 3]; 4] = [
+    [0.0, 0.0, 0.0],
+    [1.0, 0.0, 0.0],
+    [1.0, 1.0, 0.0],
+    [0.0, 1.0, 0.0],
+];
 
-fn parse(bytes: &[u8]) -> Result<(kpa::model::Reconstruction, Vec<kpa::model::Problem>), kpa::io::ply::PlyError> {
+fn parse(
+    bytes: &[u8],
+) -> Result<(kpa::model::Reconstruction, Vec<kpa::model::Problem>), kpa::io::ply::PlyError> {
     parse_ply(Path::new("test.ply"), bytes)
 }
 
@@ -51,7 +61,13 @@ fn scalar(bytes: &mut Vec<u8>, kind: &str, value: f64, big_endian: bool) {
     bytes.extend(raw);
 }
 
-fn binary_square(format: &str, position: &str, count: &str, index: &str, extra_element: bool) -> Vec<u8> {
+fn binary_square(
+    format: &str,
+    position: &str,
+    count: &str,
+    index: &str,
+    extra_element: bool,
+) -> Vec<u8> {
     let big = format == "binary_big_endian";
     let mut header = format!(
         "ply\nformat {format} 1.0\nelement vertex 4\nproperty {position} x\nproperty {position} y\nproperty {position} z\n\
@@ -60,7 +76,10 @@ fn binary_square(format: &str, position: &str, count: &str, index: &str, extra_e
     if extra_element {
         header.push_str("element material 2\nproperty uchar id\nproperty list ushort uchar name\n");
     }
-    header.push_str(&format!("element face 2\nproperty list {count} {index} vertex_indices\nend_header\n"));
+    let _ = write!(
+        header,
+        "element face 2\nproperty list {count} {index} vertex_indices\nend_header\n"
+    );
     let mut bytes = header.into_bytes();
     for p in SQUARE {
         for v in p {
@@ -90,19 +109,39 @@ fn binary_square(format: &str, position: &str, count: &str, index: &str, extra_e
 #[test]
 fn binary_both_endians_every_type_and_unknown_elements() {
     for format in ["binary_little_endian", "binary_big_endian"] {
-        for position in ["float", "double", "short", "int", "char", "uchar", "ushort", "uint"] {
-            for (count, index) in [("uchar", "int"), ("uchar", "uint"), ("ushort", "ushort"), ("int", "uint"), ("char", "short")] {
+        for position in [
+            "float", "double", "short", "int", "char", "uchar", "ushort", "uint",
+        ] {
+            for (count, index) in [
+                ("uchar", "int"),
+                ("uchar", "uint"),
+                ("ushort", "ushort"),
+                ("int", "uint"),
+                ("char", "short"),
+            ] {
                 let bytes = binary_square(format, position, count, index, position == "double");
-                let (mesh, _) = parse(&bytes).unwrap_or_else(|e| panic!("{format} {position} {count} {index}: {e}"));
-                assert_eq!(mesh.triangles, vec![[0, 1, 2], [0, 2, 3]], "{format} {position}");
-                assert_eq!(mesh.positions_m[2], Vec3::new(2.0, 2.0, 0.0), "{format} {position}");
+                let (mesh, _) = parse(&bytes)
+                    .unwrap_or_else(|e| panic!("{format} {position} {count} {index}: {e}"));
+                assert_eq!(
+                    mesh.triangles,
+                    vec![[0, 1, 2], [0, 2, 3]],
+                    "{format} {position}"
+                );
+                assert_eq!(
+                    mesh.positions_m[2],
+                    Vec3::new(2.0, 2.0, 0.0),
+                    "{format} {position}"
+                );
             }
         }
     }
 }
 
 /// ElasticFusion's `savePly`, byte for byte, written here independently of kpa's writer.
-fn elastic_fusion_surfels(surfels: &[([f32; 3], [u8; 3], [f32; 3], f32)]) -> Vec<u8> {
+/// One surfel as ElasticFusion holds it: position, colour, internal normal, radius.
+type Surfel = ([f32; 3], [u8; 3], [f32; 3], f32);
+
+fn elastic_fusion_surfels(surfels: &[Surfel]) -> Vec<u8> {
     let mut bytes = Vec::new();
     bytes.extend_from_slice(b"ply");
     bytes.extend_from_slice(b"\nformat binary_little_endian 1.0");
@@ -151,16 +190,29 @@ fn an_elastic_fusion_surfel_map_is_read_as_surfels_with_its_normals_and_radii() 
 #[test]
 fn a_header_that_promises_more_than_the_file_holds_is_named_with_the_offset() {
     let mut bytes = binary_square("binary_little_endian", "float", "uchar", "int", false);
-    let text = String::from_utf8_lossy(&bytes).replace("element vertex 4", "element vertex 4000000000");
+    let text =
+        String::from_utf8_lossy(&bytes).replace("element vertex 4", "element vertex 4000000000");
     bytes = text.into_bytes();
     let error = parse(&bytes).unwrap_err().to_string();
-    assert!(error.contains("promises 4000000000 vertex records") && error.contains("byte offset"), "{error}");
+    assert!(
+        error.contains("promises 4000000000 vertex records") && error.contains("byte offset"),
+        "{error}"
+    );
 
     let mut bytes = binary_square("binary_little_endian", "float", "uchar", "int", false);
     bytes.truncate(bytes.len() - 5);
     let error = parse(&bytes).unwrap_err().to_string();
-    assert!(error.contains("test.ply") && error.contains("file ends here"), "{error}");
-    assert!(matches!(parse(&bytes).unwrap_err(), kpa::io::ply::PlyError::Data { location: Location::ByteOffset(_), .. }));
+    assert!(
+        error.contains("test.ply") && error.contains("file ends here"),
+        "{error}"
+    );
+    assert!(matches!(
+        parse(&bytes).unwrap_err(),
+        kpa::io::ply::PlyError::Data {
+            location: Location::ByteOffset(_),
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -168,7 +220,10 @@ fn out_of_range_face_indices_and_empty_files_are_errors() {
     let text = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
                 element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n";
     let error = parse(text.as_bytes()).unwrap_err().to_string();
-    assert!(error.contains("face 0 refers to vertex 7") && error.contains("line 13"), "{error}");
+    assert!(
+        error.contains("face 0 refers to vertex 7") && error.contains("line 13"),
+        "{error}"
+    );
 
     let text = "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
     let error = parse(text.as_bytes()).unwrap_err().to_string();
@@ -176,10 +231,19 @@ fn out_of_range_face_indices_and_empty_files_are_errors() {
 
     for (bytes, wanted) in [
         (&b"solid x\n"[..], "not a PLY file"),
-        (b"ply\nformat ascii 1.0\nelement vertex 1\n", "before `end_header`"),
-        (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n", "no x, y, z"),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 1\n",
+            "before `end_header`",
+        ),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+            "no x, y, z",
+        ),
         (b"ply\nformat binary 1.0\nend_header\n", "unknown format"),
-        (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty quad x\nend_header\n", "unknown type"),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty quad x\nend_header\n",
+            "unknown type",
+        ),
     ] {
         let error = parse(bytes).unwrap_err().to_string();
         assert!(error.contains(wanted), "{error}");
@@ -192,7 +256,12 @@ fn a_bare_point_cloud_gets_normals_facing_the_first_camera() {
         "ply\nformat ascii 1.0\nelement vertex 400\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
     );
     for i in 0..400 {
-        text.push_str(&format!("{} {} 1.5\n", f64::from(i % 20) * 0.01, f64::from(i / 20) * 0.01));
+        let _ = writeln!(
+            text,
+            "{} {} 1.5",
+            f64::from(i % 20) * 0.01,
+            f64::from(i / 20) * 0.01
+        );
     }
     let (cloud, _) = parse(text.as_bytes()).unwrap();
     assert_eq!(cloud.kind, ReconstructionKind::PointCloud);
@@ -222,7 +291,11 @@ fn obj_meshes_merge_objects_triangulate_and_keep_vertex_colours() {
     assert_eq!(mesh.positions_m.len(), 7);
     assert_eq!(mesh.triangles.len(), 3);
     assert_eq!(mesh.colors_rgb.as_ref().unwrap()[1], [0, 255, 0]);
-    assert!(mesh.triangles.iter().all(|t| t.iter().all(|&i| (i as usize) < mesh.positions_m.len())));
+    assert!(
+        mesh.triangles
+            .iter()
+            .all(|t| t.iter().all(|&i| (i as usize) < mesh.positions_m.len()))
+    );
     assert!(mesh.normals.iter().all(|n| n.abs_diff_eq(Vec3::Z, 1e-6)));
 
     std::fs::write(&path, "v 0 0 0\nf 1 2 3\n").unwrap();
@@ -239,9 +312,16 @@ fn several_reconstructions_prefer_meshes_then_surfels_then_larger_files() {
     let large = to_binary_ply(&kpa::synth::BoxScene::default().mesh(8));
     std::fs::write(dir.path().join("b_preview.ply"), small).unwrap();
     std::fs::write(dir.path().join("c_mesh.ply"), large).unwrap();
-    std::fs::write(dir.path().join("d_broken.ply"), b"ply\nformat nonsense 1.0\n").unwrap();
+    std::fs::write(
+        dir.path().join("d_broken.ply"),
+        b"ply\nformat nonsense 1.0\n",
+    )
+    .unwrap();
     let (candidates, problems) = find_reconstructions(dir.path());
-    let names: Vec<_> = candidates.iter().map(|c| c.path.file_name().unwrap().to_str().unwrap()).collect();
+    let names: Vec<_> = candidates
+        .iter()
+        .map(|c| c.path.file_name().unwrap().to_str().unwrap())
+        .collect();
     assert_eq!(names, ["c_mesh.ply", "b_preview.ply", "a_map.ply"]);
     assert_eq!(candidates[2].kind, ReconstructionKind::Surfels);
     assert_eq!(problems.len(), 1);

@@ -1,5 +1,7 @@
 //! The real RealSense recording in ../shared/data/apc-tabletop-realsense: 7-Scenes layout,
 //! 50 frames with poses, a 3×3 intrinsics file and a double-precision TSDF mesh.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 
@@ -10,7 +12,9 @@ use kpa::model::ReconstructionKind;
 
 #[test]
 fn the_real_recording_loads_with_every_pose_and_the_stated_intrinsics() {
-    let Some(path) = shared_data("apc-tabletop-realsense") else { return };
+    let Some(path) = shared_data("apc-tabletop-realsense") else {
+        return;
+    };
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     assert_eq!(sequence.layout, Layout::Frames);
     assert!(sequence.problems.is_empty(), "{:?}", sequence.problems);
@@ -18,7 +22,12 @@ fn the_real_recording_loads_with_every_pose_and_the_stated_intrinsics() {
     let trajectory = sequence.trajectory.as_ref().unwrap();
     assert_eq!((trajectory.poses, trajectory.frames_with_pose), (50, 50));
     // frame-000015 is the identity.
-    assert!(sequence.frames[0].world_from_camera.unwrap().abs_diff_eq(glam::DAffine3::IDENTITY, 1e-12));
+    assert!(
+        sequence.frames[0]
+            .world_from_camera
+            .unwrap()
+            .abs_diff_eq(glam::DAffine3::IDENTITY, 1e-12)
+    );
     let k = sequence.intrinsics.value;
     assert!((k.fx_px - 615.195_190_429_687_5).abs() < 1e-9);
     assert!((k.cx_px - 298.442_687_988_281_25).abs() < 1e-9);
@@ -32,7 +41,9 @@ fn the_real_recording_loads_with_every_pose_and_the_stated_intrinsics() {
 
 #[test]
 fn the_real_reconstruction_is_a_double_precision_mesh_with_uint_faces() {
-    let Some(path) = shared_data("apc-tabletop-realsense") else { return };
+    let Some(path) = shared_data("apc-tabletop-realsense") else {
+        return;
+    };
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     let (mesh, problems) = sequence.load_reconstruction().unwrap().unwrap();
     assert!(problems.is_empty(), "{problems:?}");
@@ -64,15 +75,24 @@ fn the_real_reconstruction_is_a_double_precision_mesh_with_uint_faces() {
 
 #[test]
 fn each_real_frame_reprojected_into_the_next_matches_its_measured_depth() {
-    let Some(path) = shared_data("apc-tabletop-realsense") else { return };
+    let Some(path) = shared_data("apc-tabletop-realsense") else {
+        return;
+    };
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     let mut medians = Vec::new();
     for i in 0..sequence.frames.len() - 1 {
         let errors = reprojection_depth_errors_m(&sequence, i, i + 1);
-        assert!(errors.len() > 10_000, "frame {i}: {} overlapping pixels", errors.len());
+        assert!(
+            errors.len() > 10_000,
+            "frame {i}: {} overlapping pixels",
+            errors.len()
+        );
         let m = median(&errors);
         assert!(m < 5e-3, "frame {i} → {}: median {:.2} mm", i + 1, m * 1e3);
         medians.push(m);
     }
-    println!("median reprojection depth error over all pairs: {:.2} mm", median(&medians) * 1e3);
+    println!(
+        "median reprojection depth error over all pairs: {:.2} mm",
+        median(&medians) * 1e3
+    );
 }

@@ -1,4 +1,6 @@
 //! The TUM RGB-D layout: lists, association, trajectories, calibration, overrides.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 

@@ -119,7 +119,7 @@ impl BoxScene {
         best
     }
 
-    fn color_at(&self, surface: Surface, point: DVec3) -> [u8; 3] {
+    fn color_at(surface: Surface, point: DVec3) -> [u8; 3] {
         match surface {
             Surface::Floor => {
                 // A 5 cm checkerboard.
@@ -156,7 +156,7 @@ impl BoxScene {
                     let i = v * w + u;
                     depth_m[i] = t as f32;
                     rgb[3 * i..3 * i + 3]
-                        .copy_from_slice(&self.color_at(surface, origin + t * direction));
+                        .copy_from_slice(&Self::color_at(surface, origin + t * direction));
                 }
             }
         }
@@ -183,7 +183,7 @@ impl BoxScene {
                 );
                 positions.push(p.as_vec3());
                 normals.push(Vec3::Z);
-                colors.push(self.color_at(Surface::Floor, p + DVec3::splat(1e-6)));
+                colors.push(Self::color_at(Surface::Floor, p + DVec3::splat(1e-6)));
             }
         }
         let row = (n + 1) as u32;
@@ -196,7 +196,7 @@ impl BoxScene {
         }
         let (lo, hi) = (self.box_min_m, self.box_max_m);
         // Face order matches the slab method: -x, +x, -y, +y, -z, +z.
-        for face in 0..6 {
+        for (face, &color) in BOX_FACE_COLORS.iter().enumerate() {
             let axis = face / 2;
             let positive = face % 2 == 1;
             let mut normal = DVec3::ZERO;
@@ -213,7 +213,7 @@ impl BoxScene {
             for (a, b) in [(false, false), (true, false), (true, true), (false, true)] {
                 positions.push(corner(a, b).as_vec3());
                 normals.push(normal.as_vec3());
-                colors.push(BOX_FACE_COLORS[face]);
+                colors.push(color);
             }
             // u × v = +axis, so (00, 10, 11) is counter-clockwise seen from +axis.
             let (t0, t1) = if positive {
