@@ -1,3 +1,5 @@
-//! Geometry on reconstructions: normals now; projection, rendering and visibility build on it.
+//! Geometry on reconstructions: normals, z-buffer rendering, and (built on them)
+//! projection and visibility.
 
 pub mod normals;
+pub mod render;

@@ -1,0 +1,200 @@
+//! Rendering benchmark: 640×480 depth of 100k, 300k and 1M triangle meshes, beside the
+//! time to decode one 640×480 depth PNG (the per-frame floor of any labelling pipeline),
+//! measured in the same run. `cargo bench --bench render`.
+
+use std::time::{Duration, Instant};
+
+use glam::{DVec3, Vec3};
+use kpa::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer, render};
+use kpa::model::reconstruction::NormalSource;
+use kpa::model::{Intrinsics, Reconstruction, ReconstructionKind};
+use kpa::synth::box_scene::look_at;
+
+const CAMERA: Intrinsics = Intrinsics {
+    fx_px: 528.0,
+    fy_px: 528.0,
+    cx_px: 320.0,
+    cy_px: 240.0,
+    width_px: 640,
+    height_px: 480,
+};
+
+/// A wavy 2 m × 2 m terrain of about `triangles` triangles, all of it in view.
+fn terrain(triangles: usize) -> Reconstruction {
+    let n = ((triangles / 2) as f64).sqrt().round() as u32;
+    let mut positions = Vec::with_capacity(((n + 1) * (n + 1)) as usize);
+    for j in 0..=n {
+        for i in 0..=n {
+            let (x, y) = (
+                -1.0 + 2.0 * i as f32 / n as f32,
+                -1.0 + 2.0 * j as f32 / n as f32,
+            );
+            positions.push(Vec3::new(x, y, 0.05 * (7.0 * x).sin() * (5.0 * y).cos()));
+        }
+    }
+    let mut faces = Vec::with_capacity((2 * n * n) as usize);
+    for j in 0..n {
+        for i in 0..n {
+            let a = j * (n + 1) + i;
+            faces.push([a, a + 1, a + n + 2]);
+            faces.push([a, a + n + 2, a + n + 1]);
+        }
+    }
+    let normals = kpa::geometry::normals::vertex_normals_from_faces(&positions, &faces);
+    Reconstruction {
+        kind: ReconstructionKind::Mesh,
+        positions_m: positions,
+        normals,
+        normal_source: NormalSource::ComputedFromFaces,
+        colors_rgb: None,
+        radii_m: None,
+        triangles: faces,
+    }
+}
+
+/// Median and minimum of `runs` timed calls after 3 warm-up calls.
+fn time(runs: usize, mut f: impl FnMut()) -> (Duration, Duration) {
+    for _ in 0..3 {
+        f();
+    }
+    let mut samples: Vec<Duration> = (0..runs)
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed()
+        })
+        .collect();
+    samples.sort();
+    (samples[runs / 2], samples[0])
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn main() {
+    println!(
+        "threads: {}; CPU: {}",
+        rayon::current_num_threads(),
+        std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(
+                |c| c.lines().find(|l| l.starts_with("model name")).map(|l| l
+                    .split(':')
+                    .nth(1)
+                    .unwrap_or("")
+                    .trim()
+                    .to_owned())
+            )
+            .unwrap_or_else(|| "unknown".to_owned())
+    );
+    println!("| work (640×480) | median ms | min ms |");
+    println!("|---|---:|---:|");
+    let camera_from_world = look_at(DVec3::new(0.0, -1.4, 1.3), DVec3::ZERO).inverse();
+    for triangles in [100_000, 300_000, 1_000_000] {
+        let mesh = terrain(triangles);
+        // A long-lived renderer and view, as the per-frame pipeline keeps them.
+        let mut renderer = Renderer::new();
+        let mut view = renderer.render(
+            &mesh,
+            &CAMERA,
+            &camera_from_world,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        let (median, min) = time(30, || {
+            renderer.render_into(
+                &mesh,
+                &CAMERA,
+                &camera_from_world,
+                RenderOutputs::default(),
+                &mut view,
+            );
+        });
+        let covered = view.depth_m.iter().filter(|d| **d > 0.0).count();
+        println!(
+            "| render depth, {}k triangles ({:.0}% of pixels covered) | {:.2} | {:.2} |",
+            mesh.triangles.len() / 1000,
+            100.0 * covered as f64 / CAMERA.width_px as f64 / CAMERA.height_px as f64,
+            ms(median),
+            ms(min)
+        );
+    }
+    let mesh = terrain(300_000);
+    let outputs = RenderOutputs {
+        normals: true,
+        colors: false,
+    };
+    let mut renderer = Renderer::new();
+    let mut shaded: RenderedView = renderer.render(
+        &mesh,
+        &CAMERA,
+        &camera_from_world,
+        PixelWindow::full(&CAMERA),
+        outputs,
+    );
+    let (median, min) = time(30, || {
+        renderer.render_into(&mesh, &CAMERA, &camera_from_world, outputs, &mut shaded);
+    });
+    println!(
+        "| render depth + normals, 300k triangles | {:.2} | {:.2} |",
+        ms(median),
+        ms(min)
+    );
+
+    // The decode floor: a rendered depth frame with sensor-like noise, as a 16-bit PNG.
+    let dir = tempfile_dir();
+    let view = render(
+        &mesh,
+        &CAMERA,
+        &camera_from_world,
+        PixelWindow::full(&CAMERA),
+        RenderOutputs::default(),
+    );
+    let mut state = 0x2545_f491_4f6c_dd1d_u64;
+    let raw: Vec<u16> = view
+        .depth_m
+        .iter()
+        .map(|d| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let noise_mm = (state % 5) as f32 - 2.0;
+            if *d > 0.0 {
+                (d * 1000.0 + noise_mm).max(0.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let path = dir.join("depth.png");
+    kpa::io::depth_png::write_depth_png(&path, 640, 480, &raw)
+        .expect("write the benchmark's depth PNG");
+    let (median, min) = time(30, || {
+        let _ = kpa::io::depth_png::read_depth_png(&path, 1000.0).expect("decode");
+    });
+    println!(
+        "| decode one depth PNG (synthetic, noisy) | {:.2} | {:.2} |",
+        ms(median),
+        ms(min)
+    );
+    let real = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/apc-tabletop-realsense/frame-000055.depth.png");
+    if real.is_file() {
+        let (median, min) = time(30, || {
+            let _ = kpa::io::depth_png::read_depth_png(&real, 1000.0).expect("decode");
+        });
+        println!(
+            "| decode one depth PNG (real RealSense frame) | {:.2} | {:.2} |",
+            ms(median),
+            ms(min)
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn tempfile_dir() -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("kpa-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("create a temporary folder");
+    dir
+}

@@ -1,0 +1,574 @@
+//! CPU z-buffer rendering of a reconstruction: depth along the camera's z axis, and
+//! optionally camera-frame normals, colours and the id of the face (or surfel) seen at
+//! each pixel, for the whole image or a crop window.
+//!
+//! Pixel centres are at integer coordinates (FORMATS.md): pixel (u, v) samples the ray
+//! through `u = fx·x/z + cx`, `v = fy·y/z + cy` exactly. Triangles are drawn from both sides
+//! (the nearest surface wins, as for a ray); each pixel's depth is computed from the
+//! triangle's plane, not interpolated, so it equals the ray's hit depth. Surfels are discs:
+//! each pixel ray is intersected with the disc's plane and kept within its radius.
+//!
+//! Triangles are drawn in parallel on rayon's threads into one buffer of atomic
+//! (depth, face) minima, so the image is the same whatever the number of threads.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use glam::{DAffine3, Vec3};
+use rayon::prelude::*;
+
+use crate::model::{Intrinsics, Reconstruction, ReconstructionKind};
+
+/// Face id of a pixel that sees nothing.
+pub const NO_FACE: u32 = u32::MAX;
+
+/// Surfaces nearer than this to the camera are clipped away, metres.
+pub const NEAR_PLANE_M: f32 = 0.01;
+
+/// A rectangle of the image: pixels `u0 .. u0 + width`, `v0 .. v0 + height`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelWindow {
+    /// First column.
+    pub u0: u32,
+    /// First row.
+    pub v0: u32,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+}
+
+impl PixelWindow {
+    /// The whole image.
+    #[must_use]
+    pub fn full(intrinsics: &Intrinsics) -> Self {
+        Self {
+            u0: 0,
+            v0: 0,
+            width: intrinsics.width_px,
+            height: intrinsics.height_px,
+        }
+    }
+
+    /// Pixels in the window.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// Whether the window has no pixels.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Which optional outputs to produce besides depth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RenderOutputs {
+    /// Unit normals in the camera frame (interpolated vertex normals for meshes).
+    pub normals: bool,
+    /// Interpolated vertex colours.
+    pub colors: bool,
+}
+
+/// A rendered view. Buffers are row-major over the window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderedView {
+    /// The part of the image rendered.
+    pub window: PixelWindow,
+    /// Depth along the camera z axis, metres; 0 where nothing is seen.
+    pub depth_m: Vec<f32>,
+    /// Triangle (or surfel) index seen at each pixel, [`NO_FACE`] where none.
+    pub face_ids: Vec<u32>,
+    /// Camera-frame unit normals, when asked for (zero where nothing is seen).
+    pub normals: Option<Vec<Vec3>>,
+    /// Colours, when asked for and the reconstruction has them.
+    pub colors: Option<Vec<[u8; 3]>>,
+}
+
+impl RenderedView {
+    /// Depth at image pixel (u, v), if inside the window and something is seen there.
+    #[must_use]
+    pub fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
+        let w = self.window;
+        if u < w.u0 || v < w.v0 || u >= w.u0 + w.width || v >= w.v0 + w.height {
+            return None;
+        }
+        let depth = self.depth_m[((v - w.v0) * w.width + (u - w.u0)) as usize];
+        (depth > 0.0).then_some(depth)
+    }
+}
+
+/// The camera model in window coordinates, in f32 for the inner loops.
+#[derive(Debug, Clone, Copy)]
+struct Projection {
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: u32,
+    height: u32,
+}
+
+impl Projection {
+    fn new(intrinsics: &Intrinsics, window: PixelWindow) -> Self {
+        Self {
+            fx: intrinsics.fx_px as f32,
+            fy: intrinsics.fy_px as f32,
+            cx: (intrinsics.cx_px - f64::from(window.u0)) as f32,
+            cy: (intrinsics.cy_px - f64::from(window.v0)) as f32,
+            width: window.width,
+            height: window.height,
+        }
+    }
+
+    fn project(&self, p: Vec3) -> (f32, f32) {
+        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
+    }
+
+    /// The camera-frame ray with z = 1 through window pixel (x, y).
+    fn ray(&self, x: f32, y: f32) -> Vec3 {
+        Vec3::new((x - self.cx) / self.fx, (y - self.cy) / self.fy, 1.0)
+    }
+}
+
+/// The nearest surface seen at each pixel, shared by all workers: depth bits in the high
+/// half, face id in the low half. Positive f32 depths order like their bit patterns, so an
+/// atomic minimum keeps the nearest surface, ties going to the lower face id, whatever the
+/// order the workers arrive in: the result does not depend on the thread count.
+struct NearestBuffer<'a> {
+    packed: &'a [AtomicU64],
+}
+
+const EMPTY_PIXEL: u64 = u64::MAX;
+
+impl NearestBuffer<'_> {
+    fn offer(&self, index: usize, depth_m: f32, face: u32) {
+        let candidate = (u64::from(depth_m.to_bits()) << 32) | u64::from(face);
+        let slot = &self.packed[index];
+        if candidate < slot.load(Ordering::Relaxed) {
+            slot.fetch_min(candidate, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Long-lived scratch memory for rendering many frames without reallocating.
+#[derive(Debug, Default)]
+pub struct Renderer {
+    packed: Vec<AtomicU64>,
+    positions_in_camera: Vec<Vec3>,
+    /// Window coordinates of each vertex (meaningless behind the near plane).
+    projected: Vec<[f32; 2]>,
+}
+
+impl Renderer {
+    /// A renderer with no scratch memory yet.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Renders `reconstruction` seen from `camera_from_world` with `intrinsics`, over
+    /// `window`.
+    pub fn render(
+        &mut self,
+        reconstruction: &Reconstruction,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+        window: PixelWindow,
+        outputs: RenderOutputs,
+    ) -> RenderedView {
+        let mut view = RenderedView {
+            window,
+            depth_m: Vec::new(),
+            face_ids: Vec::new(),
+            normals: None,
+            colors: None,
+        };
+        self.render_into(
+            reconstruction,
+            intrinsics,
+            camera_from_world,
+            outputs,
+            &mut view,
+        );
+        view
+    }
+
+    /// Like [`Renderer::render`], into `view`'s window, reusing its buffers.
+    pub fn render_into(
+        &mut self,
+        reconstruction: &Reconstruction,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+        outputs: RenderOutputs,
+        view: &mut RenderedView,
+    ) {
+        let window = view.window;
+        let projection = Projection::new(intrinsics, window);
+        let rotation = camera_from_world.matrix3.as_mat3();
+        let translation = camera_from_world.translation.as_vec3();
+        self.positions_in_camera.clear();
+        reconstruction
+            .positions_m
+            .par_iter()
+            .with_min_len(8192)
+            .map(|p| rotation * *p + translation)
+            .collect_into_vec(&mut self.positions_in_camera);
+        let positions_in_camera = &self.positions_in_camera;
+        positions_in_camera
+            .par_iter()
+            .with_min_len(8192)
+            .map(|p| {
+                let (x, y) = projection.project(*p);
+                [x, y]
+            })
+            .collect_into_vec(&mut self.projected);
+        let projected = &self.projected;
+        if self.packed.len() < window.len() {
+            self.packed
+                .resize_with(window.len(), || AtomicU64::new(EMPTY_PIXEL));
+        }
+        let packed = &self.packed[..window.len()];
+        packed
+            .par_iter()
+            .with_min_len(8192)
+            .for_each(|p| p.store(EMPTY_PIXEL, Ordering::Relaxed));
+        let nearest = NearestBuffer { packed };
+        match reconstruction.kind {
+            ReconstructionKind::Mesh => {
+                reconstruction
+                    .triangles
+                    .par_iter()
+                    .enumerate()
+                    .with_min_len(4096)
+                    .for_each(|(face, indices)| {
+                        let corners = indices.map(|i| positions_in_camera[i as usize]);
+                        if corners.iter().all(|p| p.z >= NEAR_PLANE_M) {
+                            let screen = indices.map(|i| projected[i as usize]);
+                            draw_clipped_triangle(
+                                &projection,
+                                &nearest,
+                                corners,
+                                screen,
+                                face as u32,
+                            );
+                        } else {
+                            draw_triangle(&projection, &nearest, corners, face as u32);
+                        }
+                    });
+            }
+            ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
+                let radii = reconstruction.radii_m.as_deref();
+                positions_in_camera
+                    .par_iter()
+                    .enumerate()
+                    .with_min_len(4096)
+                    .for_each(|(index, centre)| {
+                        let radius = radii.map_or(POINT_RADIUS_M, |r| r[index]);
+                        let normal = rotation * reconstruction.normals[index];
+                        draw_disc(&projection, &nearest, *centre, normal, radius, index as u32);
+                    });
+            }
+        }
+        packed
+            .par_iter()
+            .with_min_len(8192)
+            .map(|p| {
+                let value = p.load(Ordering::Relaxed);
+                if value == EMPTY_PIXEL {
+                    (0.0, NO_FACE)
+                } else {
+                    (f32::from_bits((value >> 32) as u32), value as u32)
+                }
+            })
+            .unzip_into_vecs(&mut view.depth_m, &mut view.face_ids);
+        view.normals = None;
+        view.colors = None;
+        if outputs.normals || outputs.colors {
+            shade(
+                reconstruction,
+                &projection,
+                positions_in_camera,
+                rotation,
+                outputs,
+                view,
+            );
+        }
+    }
+}
+
+/// Renders with a one-off [`Renderer`]; use a long-lived one for many frames.
+#[must_use]
+pub fn render(
+    reconstruction: &Reconstruction,
+    intrinsics: &Intrinsics,
+    camera_from_world: &DAffine3,
+    window: PixelWindow,
+    outputs: RenderOutputs,
+) -> RenderedView {
+    Renderer::new().render(
+        reconstruction,
+        intrinsics,
+        camera_from_world,
+        window,
+        outputs,
+    )
+}
+
+/// Disc radius given to the points of a bare point cloud, metres.
+pub const POINT_RADIUS_M: f32 = 0.002;
+
+/// Draws one triangle, clipping it against the near plane first when needed.
+fn draw_triangle(
+    projection: &Projection,
+    buffers: &NearestBuffer<'_>,
+    corners: [Vec3; 3],
+    face: u32,
+) {
+    let inside = corners.iter().filter(|p| p.z >= NEAR_PLANE_M).count();
+    match inside {
+        0 => {}
+        3 => draw_clipped_triangle(
+            projection,
+            buffers,
+            corners,
+            corners.map(|p| screen_of(projection, p)),
+            face,
+        ),
+        _ => {
+            // Sutherland–Hodgman against z = near: at most a quad, drawn as two triangles.
+            let mut polygon: Vec<Vec3> = Vec::with_capacity(4);
+            for i in 0..3 {
+                let (p, q) = (corners[i], corners[(i + 1) % 3]);
+                let (p_in, q_in) = (p.z >= NEAR_PLANE_M, q.z >= NEAR_PLANE_M);
+                if p_in {
+                    polygon.push(p);
+                }
+                if p_in != q_in {
+                    let t = (NEAR_PLANE_M - p.z) / (q.z - p.z);
+                    let mut crossing = p + t * (q - p);
+                    crossing.z = NEAR_PLANE_M;
+                    polygon.push(crossing);
+                }
+            }
+            for k in 1..polygon.len().saturating_sub(1) {
+                let corners = [polygon[0], polygon[k], polygon[k + 1]];
+                draw_clipped_triangle(
+                    projection,
+                    buffers,
+                    corners,
+                    corners.map(|p| screen_of(projection, p)),
+                    face,
+                );
+            }
+        }
+    }
+}
+
+fn screen_of(projection: &Projection, p: Vec3) -> [f32; 2] {
+    let (x, y) = projection.project(p);
+    [x, y]
+}
+
+/// Draws a triangle entirely in front of the near plane, given its camera-frame corners
+/// and their window coordinates.
+fn draw_clipped_triangle(
+    projection: &Projection,
+    buffers: &NearestBuffer<'_>,
+    [a, b, c]: [Vec3; 3],
+    [[ax, ay], [bx, by], [cx, cy]]: [[f32; 2]; 3],
+    face: u32,
+) {
+    let min_x = ax.min(bx).min(cx).ceil().max(0.0);
+    let max_x = ax
+        .max(bx)
+        .max(cx)
+        .floor()
+        .min(projection.width as f32 - 1.0);
+    let min_y = ay.min(by).min(cy).ceil().max(0.0);
+    let max_y = ay
+        .max(by)
+        .max(cy)
+        .floor()
+        .min(projection.height as f32 - 1.0);
+    if !(min_x <= max_x && min_y <= max_y) {
+        return;
+    }
+    let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+    if area.abs() < 1e-12 {
+        return;
+    }
+    // Orient so that inside points have non-negative edge functions whatever the winding.
+    let sign = area.signum();
+    // The plane n·X = d in the camera frame gives 1/z affine in the pixel coordinates.
+    let normal = (b - a).cross(c - a);
+    let plane_offset = normal.dot(a);
+    if plane_offset.abs() < 1e-20 {
+        return; // Seen edge-on from the camera centre.
+    }
+    let inverse_offset = 1.0 / plane_offset;
+    let (nx, ny) = (normal.x / projection.fx, normal.y / projection.fy);
+    let inv_z_du = nx * inverse_offset;
+    let inv_z_dv = ny * inverse_offset;
+    let inv_z_0 = (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset;
+    let edge = |px: f32, py: f32, qx: f32, qy: f32, x: f32, y: f32| {
+        sign * ((qx - px) * (y - py) - (qy - py) * (x - px))
+    };
+    let width = projection.width as usize;
+    let (x0, x1, y0, y1) = (
+        min_x as usize,
+        max_x as usize,
+        min_y as usize,
+        max_y as usize,
+    );
+    for y in y0..=y1 {
+        let yf = y as f32;
+        let row = y * width;
+        for x in x0..=x1 {
+            let xf = x as f32;
+            let w0 = edge(bx, by, cx, cy, xf, yf);
+            let w1 = edge(cx, cy, ax, ay, xf, yf);
+            let w2 = edge(ax, ay, bx, by, xf, yf);
+            if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                continue;
+            }
+            let inv_z = inv_z_du * xf + inv_z_dv * yf + inv_z_0;
+            if inv_z <= 0.0 {
+                continue;
+            }
+            let depth = 1.0 / inv_z;
+            if depth >= NEAR_PLANE_M {
+                buffers.offer(row + x, depth, face);
+            }
+        }
+    }
+}
+
+/// Draws an oriented disc (surfel) by intersecting each pixel ray with its plane.
+fn draw_disc(
+    projection: &Projection,
+    buffers: &NearestBuffer<'_>,
+    centre: Vec3,
+    normal: Vec3,
+    radius: f32,
+    id: u32,
+) {
+    if centre.z - radius < NEAR_PLANE_M || radius.is_nan() || radius <= 0.0 {
+        return;
+    }
+    // The disc's tight bounding box is centre ± r·√(1 − n_i²) per axis; the image of the
+    // box's corners bounds the image of the disc.
+    let extent = radius * (Vec3::ONE - normal * normal).max(Vec3::ZERO).map(f32::sqrt);
+    let (mut min_x, mut max_x, mut min_y, mut max_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+    for corner in 0..8 {
+        let sign = Vec3::new(
+            if corner & 1 == 0 { -1.0 } else { 1.0 },
+            if corner & 2 == 0 { -1.0 } else { 1.0 },
+            if corner & 4 == 0 { -1.0 } else { 1.0 },
+        );
+        let (x, y) = projection.project(centre + sign * extent);
+        min_x = min_x.min(x);
+        max_x = max_x.max(x);
+        min_y = min_y.min(y);
+        max_y = max_y.max(y);
+    }
+    let min_x = min_x.ceil().max(0.0);
+    let max_x = max_x.floor().min(projection.width as f32 - 1.0);
+    let min_y = min_y.ceil().max(0.0);
+    let max_y = max_y.floor().min(projection.height as f32 - 1.0);
+    if !(min_x <= max_x && min_y <= max_y) {
+        return;
+    }
+    let plane_offset = normal.dot(centre);
+    let radius_squared = radius * radius;
+    let width = projection.width as usize;
+    for py in min_y as usize..=max_y as usize {
+        for px in min_x as usize..=max_x as usize {
+            let ray = projection.ray(px as f32, py as f32);
+            let facing = normal.dot(ray);
+            if facing.abs() < 1e-6 {
+                continue;
+            }
+            let depth = plane_offset / facing;
+            if depth < NEAR_PLANE_M || (ray * depth - centre).length_squared() > radius_squared {
+                continue;
+            }
+            buffers.offer(py * width + px, depth, id);
+        }
+    }
+}
+
+/// Fills normals and colours from the face seen at each pixel.
+fn shade(
+    reconstruction: &Reconstruction,
+    projection: &Projection,
+    positions_in_camera: &[Vec3],
+    rotation: glam::Mat3,
+    outputs: RenderOutputs,
+    view: &mut RenderedView,
+) {
+    let width = view.window.width as usize;
+    let colors = reconstruction
+        .colors_rgb
+        .as_deref()
+        .filter(|_| outputs.colors);
+    let shaded: Vec<(Vec3, [u8; 3])> = (0..view.depth_m.len())
+        .into_par_iter()
+        .with_min_len(2048)
+        .map(|i| {
+            let face = view.face_ids[i];
+            if face == NO_FACE {
+                return (Vec3::ZERO, [0; 3]);
+            }
+            let face = face as usize;
+            if reconstruction.kind != ReconstructionKind::Mesh {
+                return (
+                    rotation * reconstruction.normals[face],
+                    colors.map_or([0; 3], |c| c[face]),
+                );
+            }
+            let point = projection.ray((i % width) as f32, (i / width) as f32) * view.depth_m[i];
+            let corners = reconstruction.triangles[face];
+            let weights = barycentric(point, corners.map(|k| positions_in_camera[k as usize]));
+            let normal = corners
+                .iter()
+                .zip(weights)
+                .fold(Vec3::ZERO, |sum, (&k, w)| {
+                    sum + w * reconstruction.normals[k as usize]
+                });
+            let color = colors.map_or([0; 3], |c| {
+                let mut rgb = [0.0f32; 3];
+                for (&k, w) in corners.iter().zip(weights) {
+                    for (channel, value) in rgb.iter_mut().zip(c[k as usize]) {
+                        *channel += w * f32::from(value);
+                    }
+                }
+                rgb.map(|v| v.round().clamp(0.0, 255.0) as u8)
+            });
+            ((rotation * normal).normalize_or_zero(), color)
+        })
+        .collect();
+    if outputs.normals {
+        view.normals = Some(shaded.iter().map(|s| s.0).collect());
+    }
+    if colors.is_some() {
+        view.colors = Some(shaded.iter().map(|s| s.1).collect());
+    }
+}
+
+/// Barycentric weights of `point` (on the triangle's plane) with respect to its corners,
+/// clamped to the triangle.
+fn barycentric(point: Vec3, [a, b, c]: [Vec3; 3]) -> [f32; 3] {
+    let normal = (b - a).cross(c - a);
+    let area = normal.length_squared();
+    if area <= 0.0 {
+        return [1.0, 0.0, 0.0];
+    }
+    let wa = (c - b).cross(point - b).dot(normal) / area;
+    let wb = (a - c).cross(point - c).dot(normal) / area;
+    let (wa, wb) = (wa.clamp(0.0, 1.0), wb.clamp(0.0, 1.0));
+    let wc = (1.0 - wa - wb).max(0.0);
+    let sum = wa + wb + wc;
+    [wa / sum, wb / sum, wc / sum]
+}

@@ -1,0 +1,362 @@
+//! The z-buffer renderer against independent truth: parry's BVH ray casting on the same
+//! mesh, and brute-force ray/disc intersection for surfel maps.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
+
+use glam::{DAffine3, DVec3, Vec3};
+use kpa::geometry::render::{NO_FACE, PixelWindow, RenderOutputs, render};
+use kpa::model::reconstruction::NormalSource;
+use kpa::model::{Intrinsics, Reconstruction, ReconstructionKind};
+use kpa::synth::box_scene::look_at;
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::TriMesh;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const CAMERA: Intrinsics = Intrinsics {
+    fx_px: 300.0,
+    fy_px: 300.0,
+    cx_px: 159.5,
+    cy_px: 119.5,
+    width_px: 320,
+    height_px: 240,
+};
+
+/// A bumpy sphere on a wavy ground sheet: curved, self-occluding, with silhouettes.
+fn bumpy_scene(rng: &mut ChaCha8Rng) -> Reconstruction {
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    let (rings, segments) = (40u32, 80u32);
+    let phases: [f32; 3] = [rng.random(), rng.random(), rng.random()];
+    for i in 0..=rings {
+        let theta = std::f32::consts::PI * i as f32 / rings as f32;
+        for j in 0..segments {
+            let phi = std::f32::consts::TAU * j as f32 / segments as f32;
+            let r = 0.25
+                * (1.0
+                    + 0.08
+                        * (5.0 * phi + 6.0 * phases[0]).sin()
+                        * (4.0 * theta + 6.0 * phases[1]).sin());
+            positions.push(Vec3::new(
+                r * theta.sin() * phi.cos(),
+                r * theta.sin() * phi.sin(),
+                0.3 + r * theta.cos(),
+            ));
+        }
+    }
+    for i in 0..rings {
+        for j in 0..segments {
+            let a = i * segments + j;
+            let b = i * segments + (j + 1) % segments;
+            triangles.push([a, a + segments, b]);
+            triangles.push([b, a + segments, b + segments]);
+        }
+    }
+    let base = positions.len() as u32;
+    let n = 60u32;
+    for i in 0..=n {
+        for j in 0..=n {
+            let (x, y) = (
+                -1.5 + 3.0 * i as f32 / n as f32,
+                -1.5 + 3.0 * j as f32 / n as f32,
+            );
+            positions.push(Vec3::new(
+                x,
+                y,
+                0.03 * (3.0 * x + phases[2]).sin() * (2.0 * y).cos(),
+            ));
+        }
+    }
+    for i in 0..n {
+        for j in 0..n {
+            let a = base + i * (n + 1) + j;
+            triangles.push([a, a + n + 1, a + 1]);
+            triangles.push([a + 1, a + n + 1, a + n + 2]);
+        }
+    }
+    let normals = kpa::geometry::normals::vertex_normals_from_faces(&positions, &triangles);
+    Reconstruction {
+        kind: ReconstructionKind::Mesh,
+        positions_m: positions,
+        normals,
+        normal_source: NormalSource::ComputedFromFaces,
+        colors_rgb: None,
+        radii_m: None,
+        triangles,
+    }
+}
+
+fn random_camera(rng: &mut ChaCha8Rng) -> DAffine3 {
+    let distance: f64 = rng.random_range(0.6..2.0);
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+    let elevation: f64 = rng.random_range(0.2..1.2);
+    let eye = DVec3::new(
+        distance * elevation.cos() * azimuth.cos(),
+        distance * elevation.cos() * azimuth.sin(),
+        0.3 + distance * elevation.sin(),
+    );
+    let target = DVec3::new(
+        rng.random_range(-0.1..0.1),
+        rng.random_range(-0.1..0.1),
+        rng.random_range(0.2..0.4),
+    );
+    look_at(eye, target)
+}
+
+/// Depth by ray casting every pixel centre; 0 where the ray misses.
+fn ray_cast_depth(mesh: &TriMesh, world_from_camera: &DAffine3) -> Vec<f32> {
+    let origin = world_from_camera.translation.as_vec3();
+    let mut depth = vec![0.0f32; (CAMERA.width_px * CAMERA.height_px) as usize];
+    for v in 0..CAMERA.height_px {
+        for u in 0..CAMERA.width_px {
+            let ray_in_camera = CAMERA.unproject(glam::DVec2::new(f64::from(u), f64::from(v)), 1.0);
+            // With z = 1 in the camera frame the time of impact is the depth.
+            let direction = world_from_camera.transform_vector3(ray_in_camera).as_vec3();
+            if let Some(t) = mesh.cast_local_ray(&Ray::new(origin, direction), 100.0, false) {
+                depth[(v * CAMERA.width_px + u) as usize] = t;
+            }
+        }
+    }
+    depth
+}
+
+/// Pixels whose 4-neighbours all agree with them on hit or miss and lie within 2% in
+/// depth: away from silhouettes and depth jumps.
+fn non_edge_pixels(depth: &[f32]) -> Vec<usize> {
+    let (w, h) = (CAMERA.width_px as usize, CAMERA.height_px as usize);
+    let mut pixels = Vec::new();
+    for v in 1..h - 1 {
+        for u in 1..w - 1 {
+            let i = v * w + u;
+            let centre = depth[i];
+            let smooth = [i - 1, i + 1, i - w, i + w].iter().all(|&j| {
+                let d = depth[j];
+                (centre == 0.0) == (d == 0.0)
+                    && (centre == 0.0 || (d - centre).abs() <= 0.02 * centre)
+            });
+            if smooth {
+                pixels.push(i);
+            }
+        }
+    }
+    pixels
+}
+
+#[test]
+fn rendered_mesh_depth_matches_bvh_ray_casting_on_random_poses() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let scene = bumpy_scene(&mut rng);
+    let mesh = TriMesh::new(scene.positions_m.clone(), scene.triangles.clone()).unwrap();
+    let mut compared = 0usize;
+    let mut agreeing = 0usize;
+    for _ in 0..6 {
+        let world_from_camera = random_camera(&mut rng);
+        let truth = ray_cast_depth(&mesh, &world_from_camera);
+        let view = render(
+            &scene,
+            &CAMERA,
+            &world_from_camera.inverse(),
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        for i in non_edge_pixels(&truth) {
+            compared += 1;
+            let (t, r) = (truth[i], view.depth_m[i]);
+            let agree = if t == 0.0 {
+                r == 0.0
+            } else {
+                (r - t).abs() <= 1e-5 * t
+            };
+            agreeing += usize::from(agree);
+        }
+    }
+    let fraction = agreeing as f64 / compared as f64;
+    assert!(compared > 300_000, "{compared}");
+    assert!(
+        fraction >= 0.999,
+        "{agreeing} of {compared} pixels agree ({fraction})"
+    );
+}
+
+#[test]
+fn a_crop_window_renders_the_same_pixels_as_the_full_image() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let scene = bumpy_scene(&mut rng);
+    let camera_from_world = random_camera(&mut rng).inverse();
+    let outputs = RenderOutputs {
+        normals: true,
+        colors: false,
+    };
+    let full = render(
+        &scene,
+        &CAMERA,
+        &camera_from_world,
+        PixelWindow::full(&CAMERA),
+        outputs,
+    );
+    let window = PixelWindow {
+        u0: 101,
+        v0: 37,
+        width: 90,
+        height: 61,
+    };
+    let crop = render(&scene, &CAMERA, &camera_from_world, window, outputs);
+    let mut same_face = 0;
+    for v in 0..window.height {
+        for u in 0..window.width {
+            let i = (v * window.width + u) as usize;
+            let j = ((v + window.v0) * CAMERA.width_px + u + window.u0) as usize;
+            // The window shifts the principal point: rounding differs in the last bits.
+            assert!(
+                (crop.depth_m[i] - full.depth_m[j]).abs() <= 1e-5 * full.depth_m[j],
+                "{} vs {}",
+                crop.depth_m[i],
+                full.depth_m[j]
+            );
+            same_face += usize::from(crop.face_ids[i] == full.face_ids[j]);
+        }
+    }
+    // Only pixel centres exactly on a shared triangle edge may pick the other triangle.
+    assert!(
+        same_face as f64 >= 0.995 * window.len() as f64,
+        "{same_face} of {}",
+        window.len()
+    );
+    // Normals face the camera where the surface is seen from its front side.
+    let normals = full.normals.unwrap();
+    let front = (0..normals.len())
+        .filter(|&i| full.face_ids[i] != NO_FACE)
+        .filter(|&i| {
+            let ray = Vec3::new(
+                ((i % 320) as f32 - 159.5) / 300.0,
+                ((i / 320) as f32 - 119.5) / 300.0,
+                1.0,
+            );
+            normals[i].dot(ray) < 0.0
+        })
+        .count();
+    let seen = full.face_ids.iter().filter(|f| **f != NO_FACE).count();
+    assert!(front as f64 > 0.97 * seen as f64, "{front} of {seen}");
+}
+
+#[test]
+fn rendered_surfels_match_brute_force_ray_disc_intersection() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let count = 400;
+    let positions: Vec<Vec3> = (0..count)
+        .map(|_| {
+            Vec3::new(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(0.0..0.4),
+            )
+        })
+        .collect();
+    let normals: Vec<Vec3> = (0..count)
+        .map(|_| {
+            Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize()
+        })
+        .collect();
+    let radii: Vec<f32> = (0..count).map(|_| rng.random_range(0.01..0.05)).collect();
+    let map = Reconstruction {
+        kind: ReconstructionKind::Surfels,
+        positions_m: positions.clone(),
+        normals: normals.clone(),
+        normal_source: NormalSource::File,
+        colors_rgb: None,
+        radii_m: Some(radii.clone()),
+        triangles: Vec::new(),
+    };
+    for _ in 0..3 {
+        let world_from_camera = random_camera(&mut rng);
+        let camera_from_world = world_from_camera.inverse();
+        let view = render(
+            &map,
+            &CAMERA,
+            &camera_from_world,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        let origin = world_from_camera.translation;
+        let mut checked = 0;
+        for v in (0..CAMERA.height_px).step_by(3) {
+            for u in (0..CAMERA.width_px).step_by(3) {
+                let direction = world_from_camera.transform_vector3(
+                    CAMERA.unproject(glam::DVec2::new(f64::from(u), f64::from(v)), 1.0),
+                );
+                let mut nearest = f64::INFINITY;
+                for k in 0..count {
+                    let (c, n) = (positions[k].as_dvec3(), normals[k].as_dvec3());
+                    let facing = n.dot(direction);
+                    if facing.abs() < 1e-9 {
+                        continue;
+                    }
+                    let t = n.dot(c - origin) / facing;
+                    if t > 0.01
+                        && (origin + t * direction - c).length() <= f64::from(radii[k])
+                        && t < nearest
+                    {
+                        nearest = t;
+                    }
+                }
+                let rendered = f64::from(view.depth_m[(v * CAMERA.width_px + u) as usize]);
+                if nearest.is_finite() {
+                    checked += 1;
+                    assert!(
+                        (rendered - nearest).abs() <= 1e-4 * nearest,
+                        "pixel ({u}, {v}): {rendered} vs {nearest}"
+                    );
+                } else {
+                    assert!(
+                        rendered == 0.0,
+                        "pixel ({u}, {v}): rendered {rendered}, no disc on the ray"
+                    );
+                }
+            }
+        }
+        assert!(checked > 200, "{checked}");
+    }
+}
+
+#[test]
+fn triangles_crossing_the_near_plane_are_clipped_not_dropped() {
+    // A floor running from behind the camera to far ahead of it.
+    let floor = Reconstruction {
+        kind: ReconstructionKind::Mesh,
+        positions_m: vec![
+            Vec3::new(-5.0, 1.0, -2.0),
+            Vec3::new(5.0, 1.0, -2.0),
+            Vec3::new(0.0, 1.0, 100.0),
+        ],
+        normals: vec![-Vec3::Y; 3],
+        normal_source: NormalSource::File,
+        colors_rgb: None,
+        radii_m: None,
+        triangles: vec![[0, 1, 2]],
+    };
+    let view = render(
+        &floor,
+        &CAMERA,
+        &DAffine3::IDENTITY,
+        PixelWindow::full(&CAMERA),
+        RenderOutputs::default(),
+    );
+    // Row v sees the plane y = 1 at depth fy / (v − cy).
+    for v in [130u32, 180, 239] {
+        let expected = 300.0 / (f64::from(v) - 119.5);
+        let depth = f64::from(view.depth_at(160, v).unwrap());
+        assert!(
+            (depth - expected).abs() < 1e-5 * expected,
+            "row {v}: {depth} vs {expected}"
+        );
+    }
+    assert!(
+        view.depth_at(160, 100).is_none(),
+        "above the horizon nothing is seen"
+    );
+}
