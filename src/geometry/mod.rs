@@ -3,3 +3,5 @@
 
 pub mod normals;
 pub mod render;
+pub mod surface_normal;
+pub mod visibility;

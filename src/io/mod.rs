@@ -1,6 +1,8 @@
 //! Readers and writers, one file per format, and discovery of what a sequence folder holds.
 
+pub mod annotation;
 pub mod calibration;
+pub mod class_schema;
 pub mod depth_png;
 pub mod klg;
 pub mod obj;

@@ -1,8 +1,11 @@
 //! Plain data: cameras, poses, depth images, reconstructions and the problems found while
 //! loading them. Nothing here touches the file system.
 
+pub mod annotation;
 pub mod camera;
+pub mod class_schema;
 pub mod depth_image;
+pub mod labels;
 pub mod pose;
 pub mod problem;
 pub mod reconstruction;

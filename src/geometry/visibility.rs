@@ -1,0 +1,298 @@
+//! Keypoints placed once in 3D become per-frame labels: pixel, depth, and visibility with
+//! its reason, tested in this order:
+//! 1. behind the camera (z ≤ 0): no pixel;
+//! 2. outside the image;
+//! 3. occluded by the model: at each of the (up to) four pixels around the keypoint's
+//!    sub-pixel position the rendered reconstruction is nearer than the keypoint by more
+//!    than `model_tolerance_m` (one pixel seeing the keypoint's own surface is enough to
+//!    call it visible, so sub-pixel placement on slanted surfaces never counts as
+//!    occlusion);
+//! 4. occluded by its own surface: the paper's normal test, `v·n > τ` with `v` the
+//!    camera's unit principal axis and `n` the keypoint's outward normal in the camera
+//!    frame, τ = `normal_threshold` (−0.15);
+//! 5. occluded by something not in the reconstruction: the measured depth at every valid
+//!    one of the four pixels is nearer than the keypoint by more than
+//!    `measured_tolerance_m` (at least one must be valid);
+//! 6. otherwise visible.
+
+use glam::{DAffine3, DVec2, DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::render::{PixelWindow, RenderedView};
+use crate::geometry::surface_normal::surface_normal_near;
+use crate::model::annotation::AnnotatedObject;
+use crate::model::class_schema::ClassSchema;
+use crate::model::labels::{KeypointLabel, ObjectLabel, PixelBox, Visibility};
+use crate::model::{DepthImage, Intrinsics, Reconstruction};
+
+/// Parameters of the visibility tests and the object region.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VisibilityParams {
+    /// z-buffer tolerance, metres: 1 cm suits reconstructions accurate to a few mm.
+    pub model_tolerance_m: f64,
+    /// Normal test threshold τ: occluded when v·n > τ.
+    pub normal_threshold: f64,
+    /// Measured-depth tolerance, metres: above sensor noise and reconstruction error.
+    pub measured_tolerance_m: f64,
+    /// The object region is the keypoints' bounding box grown by this, metres.
+    pub object_margin_m: f64,
+}
+
+impl Default for VisibilityParams {
+    fn default() -> Self {
+        Self {
+            model_tolerance_m: 0.01,
+            normal_threshold: -0.15,
+            measured_tolerance_m: 0.03,
+            object_margin_m: 0.02,
+        }
+    }
+}
+
+/// One keypoint ready to be projected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreparedKeypoint {
+    /// World position, metres.
+    pub position_m: DVec3,
+    /// Outward unit normal, world frame (from the annotation or the reconstruction).
+    pub normal: DVec3,
+}
+
+/// An annotated object ready to be labelled in many frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreparedObject {
+    /// Instance name.
+    pub instance: String,
+    /// Class name.
+    pub class: String,
+    /// Keypoint names in output order.
+    pub keypoint_names: Vec<String>,
+    /// The keypoints, `None` where the annotation lacks one of the schema's.
+    pub keypoints: Vec<Option<PreparedKeypoint>>,
+    /// The region's bounding box in the world, metres (keypoints' box plus the margin).
+    pub region_min_m: DVec3,
+    /// The region's upper corner.
+    pub region_max_m: DVec3,
+    /// Reconstruction vertices inside the region, world frame: the object's model.
+    pub region_points_m: Vec<Vec3>,
+}
+
+impl PreparedObject {
+    /// Orders the keypoints by the schema (when the class has one), fills in missing
+    /// normals from the reconstruction and collects the object's region.
+    #[must_use]
+    pub fn new(
+        object: &AnnotatedObject,
+        schema: Option<&ClassSchema>,
+        reconstruction: &Reconstruction,
+        params: &VisibilityParams,
+    ) -> Self {
+        let keypoint_names: Vec<String> = match schema {
+            Some(schema) => schema.keypoints.clone(),
+            None => object.keypoints.iter().map(|k| k.name.clone()).collect(),
+        };
+        let keypoints: Vec<Option<PreparedKeypoint>> = keypoint_names
+            .iter()
+            .map(|name| {
+                let annotated = object.keypoints.iter().find(|k| &k.name == name)?;
+                let position_m = DVec3::from_array(annotated.position_m);
+                let normal = match annotated.normal {
+                    Some(n) => DVec3::from_array(n).normalize_or_zero(),
+                    None => surface_normal_near(reconstruction, position_m.as_vec3())
+                        .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3()),
+                };
+                Some(PreparedKeypoint { position_m, normal })
+            })
+            .collect();
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for k in keypoints.iter().flatten() {
+            lo = lo.min(k.position_m);
+            hi = hi.max(k.position_m);
+        }
+        let margin = DVec3::splat(params.object_margin_m);
+        let (region_min_m, region_max_m) = (lo - margin, hi + margin);
+        let (lo32, hi32) = (region_min_m.as_vec3(), region_max_m.as_vec3());
+        let region_points_m = reconstruction
+            .positions_m
+            .iter()
+            .copied()
+            .filter(|p| p.cmpge(lo32).all() && p.cmple(hi32).all())
+            .collect();
+        Self {
+            instance: object.instance.clone(),
+            class: object.class.clone(),
+            keypoint_names,
+            keypoints,
+            region_min_m,
+            region_max_m,
+            region_points_m,
+        }
+    }
+
+    /// The object's projected region clipped to the image (amodal: occluded parts count).
+    #[must_use]
+    pub fn bbox_px(
+        &self,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+    ) -> Option<PixelBox> {
+        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        for p in &self.region_points_m {
+            if let Some(pixel) =
+                intrinsics.project(camera_from_world.transform_point3(p.as_dvec3()))
+            {
+                lo = lo.min(pixel);
+                hi = hi.max(pixel);
+            }
+        }
+        clip_box(lo, hi, intrinsics)
+    }
+
+    /// The smallest window holding the object's box and the 2×2 pixels around every
+    /// keypoint in the image, or `None` when nothing of the object is in the image.
+    #[must_use]
+    pub fn window_px(
+        &self,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+    ) -> Option<PixelWindow> {
+        let mut bounds = self.bbox_px(intrinsics, camera_from_world);
+        for k in self.keypoints.iter().flatten() {
+            if let Some(pixel) =
+                intrinsics.project(camera_from_world.transform_point3(k.position_m))
+                && intrinsics.contains(pixel)
+            {
+                let b = bounds.get_or_insert([pixel.x, pixel.y, pixel.x, pixel.y]);
+                *b = [
+                    b[0].min(pixel.x),
+                    b[1].min(pixel.y),
+                    b[2].max(pixel.x),
+                    b[3].max(pixel.y),
+                ];
+            }
+        }
+        let [x0, y0, x1, y1] = bounds?;
+        let u0 = (x0.floor() - 1.0).max(0.0) as u32;
+        let v0 = (y0.floor() - 1.0).max(0.0) as u32;
+        let u1 = ((x1.ceil() + 1.0) as u32).min(intrinsics.width_px - 1);
+        let v1 = ((y1.ceil() + 1.0) as u32).min(intrinsics.height_px - 1);
+        Some(PixelWindow {
+            u0,
+            v0,
+            width: u1 - u0 + 1,
+            height: v1 - v0 + 1,
+        })
+    }
+}
+
+/// Clips a box of pixel positions to the image's pixel edges.
+fn clip_box(lo: DVec2, hi: DVec2, intrinsics: &Intrinsics) -> Option<PixelBox> {
+    let (w, h) = (
+        f64::from(intrinsics.width_px) - 0.5,
+        f64::from(intrinsics.height_px) - 0.5,
+    );
+    let (x0, y0) = (lo.x.max(-0.5), lo.y.max(-0.5));
+    let (x1, y1) = (hi.x.min(w), hi.y.min(h));
+    (x0 < x1 && y0 < y1).then_some([x0, y0, x1, y1])
+}
+
+/// The up-to-four pixels around a sub-pixel position that lie in the image.
+fn pixels_around(pixel: DVec2, intrinsics: &Intrinsics) -> impl Iterator<Item = (u32, u32)> {
+    let (u0, v0) = (pixel.x.floor() as i64, pixel.y.floor() as i64);
+    let (w, h) = (
+        i64::from(intrinsics.width_px),
+        i64::from(intrinsics.height_px),
+    );
+    [(0, 0), (1, 0), (0, 1), (1, 1)]
+        .into_iter()
+        .map(move |(du, dv)| (u0 + du, v0 + dv))
+        .filter(move |&(u, v)| u >= 0 && v >= 0 && u < w && v < h)
+        .map(|(u, v)| (u as u32, v as u32))
+}
+
+/// Labels one keypoint. `rendered` must cover the keypoint's pixels (see
+/// [`PreparedObject::window_px`]).
+#[must_use]
+pub fn label_keypoint(
+    keypoint: &PreparedKeypoint,
+    intrinsics: &Intrinsics,
+    camera_from_world: &DAffine3,
+    rendered: &RenderedView,
+    measured: Option<&DepthImage>,
+    params: &VisibilityParams,
+) -> KeypointLabel {
+    let in_camera = camera_from_world.transform_point3(keypoint.position_m);
+    let depth_m = in_camera.z;
+    let Some(pixel) = intrinsics.project(in_camera) else {
+        return KeypointLabel {
+            pixel: None,
+            depth_m,
+            visibility: Visibility::BehindCamera,
+        };
+    };
+    let label = |visibility| KeypointLabel {
+        pixel: Some(pixel.to_array()),
+        depth_m,
+        visibility,
+    };
+    if !intrinsics.contains(pixel) {
+        return label(Visibility::OutsideImage);
+    }
+    let neighbours: Vec<(u32, u32)> = pixels_around(pixel, intrinsics).collect();
+    let sees_keypoint = neighbours.iter().any(|&(u, v)| {
+        rendered
+            .depth_at(u, v)
+            .is_none_or(|d| f64::from(d) >= depth_m - params.model_tolerance_m)
+    });
+    if !sees_keypoint {
+        return label(Visibility::OccludedByModel);
+    }
+    let normal_in_camera = camera_from_world.transform_vector3(keypoint.normal);
+    // v is the principal axis, (0, 0, 1) in the camera frame.
+    if normal_in_camera.z > params.normal_threshold {
+        return label(Visibility::OccludedBySelf);
+    }
+    if let Some(measured) = measured {
+        let valid: Vec<f64> = neighbours
+            .iter()
+            .filter_map(|&(u, v)| measured.at(u, v))
+            .map(f64::from)
+            .collect();
+        if !valid.is_empty()
+            && valid
+                .iter()
+                .all(|&d| d < depth_m - params.measured_tolerance_m)
+        {
+            return label(Visibility::OccludedByUnmodelled);
+        }
+    }
+    label(Visibility::Visible)
+}
+
+/// Labels every keypoint of an object in one frame.
+#[must_use]
+pub fn label_object(
+    object: &PreparedObject,
+    intrinsics: &Intrinsics,
+    camera_from_world: &DAffine3,
+    rendered: &RenderedView,
+    measured: Option<&DepthImage>,
+    params: &VisibilityParams,
+) -> ObjectLabel {
+    ObjectLabel {
+        instance: object.instance.clone(),
+        class: object.class.clone(),
+        keypoint_names: object.keypoint_names.clone(),
+        keypoints: object
+            .keypoints
+            .iter()
+            .map(|k| {
+                k.as_ref().map(|k| {
+                    label_keypoint(k, intrinsics, camera_from_world, rendered, measured, params)
+                })
+            })
+            .collect(),
+        bbox_px: object.bbox_px(intrinsics, camera_from_world),
+    }
+}

@@ -1,0 +1,96 @@
+//! The user's work on a sequence: the 3D keypoints clicked on the reconstruction, per
+//! object, in the reconstruction's world frame. Fields kpa does not know are kept as they
+//! are when the file is saved again, so files from newer versions survive older ones.
+
+use serde::{Deserialize, Serialize};
+
+/// One annotated keypoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AnnotatedKeypoint {
+    /// Keypoint name from the class schema.
+    pub name: String,
+    /// Position in the world frame, metres.
+    pub position_m: [f64; 3],
+    /// Outward unit surface normal in the world frame; computed from the reconstruction
+    /// when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal: Option<[f64; 3]>,
+    /// Fields of other tools or versions, kept.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// One annotated object instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AnnotatedObject {
+    /// Class name (a schema in `assets/classes/` or the user's own).
+    pub class: String,
+    /// Instance name, unique in the sequence.
+    pub instance: String,
+    /// Its keypoints (any subset of the class's, in any order).
+    #[serde(default)]
+    pub keypoints: Vec<AnnotatedKeypoint>,
+    /// Fields of other tools or versions, kept.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// The annotation file of a sequence.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Annotation {
+    /// Annotated objects.
+    #[serde(default)]
+    pub objects: Vec<AnnotatedObject>,
+    /// Whether the sequence is unusable (a bad reconstruction) and must be passed over.
+    #[serde(default)]
+    pub skip: bool,
+    /// Why it is skipped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skip_reason: Option<String>,
+    /// Active time a person spent annotating, seconds (the GUI records it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub annotation_time_s: Option<f64>,
+    /// Fields of other tools or versions, kept.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Annotation {
+    /// Checks what JSON cannot: finite positions, unit-able normals, unique instance names
+    /// and keypoint names within an object.
+    pub fn validate(&self) -> Result<(), String> {
+        for (i, object) in self.objects.iter().enumerate() {
+            if object.instance.trim().is_empty() {
+                return Err(format!("object {i} has an empty instance name"));
+            }
+            if self.objects[..i]
+                .iter()
+                .any(|o| o.instance == object.instance)
+            {
+                return Err(format!("instance name {:?} is used twice", object.instance));
+            }
+            for (k, keypoint) in object.keypoints.iter().enumerate() {
+                let place = format!("object {:?}, keypoint {:?}", object.instance, keypoint.name);
+                if object.keypoints[..k]
+                    .iter()
+                    .any(|o| o.name == keypoint.name)
+                {
+                    return Err(format!("{place} is annotated twice"));
+                }
+                if keypoint.position_m.iter().any(|v| !v.is_finite()) {
+                    return Err(format!(
+                        "{place}: position {:?} is not finite",
+                        keypoint.position_m
+                    ));
+                }
+                if let Some(n) = keypoint.normal {
+                    let length = n.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if !(length.is_finite() && length > 1e-9) {
+                        return Err(format!("{place}: normal {n:?} has no direction"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,177 @@
+//! Every visibility reason, each by a constructed case with an obvious answer.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
+
+use glam::{DAffine3, DVec3};
+use kpa::geometry::render::{PixelWindow, RenderOutputs, render};
+use kpa::geometry::visibility::{PreparedKeypoint, VisibilityParams, label_keypoint};
+use kpa::model::labels::Visibility;
+use kpa::model::{DepthImage, Intrinsics};
+use kpa::synth::BoxScene;
+use kpa::synth::box_scene::look_at;
+
+const CAMERA: Intrinsics = Intrinsics {
+    fx_px: 300.0,
+    fy_px: 300.0,
+    cx_px: 159.5,
+    cy_px: 119.5,
+    width_px: 320,
+    height_px: 240,
+};
+
+struct Case {
+    scene: kpa::model::Reconstruction,
+    world_from_camera: DAffine3,
+}
+
+impl Case {
+    /// The box scene seen from the front (−y side), above.
+    fn front() -> Self {
+        Self {
+            scene: BoxScene::default().mesh(20),
+            world_from_camera: look_at(DVec3::new(0.0, -0.8, 0.5), DVec3::new(0.0, 0.0, 0.07)),
+        }
+    }
+
+    fn label(
+        &self,
+        position_m: DVec3,
+        normal: DVec3,
+        measured: Option<&DepthImage>,
+    ) -> kpa::model::labels::KeypointLabel {
+        let camera_from_world = self.world_from_camera.inverse();
+        let view = render(
+            &self.scene,
+            &CAMERA,
+            &camera_from_world,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        label_keypoint(
+            &PreparedKeypoint { position_m, normal },
+            &CAMERA,
+            &camera_from_world,
+            &view,
+            measured,
+            &VisibilityParams::default(),
+        )
+    }
+}
+
+const TOP_FRONT_LEFT: DVec3 = DVec3::new(-0.10, -0.075, 0.15);
+
+#[test]
+fn a_corner_facing_the_camera_is_visible_at_its_exact_projection() {
+    let case = Case::front();
+    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize();
+    let label = case.label(TOP_FRONT_LEFT, normal, None);
+    assert_eq!(label.visibility, Visibility::Visible);
+    let in_camera = case
+        .world_from_camera
+        .inverse()
+        .transform_point3(TOP_FRONT_LEFT);
+    let [u, v] = label.pixel.unwrap();
+    assert!((u - (300.0 * in_camera.x / in_camera.z + 159.5)).abs() < 1e-9);
+    assert!((v - (300.0 * in_camera.y / in_camera.z + 119.5)).abs() < 1e-9);
+    assert!((label.depth_m - in_camera.z).abs() < 1e-12);
+}
+
+#[test]
+fn the_floor_behind_the_box_is_occluded_by_the_model() {
+    let case = Case::front();
+    // On the floor just behind the box, on the line of sight through the box.
+    let label = case.label(DVec3::new(0.0, 0.12, 0.0), DVec3::Z, None);
+    assert_eq!(label.visibility, Visibility::OccludedByModel);
+    assert!(label.pixel.is_some());
+}
+
+#[test]
+fn the_back_corner_is_occluded_by_the_model_before_the_normal_test() {
+    let case = Case::front();
+    let bottom_back_left = DVec3::new(-0.10, 0.075, 0.0);
+    let label = case.label(
+        bottom_back_left,
+        DVec3::new(-1.0, 1.0, -1.0).normalize(),
+        None,
+    );
+    assert_eq!(label.visibility, Visibility::OccludedByModel);
+}
+
+#[test]
+fn a_surface_seen_edge_on_is_occluded_by_its_normal() {
+    // The floor seen by a camera 5 cm above it, looking along it.
+    let case = Case {
+        scene: BoxScene::default().mesh(20),
+        world_from_camera: look_at(DVec3::new(-0.8, -0.8, 0.05), DVec3::new(-0.8, 0.2, 0.05)),
+    };
+    let on_floor = DVec3::new(-0.8, 0.2, 0.0);
+    let label = case.label(on_floor, DVec3::Z, None);
+    assert_eq!(label.visibility, Visibility::OccludedBySelf);
+    // The same point with a normal facing the camera passes.
+    let label = case.label(on_floor, DVec3::new(0.0, -1.0, 0.0), None);
+    assert_eq!(label.visibility, Visibility::Visible);
+}
+
+#[test]
+fn measured_depth_in_front_means_an_unmodelled_occluder_and_noise_does_not() {
+    let case = Case::front();
+    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize();
+    let depth = case
+        .world_from_camera
+        .inverse()
+        .transform_point3(TOP_FRONT_LEFT)
+        .z as f32;
+    let hand = DepthImage {
+        width_px: 320,
+        height_px: 240,
+        depth_m: vec![depth - 0.2; 320 * 240],
+    };
+    assert_eq!(
+        case.label(TOP_FRONT_LEFT, normal, Some(&hand)).visibility,
+        Visibility::OccludedByUnmodelled
+    );
+    let noisy = DepthImage {
+        depth_m: vec![depth - 0.01; 320 * 240],
+        ..hand.clone()
+    };
+    assert_eq!(
+        case.label(TOP_FRONT_LEFT, normal, Some(&noisy)).visibility,
+        Visibility::Visible
+    );
+    let holes = DepthImage {
+        depth_m: vec![0.0; 320 * 240],
+        ..hand
+    };
+    assert_eq!(
+        case.label(TOP_FRONT_LEFT, normal, Some(&holes)).visibility,
+        Visibility::Visible
+    );
+}
+
+#[test]
+fn a_keypoint_behind_the_camera_never_gets_a_pixel() {
+    let case = Case::front();
+    let behind = case
+        .world_from_camera
+        .transform_point3(DVec3::new(0.05, 0.02, -0.3));
+    let label = case.label(behind, DVec3::Z, None);
+    assert_eq!(label.visibility, Visibility::BehindCamera);
+    assert_eq!(label.pixel, None);
+    assert!(label.depth_m < 0.0);
+    // On the camera plane itself.
+    let beside = case
+        .world_from_camera
+        .transform_point3(DVec3::new(0.3, 0.0, 0.0));
+    assert_eq!(case.label(beside, DVec3::Z, None).pixel, None);
+}
+
+#[test]
+fn a_keypoint_beside_the_view_is_outside_the_image() {
+    let case = Case::front();
+    let aside = case
+        .world_from_camera
+        .transform_point3(DVec3::new(2.0, 0.0, 1.0));
+    let label = case.label(aside, DVec3::Z, None);
+    assert_eq!(label.visibility, Visibility::OutsideImage);
+    assert!(label.pixel.unwrap()[0] > 319.5);
+}
