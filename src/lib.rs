@@ -2,6 +2,7 @@
 //!
 //! Crate map, data flowing top to bottom:
 //! - [`cli`]: one file per subcommand of the `kpa` binary;
+//! - [`export`]: label writers, one file per format;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
 //! - [`synth`]: synthetic recordings with known ground truth;
@@ -10,6 +11,7 @@
 //! Nothing in the library needs a display or a GPU.
 
 pub mod cli;
+pub mod export;
 pub mod geometry;
 pub mod io;
 pub mod model;

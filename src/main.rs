@@ -1,7 +1,7 @@
 //! The `kpa` binary.
 
 use clap::Parser as _;
-use kpa::cli::{Cli, Command, info};
+use kpa::cli::{Cli, Command, info, synth};
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -13,6 +13,20 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", info::format_text(&report));
             }
+        }
+        Command::Synth(args) => {
+            let facts = synth::run(&args)?;
+            println!(
+                "wrote {}: {} frames of a {} ({}), drift up to {:.1} mm and {:.2}°, hand in frames {}–{}",
+                args.out.display(),
+                facts.frames,
+                facts.class,
+                facts.reconstruction,
+                facts.drift_peak_translation_m * 1e3,
+                facts.drift_peak_rotation_deg,
+                facts.hand_frames[0],
+                facts.hand_frames[1]
+            );
         }
     }
     Ok(())

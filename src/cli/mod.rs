@@ -2,6 +2,7 @@
 //! `--help`.
 
 pub mod info;
+pub mod synth;
 
 use std::path::PathBuf;
 
@@ -22,6 +23,10 @@ pub enum Command {
     /// Print what kpa finds in a sequence folder: frames, resolution, depth scale,
     /// intrinsics, trajectory coverage, reconstruction, and every problem.
     Info(info::InfoArgs),
+    /// Write a synthetic sequence with ground truth: an object of a class on a table with
+    /// clutter, a camera loop at 0.6–1.5 m, noisy depth, a drifting estimated trajectory,
+    /// the reconstruction, the annotation, true labels and simulated manual labels.
+    Synth(synth::SynthArgs),
 }
 
 /// Options shared by commands that open a sequence.

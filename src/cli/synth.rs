@@ -1,0 +1,53 @@
+//! `kpa synth`: write a synthetic sequence with ground truth.
+
+use std::path::PathBuf;
+
+use crate::synth::sequence::{SceneFacts, SynthError, SynthOptions, write_synthetic_sequence};
+
+/// Arguments of `kpa synth`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SynthArgs {
+    /// Output folder (absent or empty, unless --force).
+    pub out: PathBuf,
+    /// Object class: barrel, barrier, crate, gas_can, czech_hedgehog, robot or car.
+    #[arg(long, default_value = "crate")]
+    pub class: String,
+    /// Number of frames (30 per second of the camera loop).
+    #[arg(long, default_value_t = 300)]
+    pub frames: usize,
+    /// Seed of every random choice: the same seed writes the same files.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write an ElasticFusion surfel map as the reconstruction instead of a mesh.
+    #[arg(long)]
+    pub surfels: bool,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
+    pub resolution: (u32, u32),
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn parse_resolution(text: &str) -> Result<(u32, u32), String> {
+    let (w, h) = text
+        .split_once('x')
+        .ok_or("expected WIDTHxHEIGHT, e.g. 640x480")?;
+    Ok((
+        w.parse().map_err(|_| "bad width")?,
+        h.parse().map_err(|_| "bad height")?,
+    ))
+}
+
+/// Runs the command.
+pub fn run(args: &SynthArgs) -> Result<SceneFacts, SynthError> {
+    let options = SynthOptions {
+        class: args.class.clone(),
+        frames: args.frames,
+        seed: args.seed,
+        surfels: args.surfels,
+        width_px: args.resolution.0,
+        height_px: args.resolution.1,
+    };
+    write_synthetic_sequence(&args.out, &options, args.force)
+}

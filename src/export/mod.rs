@@ -1,0 +1,3 @@
+//! Label writers, one file per format.
+
+pub mod coco;

@@ -1,0 +1,592 @@
+//! `kpa synth`: a synthetic recording as a user's would be after ElasticFusion, in the TUM
+//! RGB-D layout, with its ground truth:
+//!
+//! | file | what |
+//! |---|---|
+//! | `rgb.txt`, `depth.txt`, `rgb/`, `depth/` | colour PNGs; depth PNGs at 5000 units/m with the sensor model of [`crate::synth::sensor`] |
+//! | `calibration.txt` | `fx fy cx cy` |
+//! | `groundtruth.txt` | the true trajectory |
+//! | `recording.freiburg` | the estimated trajectory, with drift ([`crate::synth::drift`]) |
+//! | `mesh.ply` or `recording.ply` | the reconstruction: the scene's mesh, or an ElasticFusion surfel map of it (`--surfels`) |
+//! | `annotation.json` | the object's true 3D keypoints, as a user would have clicked them |
+//! | `synthetic/true_labels.coco.json` | COCO keypoints of every frame from the true trajectory |
+//! | `synthetic/manual_labels.coco.json` | simulated manual clicks on every 5th frame |
+//! | `synthetic/scene.json` | seed, class, object pose, drift size, the hand's frames |
+//!
+//! Everything is a function of the seed: the same command writes the same bytes.
+
+use std::path::{Path, PathBuf};
+
+use glam::{DAffine3, DVec3};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::export::coco::{
+    CocoAnnotation, CocoCategory, CocoDataset, CocoImage, coco_box, write_coco,
+};
+use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
+use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_keypoint};
+use crate::io::class_schema::ClassLibrary;
+use crate::io::trajectory::{TimedPose, format_tum_trajectory};
+use crate::io::{calibration, depth_png, ply, tum_lists};
+use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
+use crate::model::labels::{KeypointLabel, ObjectLabel, Visibility};
+use crate::model::{Intrinsics, RgbImage};
+use crate::synth::box_scene::look_at;
+use crate::synth::random::{normal, stream};
+use crate::synth::scene::SyntheticScene;
+use crate::synth::{drift, sensor, surfels};
+
+/// What to generate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthOptions {
+    /// Object class (a built-in schema with a generator).
+    pub class: String,
+    /// Number of frames.
+    pub frames: usize,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Write an ElasticFusion surfel map instead of a mesh.
+    pub surfels: bool,
+    /// Image width, pixels.
+    pub width_px: u32,
+    /// Image height, pixels.
+    pub height_px: u32,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        Self {
+            class: "crate".to_owned(),
+            frames: 300,
+            seed: 1,
+            surfels: false,
+            width_px: 640,
+            height_px: 480,
+        }
+    }
+}
+
+/// Generation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// The class has no generator.
+    #[error("no synthetic generator for class {0:?}; choose one of {list}", list = crate::synth::classes::SYNTHETIC_CLASSES.join(", "))]
+    UnknownClass(String),
+    /// The options make no sequence.
+    #[error("{0}")]
+    Options(String),
+    /// The output folder exists and is not empty.
+    #[error("{}: exists and is not empty; choose another folder or pass --force", .0.display())]
+    Exists(PathBuf),
+    /// A file could not be written.
+    #[error(transparent)]
+    File(#[from] crate::io::FileError),
+    /// An image could not be written.
+    #[error(transparent)]
+    Image(#[from] depth_png::ImageFileError),
+    /// A label file could not be written.
+    #[error(transparent)]
+    Coco(#[from] crate::export::coco::CocoError),
+    /// The annotation could not be written.
+    #[error(transparent)]
+    Annotation(#[from] crate::io::annotation::AnnotationError),
+}
+
+/// Facts about the generated sequence.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SceneFacts {
+    /// Seed.
+    pub seed: u64,
+    /// Class.
+    pub class: String,
+    /// Frames.
+    pub frames: usize,
+    /// The object's pose, row-major 4×4.
+    pub world_from_object: [[f64; 4]; 4],
+    /// Largest drift translation over the sequence, metres.
+    pub drift_peak_translation_m: f64,
+    /// Largest drift rotation, degrees.
+    pub drift_peak_rotation_deg: f64,
+    /// First and last frame the hand is in front of the camera.
+    pub hand_frames: [usize; 2],
+    /// Reconstruction kind written.
+    pub reconstruction: String,
+}
+
+const START_TIME_S: f64 = 1_305_031_102.175_304;
+const FRAME_PERIOD_S: f64 = 1.0 / 30.0;
+const RGB_LAG_S: f64 = 0.004;
+/// Every this many frames gets simulated manual labels.
+pub const MANUAL_EVERY: usize = 5;
+/// Click noise of a person, pixels: visible, occluded keypoints.
+pub const MANUAL_SIGMA_PX: (f64, f64) = (1.5, 4.0);
+/// Probability of a gross mistake (a click 25–60 px off).
+pub const MANUAL_GROSS_RATE: f64 = 0.03;
+
+fn intrinsics_for(width_px: u32, height_px: u32) -> Intrinsics {
+    let f = 528.0 * f64::from(width_px) / 640.0;
+    Intrinsics {
+        fx_px: f,
+        fy_px: f,
+        cx_px: (f64::from(width_px) - 1.0) / 2.0,
+        cy_px: (f64::from(height_px) - 1.0) / 2.0,
+        width_px,
+        height_px,
+    }
+}
+
+/// True camera poses: one loop around the object at 0.6–1.5 m, rising and falling.
+fn camera_loop(frames: usize, target: DVec3, rng: &mut ChaCha8Rng) -> Vec<DAffine3> {
+    let (phase_r, phase_h, start): (f64, f64, f64) = (
+        rng.random_range(0.0..6.3),
+        rng.random_range(0.0..6.3),
+        rng.random_range(0.0..6.3),
+    );
+    (0..frames)
+        .map(|i| {
+            let t = i as f64 / frames as f64;
+            let angle = start + std::f64::consts::TAU * t;
+            let radius = 0.95 + 0.4 * (2.0 * std::f64::consts::TAU * t + phase_r).sin();
+            let height = 0.42 + 0.17 * (std::f64::consts::TAU * t + phase_h).sin();
+            let eye = target + DVec3::new(radius * angle.cos(), radius * angle.sin(), height);
+            let jitter = 0.01 * DVec3::new(normal(rng), normal(rng), normal(rng));
+            look_at(eye, target + jitter)
+        })
+        .collect()
+}
+
+fn pose_rows(pose: &DAffine3) -> [[f64; 4]; 4] {
+    let m = glam::DMat4::from(*pose);
+    std::array::from_fn(|r| m.row(r).to_array())
+}
+
+/// Writes a synthetic sequence into `folder` (which must be absent or empty unless
+/// `force`): all files are written to a temporary folder beside it, then renamed into
+/// place.
+pub fn write_synthetic_sequence(
+    folder: &Path,
+    options: &SynthOptions,
+    force: bool,
+) -> Result<SceneFacts, SynthError> {
+    if options.frames < 2 {
+        return Err(SynthError::Options(
+            "a sequence needs at least 2 frames".to_owned(),
+        ));
+    }
+    if options.width_px < 32 || options.height_px < 32 {
+        return Err(SynthError::Options(
+            "images must be at least 32×32".to_owned(),
+        ));
+    }
+    let library = ClassLibrary::built_in();
+    let schema = library
+        .get(&options.class)
+        .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
+    let scene = SyntheticScene::new(&options.class, &mut stream(options.seed, 1))
+        .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
+    if folder.exists()
+        && std::fs::read_dir(folder).map_or(true, |mut d| d.next().is_some())
+        && !force
+    {
+        return Err(SynthError::Exists(folder.to_owned()));
+    }
+    let file_error = |path: &Path| {
+        let path = path.to_owned();
+        move |source| crate::io::FileError { path, source }
+    };
+    let name = folder
+        .file_name()
+        .map_or_else(|| "sequence".into(), |n| n.to_string_lossy().into_owned());
+    let staging = folder.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(file_error(&staging))?;
+    }
+    for sub in ["rgb", "depth", "synthetic"] {
+        std::fs::create_dir_all(staging.join(sub)).map_err(file_error(&staging))?;
+    }
+    let facts = write_into(&staging, options, schema, &scene)?;
+    if folder.exists() {
+        std::fs::remove_dir_all(folder).map_err(file_error(folder))?;
+    }
+    std::fs::rename(&staging, folder).map_err(file_error(folder))?;
+    Ok(facts)
+}
+
+fn write_into(
+    folder: &Path,
+    options: &SynthOptions,
+    schema: &crate::model::class_schema::ClassSchema,
+    scene: &SyntheticScene,
+) -> Result<SceneFacts, SynthError> {
+    let intrinsics = intrinsics_for(options.width_px, options.height_px);
+    let frames = options.frames;
+    let true_poses = camera_loop(frames, scene.object_centre_m, &mut stream(options.seed, 2));
+    let drifts = drift::drift(frames, &mut stream(options.seed, 3));
+    let estimated: Vec<DAffine3> = true_poses
+        .iter()
+        .zip(&drifts)
+        .map(|(t, d)| *t * *d)
+        .collect();
+    let hand_frames = [
+        frames * 55 / 100,
+        (frames * 70 / 100).max(frames * 55 / 100),
+    ];
+    let mut sensor_rng = stream(options.seed, 4);
+    let mut manual_rng = stream(options.seed, 5);
+
+    let annotation = Annotation {
+        objects: vec![AnnotatedObject {
+            class: scene.class.clone(),
+            instance: format!("{}-1", scene.class),
+            keypoints: scene
+                .keypoints_m
+                .iter()
+                .map(|(name, p)| AnnotatedKeypoint {
+                    name: name.clone(),
+                    position_m: p.to_array(),
+                    normal: None,
+                    extra: serde_json::Map::new(),
+                })
+                .collect(),
+            extra: serde_json::Map::new(),
+        }],
+        ..Annotation::default()
+    };
+    let params = VisibilityParams::default();
+    let prepared = PreparedObject::new(
+        &annotation.objects[0],
+        Some(schema),
+        &scene.reconstruction,
+        &params,
+    );
+
+    let mut renderer = Renderer::new();
+    let mut hand_renderer = Renderer::new();
+    let full = PixelWindow::full(&intrinsics);
+    let category = CocoCategory::from_schema(1, schema);
+    let mut truth = CocoDataset {
+        categories: vec![category.clone()],
+        ..CocoDataset::default()
+    };
+    let mut manual = CocoDataset {
+        categories: vec![category],
+        ..CocoDataset::default()
+    };
+    let mut rgb_list = Vec::new();
+    let mut depth_list = Vec::new();
+    let mut true_timed = Vec::new();
+    let mut estimated_timed = Vec::new();
+    let (w, h) = (intrinsics.width_px as usize, intrinsics.height_px as usize);
+    for (i, world_from_camera) in true_poses.iter().enumerate() {
+        let timestamp_s = START_TIME_S + i as f64 * FRAME_PERIOD_S;
+        let camera_from_world = world_from_camera.inverse();
+        let outputs = RenderOutputs {
+            normals: true,
+            colors: true,
+        };
+        let view = renderer.render(
+            &scene.reconstruction,
+            &intrinsics,
+            &camera_from_world,
+            full,
+            outputs,
+        );
+        let mut exact_depth = view.depth_m.clone();
+        let mut normals = view
+            .normals
+            .clone()
+            .unwrap_or_else(|| vec![glam::Vec3::ZERO; w * h]);
+        let mut albedo = view.colors.clone().unwrap_or_else(|| vec![[128; 3]; w * h]);
+        if (hand_frames[0]..=hand_frames[1]).contains(&i) {
+            let progress =
+                (i - hand_frames[0]) as f64 / (hand_frames[1] - hand_frames[0]).max(1) as f64;
+            let hand = hand_renderer.render(
+                &scene.hand,
+                &intrinsics,
+                &SyntheticScene::hand_at(progress),
+                full,
+                outputs,
+            );
+            composite(&mut exact_depth, &mut normals, &mut albedo, &hand);
+        }
+        let measured = sensor::measure(
+            &exact_depth,
+            &normals,
+            w,
+            intrinsics.fx_px,
+            intrinsics.cx_px,
+            intrinsics.cy_px,
+            &mut sensor_rng,
+        );
+        let hit: Vec<bool> = exact_depth.iter().map(|d| *d > 0.0).collect();
+        let rgb = sensor::shade_rgb(&albedo, &normals, &hit, &mut sensor_rng);
+        let raw: Vec<u16> = measured
+            .iter()
+            .map(|d| (f64::from(*d) * 5000.0).round().clamp(0.0, 65_534.0) as u16)
+            .collect();
+        let depth_name = format!("depth/{timestamp_s:.6}.png");
+        let rgb_time = timestamp_s + RGB_LAG_S;
+        let rgb_name = format!("rgb/{rgb_time:.6}.png");
+        depth_png::write_depth_png(
+            &folder.join(&depth_name),
+            intrinsics.width_px,
+            intrinsics.height_px,
+            &raw,
+        )?;
+        depth_png::write_rgb(
+            &folder.join(&rgb_name),
+            &RgbImage {
+                width_px: intrinsics.width_px,
+                height_px: intrinsics.height_px,
+                rgb,
+            },
+        )?;
+
+        // Truth: pixels by the pinhole formula with the true pose; visibility by kpa's
+        // tests against the exact (noise-free) depth, hand included.
+        let clean = crate::model::DepthImage {
+            width_px: intrinsics.width_px,
+            height_px: intrinsics.height_px,
+            depth_m: exact_depth,
+        };
+        let label = true_label(
+            &prepared,
+            &intrinsics,
+            &camera_from_world,
+            &view,
+            &clean,
+            scene,
+            &params,
+        );
+        let image_id = i as u64 + 1;
+        let image = CocoImage {
+            id: image_id,
+            file_name: rgb_name.clone(),
+            width: intrinsics.width_px,
+            height: intrinsics.height_px,
+        };
+        if let Some(annotation) = CocoAnnotation::from_label(image_id, image_id, 1, &label) {
+            if i % MANUAL_EVERY == 0 {
+                manual.images.push(image.clone());
+                manual.annotations.push(simulated_clicks(
+                    &annotation,
+                    &label,
+                    &intrinsics,
+                    &mut manual_rng,
+                ));
+            }
+            truth.annotations.push(annotation);
+        }
+        truth.images.push(image);
+        rgb_list.push((rgb_time, rgb_name));
+        depth_list.push((timestamp_s, depth_name));
+        true_timed.push(TimedPose {
+            timestamp_s,
+            world_from_camera: *world_from_camera,
+        });
+        estimated_timed.push(TimedPose {
+            timestamp_s,
+            world_from_camera: estimated[i],
+        });
+    }
+
+    let write =
+        |name: &str, text: String| crate::io::write_atomically(&folder.join(name), text.as_bytes());
+    let refs = |list: &[(f64, String)]| {
+        list.iter()
+            .map(|(t, n)| (*t, n.clone()))
+            .collect::<Vec<_>>()
+    };
+    let as_str = |list: &[(f64, String)]| -> String {
+        let items: Vec<(f64, &str)> = list.iter().map(|(t, n)| (*t, n.as_str())).collect();
+        tum_lists::format_image_list("kpa synth", &items)
+    };
+    write("rgb.txt", as_str(&refs(&rgb_list)))?;
+    write("depth.txt", as_str(&refs(&depth_list)))?;
+    write(
+        "calibration.txt",
+        calibration::format_calibration(&intrinsics),
+    )?;
+    write(
+        "groundtruth.txt",
+        format!(
+            "# true trajectory (kpa synth)\n# timestamp tx ty tz qx qy qz qw\n{}",
+            format_tum_trajectory(&true_timed)
+        ),
+    )?;
+    write(
+        "recording.freiburg",
+        format_tum_trajectory(&estimated_timed),
+    )?;
+    let reconstruction_kind = if options.surfels {
+        let object_lo = (prepared.region_min_m - DVec3::splat(0.05)).as_vec3();
+        let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
+        let spacing = |p: glam::Vec3| {
+            if p.z < -0.5 {
+                0.015
+            } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
+                0.004
+            } else {
+                0.006
+            }
+        };
+        let map =
+            surfels::sample_surfels(&scene.reconstruction, spacing, &mut stream(options.seed, 6));
+        ply::write_binary_ply(&folder.join("recording.ply"), &map)?;
+        "surfels"
+    } else {
+        ply::write_binary_ply(&folder.join("mesh.ply"), &scene.reconstruction)?;
+        "mesh"
+    };
+    crate::io::annotation::write_annotation(
+        &folder.join(crate::io::annotation::ANNOTATION_FILE),
+        &annotation,
+    )?;
+    write_coco(&folder.join("synthetic/true_labels.coco.json"), &truth)?;
+    write_coco(&folder.join("synthetic/manual_labels.coco.json"), &manual)?;
+    let peak = |f: fn(&DAffine3) -> f64| drifts.iter().map(f).fold(0.0, f64::max);
+    let facts = SceneFacts {
+        seed: options.seed,
+        class: scene.class.clone(),
+        frames,
+        world_from_object: pose_rows(&scene.world_from_object),
+        drift_peak_translation_m: peak(|d| d.translation.length()),
+        drift_peak_rotation_deg: peak(|d| {
+            glam::DQuat::from_mat3(&d.matrix3)
+                .angle_between(glam::DQuat::IDENTITY)
+                .to_degrees()
+        }),
+        hand_frames,
+        reconstruction: reconstruction_kind.to_owned(),
+    };
+    let text = serde_json::to_string_pretty(&facts).unwrap_or_default();
+    write("synthetic/scene.json", text + "\n")?;
+    Ok(facts)
+}
+
+/// Puts the hand in front of the scene where it is nearer.
+fn composite(
+    depth: &mut [f32],
+    normals: &mut [glam::Vec3],
+    albedo: &mut [[u8; 3]],
+    hand: &RenderedView,
+) {
+    let hand_normals = hand.normals.as_deref();
+    let hand_colors = hand.colors.as_deref();
+    for i in 0..depth.len() {
+        let d = hand.depth_m[i];
+        if d > 0.0 && (depth[i] == 0.0 || d < depth[i]) {
+            depth[i] = d;
+            if let Some(n) = hand_normals {
+                normals[i] = n[i];
+            }
+            if let Some(c) = hand_colors {
+                albedo[i] = c[i];
+            }
+        }
+    }
+}
+
+/// The true label of the object in one frame.
+fn true_label(
+    object: &PreparedObject,
+    intrinsics: &Intrinsics,
+    camera_from_world: &DAffine3,
+    scene_view: &RenderedView,
+    clean_depth: &crate::model::DepthImage,
+    scene: &SyntheticScene,
+    params: &VisibilityParams,
+) -> ObjectLabel {
+    let keypoints = object
+        .keypoints
+        .iter()
+        .map(|k| {
+            let k = k.as_ref()?;
+            let p = camera_from_world.transform_point3(k.position_m);
+            let mut label: KeypointLabel = label_keypoint(
+                k,
+                intrinsics,
+                camera_from_world,
+                scene_view,
+                Some(clean_depth),
+                params,
+            );
+            // The pixel straight from the pinhole model, independent of kpa's projection.
+            label.pixel = (p.z > 0.0).then(|| {
+                [
+                    intrinsics.fx_px * p.x / p.z + intrinsics.cx_px,
+                    intrinsics.fy_px * p.y / p.z + intrinsics.cy_px,
+                ]
+            });
+            Some(label)
+        })
+        .collect();
+    // The true box: the object's own mesh, projected.
+    let (mut lo, mut hi) = (
+        glam::DVec2::splat(f64::INFINITY),
+        glam::DVec2::splat(f64::NEG_INFINITY),
+    );
+    for p in &scene.object.positions_m {
+        if let Some(pixel) = intrinsics.project(camera_from_world.transform_point3(p.as_dvec3())) {
+            lo = lo.min(pixel);
+            hi = hi.max(pixel);
+        }
+    }
+    let (wmax, hmax) = (
+        f64::from(intrinsics.width_px) - 0.5,
+        f64::from(intrinsics.height_px) - 0.5,
+    );
+    let bbox = [
+        lo.x.max(-0.5),
+        lo.y.max(-0.5),
+        hi.x.min(wmax),
+        hi.y.min(hmax),
+    ];
+    ObjectLabel {
+        instance: object.instance.clone(),
+        class: object.class.clone(),
+        keypoint_names: object.keypoint_names.clone(),
+        keypoints,
+        bbox_px: (bbox[0] < bbox[2] && bbox[1] < bbox[3]).then_some(bbox),
+    }
+}
+
+/// A person's clicks on the true keypoints: Gaussian noise (larger for occluded ones) and
+/// a few gross mistakes; keypoints outside the image are not labelled.
+fn simulated_clicks(
+    truth: &CocoAnnotation,
+    label: &ObjectLabel,
+    intrinsics: &Intrinsics,
+    rng: &mut ChaCha8Rng,
+) -> CocoAnnotation {
+    let mut clicks = truth.clone();
+    for (k, keypoint) in label.keypoints.iter().enumerate() {
+        let Some(keypoint) = keypoint else { continue };
+        if !keypoint.visibility.in_image() {
+            continue;
+        }
+        let sigma = if keypoint.visibility == Visibility::Visible {
+            MANUAL_SIGMA_PX.0
+        } else {
+            MANUAL_SIGMA_PX.1
+        };
+        let (mut dx, mut dy) = (sigma * normal(rng), sigma * normal(rng));
+        if rng.random::<f64>() < MANUAL_GROSS_RATE {
+            let (angle, distance): (f64, f64) = (
+                rng.random_range(0.0..std::f64::consts::TAU),
+                rng.random_range(25.0..60.0),
+            );
+            dx += distance * angle.cos();
+            dy += distance * angle.sin();
+        }
+        let x = (clicks.keypoints[3 * k] + dx).clamp(0.0, f64::from(intrinsics.width_px) - 1.0);
+        let y =
+            (clicks.keypoints[3 * k + 1] + dy).clamp(0.0, f64::from(intrinsics.height_px) - 1.0);
+        clicks.keypoints[3 * k] = x;
+        clicks.keypoints[3 * k + 1] = y;
+    }
+    clicks.bbox = coco_box(label.bbox_px.unwrap_or([0.0; 4]));
+    clicks
+}

@@ -1,0 +1,322 @@
+//! `kpa synth` sequences: deterministic, loadable, and their ground truth is what kpa's
+//! projection reproduces from the files.
+// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
+#![allow(clippy::unwrap_used)]
+// COCO visibility flags are the integers 0, 1, 2 stored as JSON numbers: exact compares.
+#![allow(clippy::float_cmp)]
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use kpa::export::coco::read_coco;
+use kpa::geometry::render::{PixelWindow, RenderOutputs, render};
+use kpa::geometry::visibility::{PreparedObject, VisibilityParams, label_object};
+use kpa::io::annotation::read_annotation;
+use kpa::io::class_schema::ClassLibrary;
+use kpa::io::sequence::{OpenOptions, Sequence};
+use kpa::model::ReconstructionKind;
+use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
+
+fn synth(folder: &Path, class: &str, frames: usize, surfels: bool) {
+    let options = SynthOptions {
+        class: class.to_owned(),
+        frames,
+        seed: 11,
+        surfels,
+        width_px: 320,
+        height_px: 240,
+    };
+    write_synthetic_sequence(folder, &options, false).unwrap();
+}
+
+fn files(folder: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![folder.to_owned()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                out.insert(
+                    path.strip_prefix(folder).unwrap().display().to_string(),
+                    std::fs::read(&path).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_same_seed_writes_the_same_bytes_and_existing_folders_are_not_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    synth(&dir.path().join("a"), "barrel", 6, false);
+    synth(&dir.path().join("b"), "barrel", 6, false);
+    let (a, b) = (files(&dir.path().join("a")), files(&dir.path().join("b")));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(bytes == &b[name], "{name} differs");
+    }
+    let options = SynthOptions {
+        frames: 6,
+        width_px: 320,
+        height_px: 240,
+        ..SynthOptions::default()
+    };
+    let error = write_synthetic_sequence(&dir.path().join("a"), &options, false)
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("exists and is not empty"), "{error}");
+}
+
+#[test]
+fn true_keypoints_projected_with_the_true_trajectory_reproduce_the_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    synth(&folder, "crate", 40, false);
+    let options = OpenOptions {
+        trajectory: Some(folder.join("groundtruth.txt")),
+    };
+    let sequence = Sequence::open(&folder, &options).unwrap();
+    assert!(sequence.problems.is_empty(), "{:?}", sequence.problems);
+    let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
+    let annotation = read_annotation(&folder.join("annotation.json")).unwrap();
+    let library = ClassLibrary::built_in();
+    let params = VisibilityParams::default();
+    let object = PreparedObject::new(&annotation.objects[0], library.get("crate"), &mesh, &params);
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+    let k = sequence.intrinsics.value;
+    let (mut compared, mut flags_agree, mut worst_px) = (0usize, 0usize, 0.0f64);
+    for (i, frame) in sequence.frames.iter().enumerate() {
+        let camera_from_world = frame.world_from_camera.unwrap().inverse();
+        let view = render(
+            &mesh,
+            &k,
+            &camera_from_world,
+            PixelWindow::full(&k),
+            RenderOutputs::default(),
+        );
+        let measured = sequence.load_depth(i).unwrap();
+        let label = label_object(
+            &object,
+            &k,
+            &camera_from_world,
+            &view,
+            Some(&measured),
+            &params,
+        );
+        let Some(expected) = truth
+            .annotations
+            .iter()
+            .find(|a| a.image_id == i as u64 + 1)
+        else {
+            continue;
+        };
+        for (j, keypoint) in label.keypoints.iter().enumerate() {
+            let keypoint = keypoint.unwrap();
+            let v = expected.keypoints[3 * j + 2];
+            if v > 0.0 {
+                let [u, w] = keypoint.pixel.unwrap();
+                let error =
+                    (u - expected.keypoints[3 * j]).hypot(w - expected.keypoints[3 * j + 1]);
+                worst_px = worst_px.max(error);
+                compared += 1;
+            }
+            flags_agree += usize::from(f64::from(keypoint.visibility.coco_flag()) == v);
+        }
+    }
+    println!("{compared} keypoints compared, worst {worst_px:.2e} px");
+    assert!(compared > 200, "{compared}");
+    assert!(worst_px < 0.01, "worst projection error {worst_px} px");
+    let total = truth.annotations.len() * 12;
+    let agreement = flags_agree as f64 / total as f64;
+    println!("visibility flags agree on {:.2}%", 100.0 * agreement);
+    // The truth tests visibility against exact depth; kpa against the noisy sensor.
+    assert!(agreement > 0.97, "visibility agrees on {agreement}");
+}
+
+#[test]
+fn the_estimated_trajectory_drifts_by_1_to_3_cm_and_half_to_2_degrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("s");
+    synth(&folder, "gas_can", 30, false);
+    let estimated = Sequence::open(&folder, &OpenOptions::default()).unwrap();
+    let truth = Sequence::open(
+        &folder,
+        &OpenOptions {
+            trajectory: Some(folder.join("groundtruth.txt")),
+        },
+    )
+    .unwrap();
+    let (mut peak_m, mut peak_deg) = (0.0f64, 0.0f64);
+    for (e, t) in estimated.frames.iter().zip(&truth.frames) {
+        let drift = t.world_from_camera.unwrap().inverse() * e.world_from_camera.unwrap();
+        peak_m = peak_m.max(drift.translation.length());
+        let angle =
+            glam::DQuat::from_mat3(&drift.matrix3).angle_between(glam::DQuat::IDENTITY);
+        peak_deg = peak_deg.max(angle.to_degrees());
+    }
+    println!("peak drift {:.1} mm, {peak_deg:.2}°", peak_m * 1e3);
+    assert!((0.009..0.032).contains(&peak_m), "{peak_m}");
+    assert!((0.45..2.1).contains(&peak_deg), "{peak_deg}");
+    assert!(
+        estimated.frames[0]
+            .world_from_camera
+            .unwrap()
+            .abs_diff_eq(truth.frames[0].world_from_camera.unwrap(), 1e-9)
+    );
+}
+
+#[test]
+fn sensor_depth_is_noisy_like_a_structured_light_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("s");
+    synth(&folder, "robot", 8, false);
+    let sequence = Sequence::open(
+        &folder,
+        &OpenOptions {
+            trajectory: Some(folder.join("groundtruth.txt")),
+        },
+    )
+    .unwrap();
+    let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
+    let k = sequence.intrinsics.value;
+    let (mut errors, mut holes, mut seen) = (Vec::new(), 0usize, 0usize);
+    for (i, frame) in sequence.frames.iter().enumerate() {
+        let view = render(
+            &mesh,
+            &k,
+            &frame.world_from_camera.unwrap().inverse(),
+            PixelWindow::full(&k),
+            RenderOutputs::default(),
+        );
+        let measured = sequence.load_depth(i).unwrap();
+        for (exact, noisy) in view.depth_m.iter().zip(&measured.depth_m) {
+            if (0.5..1.2).contains(exact) {
+                seen += 1;
+                if *noisy == 0.0 {
+                    holes += 1;
+                } else if (noisy - exact).abs() < 0.05 {
+                    errors.push(f64::from((noisy - exact).abs()));
+                }
+            }
+        }
+    }
+    let median = common::median(&errors);
+    println!(
+        "median |error| {:.2} mm, holes {:.1}%",
+        median * 1e3,
+        100.0 * holes as f64 / seen as f64
+    );
+    // σ(z) is 1.2–2.6 mm over 0.5–1.2 m, quantisation adds 0.3–1.5 mm.
+    assert!(
+        (0.0008..0.003).contains(&median),
+        "median |error| {median} m"
+    );
+    let hole_fraction = holes as f64 / seen as f64;
+    assert!((0.005..0.2).contains(&hole_fraction), "{hole_fraction}");
+}
+
+#[test]
+fn manual_labels_are_noisy_clicks_on_every_fifth_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("s");
+    synth(&folder, "car", 40, false);
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+    let manual = read_coco(&folder.join("synthetic/manual_labels.coco.json")).unwrap();
+    assert!(manual.annotations.iter().all(|a| (a.image_id - 1) % 5 == 0));
+    assert!(manual.annotations.len() >= 6);
+    let mut visible = Vec::new();
+    for clicked in &manual.annotations {
+        let true_one = truth
+            .annotations
+            .iter()
+            .find(|a| a.image_id == clicked.image_id)
+            .unwrap();
+        for j in 0..12 {
+            assert_eq!(clicked.keypoints[3 * j + 2], true_one.keypoints[3 * j + 2]);
+            if true_one.keypoints[3 * j + 2] == 2.0 {
+                let dx = clicked.keypoints[3 * j] - true_one.keypoints[3 * j];
+                let dy = clicked.keypoints[3 * j + 1] - true_one.keypoints[3 * j + 1];
+                visible.push(dx.hypot(dy));
+            }
+        }
+    }
+    // Rayleigh median of σ = 1.5 px: 1.77 px.
+    let median = common::median(&visible);
+    assert!(
+        (1.2..2.5).contains(&median),
+        "{median} px over {} clicks",
+        visible.len()
+    );
+}
+
+#[test]
+fn every_class_generates_and_a_surfel_map_renders_like_the_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    for class in kpa::synth::classes::SYNTHETIC_CLASSES {
+        let folder = dir.path().join(class);
+        synth(&folder, class, 3, class == "barrier");
+        let sequence = Sequence::open(&folder, &OpenOptions::default()).unwrap();
+        assert!(
+            sequence.problems.is_empty(),
+            "{class}: {:?}",
+            sequence.problems
+        );
+        let truth = read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+        let visible: usize = truth
+            .annotations
+            .iter()
+            .map(|a| a.keypoints.chunks(3).filter(|k| k[2] == 2.0).count())
+            .sum();
+        assert!(visible > 0, "{class}: no keypoint visible in any frame");
+    }
+    // The barrier was written as surfels: against a mesh of the same scene, the map's
+    // rendered depth agrees within 1 cm nearly everywhere.
+    let folder = dir.path().join("barrier");
+    let sequence = Sequence::open(
+        &folder,
+        &OpenOptions {
+            trajectory: Some(folder.join("groundtruth.txt")),
+        },
+    )
+    .unwrap();
+    let (map, _) = sequence.load_reconstruction().unwrap().unwrap();
+    assert_eq!(map.kind, ReconstructionKind::Surfels);
+    let mesh_folder = dir.path().join("barrier-mesh");
+    synth(&mesh_folder, "barrier", 3, false);
+    let (mesh, _) =
+        kpa::io::reconstruction::read_reconstruction(&mesh_folder.join("mesh.ply")).unwrap();
+    let k = sequence.intrinsics.value;
+    let camera_from_world = sequence.frames[1].world_from_camera.unwrap().inverse();
+    let a = render(
+        &map,
+        &k,
+        &camera_from_world,
+        PixelWindow::full(&k),
+        RenderOutputs::default(),
+    );
+    let b = render(
+        &mesh,
+        &k,
+        &camera_from_world,
+        PixelWindow::full(&k),
+        RenderOutputs::default(),
+    );
+    let both: Vec<(f32, f32)> = a
+        .depth_m
+        .iter()
+        .zip(&b.depth_m)
+        .filter(|(_, m)| **m > 0.0)
+        .map(|(s, m)| (*s, *m))
+        .collect();
+    let close = both.iter().filter(|(s, m)| (s - m).abs() < 0.01).count();
+    assert!(
+        close as f64 > 0.95 * both.len() as f64,
+        "{close} of {}",
+        both.len()
+    );
+}
