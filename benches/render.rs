@@ -142,39 +142,26 @@ fn main() {
         ms(min)
     );
 
-    // The decode floor: a rendered depth frame with sensor-like noise, as a 16-bit PNG.
+    // The decode floor: a 640×480 depth PNG from `kpa synth` (sensor noise model, holes).
     let dir = tempfile_dir();
-    let view = render(
-        &mesh,
-        &CAMERA,
-        &camera_from_world,
-        PixelWindow::full(&CAMERA),
-        RenderOutputs::default(),
-    );
-    let mut state = 0x2545_f491_4f6c_dd1d_u64;
-    let raw: Vec<u16> = view
-        .depth_m
-        .iter()
-        .map(|d| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            let noise_mm = (state % 5) as f32 - 2.0;
-            if *d > 0.0 {
-                (d * 1000.0 + noise_mm).max(0.0) as u16
-            } else {
-                0
-            }
-        })
-        .collect();
-    let path = dir.join("depth.png");
-    kpa::io::depth_png::write_depth_png(&path, 640, 480, &raw)
-        .expect("write the benchmark's depth PNG");
+    let options = kpa::synth::sequence::SynthOptions {
+        frames: 2,
+        ..Default::default()
+    };
+    kpa::synth::sequence::write_synthetic_sequence(&dir.join("s"), &options, false)
+        .expect("write a synthetic sequence");
+    let list = std::fs::read_to_string(dir.join("s/depth.txt")).expect("depth.txt");
+    let name = list
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .and_then(|l| l.split(' ').nth(1))
+        .expect("a depth image");
+    let path = dir.join("s").join(name);
     let (median, min) = time(30, || {
-        let _ = kpa::io::depth_png::read_depth_png(&path, 1000.0).expect("decode");
+        let _ = kpa::io::depth_png::read_depth_png(&path, 5000.0).expect("decode");
     });
     println!(
-        "| decode one depth PNG (synthetic, noisy) | {:.2} | {:.2} |",
+        "| decode one depth PNG (kpa synth, sensor noise) | {:.2} | {:.2} |",
         ms(median),
         ms(min)
     );

@@ -23,38 +23,46 @@ fn kpa(args: &[&str]) -> (bool, String, String) {
 }
 
 #[test]
-fn info_on_the_bundled_sample_prints_its_facts() {
-    let (ok, stdout, stderr) = kpa(&["info", "sample_sequences/tiny-box"]);
-    assert!(ok, "{stderr}");
-    for wanted in [
-        "(TUM RGB-D lists)",
-        "frames          8",
-        "8 RGB, 8 depth images -> 8 pairs within 0.02 s",
-        "resolution      160x120 px",
-        "5000 units/m (TUM RGB-D default)",
-        "fx 132.000 fy 132.000 cx 79.500 cy 59.500 px",
-        "8 poses, 8/8 frames with a pose",
-        "mesh, 145 vertices, 212 triangles",
-        "bounding box [-1.000, -1.000, 0.000] .. [1.000, 1.000, 0.150] m",
-        "problems        0 errors, 0 warnings",
+fn info_on_each_bundled_sample_prints_its_facts() {
+    for (sample, kind) in [
+        ("crate-mesh", "mesh, "),
+        ("gas-can-surfels", "surfel map, "),
     ] {
-        assert!(stdout.contains(wanted), "missing {wanted:?} in\n{stdout}");
+        let (ok, stdout, stderr) = kpa(&["info", &format!("sample_sequences/{sample}")]);
+        assert!(ok, "{stderr}");
+        for wanted in [
+            "(TUM RGB-D lists)",
+            "frames          50",
+            "50 RGB, 50 depth images -> 50 pairs within 0.02 s",
+            "resolution      320x240 px",
+            "5000 units/m (TUM RGB-D default)",
+            "fx 264.000 fy 264.000 cx 159.500 cy 119.500 px",
+            "recording.freiburg (discovered: the reconstruction's estimate; groundtruth.txt also present): 50 poses, 50/50 frames with a pose",
+            kind,
+            "bounding box [-2.000, -2.000, -0.800]",
+            "problems        0 errors, 0 warnings",
+        ] {
+            assert!(
+                stdout.contains(wanted),
+                "{sample}: missing {wanted:?} in\n{stdout}"
+            );
+        }
     }
 }
 
 #[test]
-fn info_json_on_the_bundled_sample_is_machine_readable() {
-    let (ok, stdout, stderr) = kpa(&["info", "sample_sequences/tiny-box", "--json"]);
+fn info_json_on_a_bundled_sample_is_machine_readable() {
+    let (ok, stdout, stderr) = kpa(&["info", "sample_sequences/crate-mesh", "--json"]);
     assert!(ok, "{stderr}");
     let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(report["frames"], 8);
+    assert_eq!(report["frames"], 50);
     assert_eq!(report["layout"], "tum");
-    assert_eq!(report["resolution_px"], serde_json::json!([160, 120]));
-    assert_eq!(report["intrinsics"]["value"]["fx_px"], 132.0);
-    assert_eq!(report["trajectory"]["frames_with_pose"], 8);
+    assert_eq!(report["resolution_px"], serde_json::json!([320, 240]));
+    assert_eq!(report["intrinsics"]["value"]["fx_px"], 264.0);
+    assert_eq!(report["trajectory"]["frames_with_pose"], 50);
     assert_eq!(report["reconstruction"]["kind"], "mesh");
-    assert_eq!(report["reconstruction"]["triangles"], 212);
-    assert!(report["median_depth_m"].as_f64().unwrap() > 0.5);
+    let median = report["median_depth_m"].as_f64().unwrap();
+    assert!((0.6..1.5).contains(&median), "{median}");
     assert_eq!(report["problems"], serde_json::json!([]));
 }
 

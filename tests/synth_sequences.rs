@@ -155,8 +155,7 @@ fn the_estimated_trajectory_drifts_by_1_to_3_cm_and_half_to_2_degrees() {
     for (e, t) in estimated.frames.iter().zip(&truth.frames) {
         let drift = t.world_from_camera.unwrap().inverse() * e.world_from_camera.unwrap();
         peak_m = peak_m.max(drift.translation.length());
-        let angle =
-            glam::DQuat::from_mat3(&drift.matrix3).angle_between(glam::DQuat::IDENTITY);
+        let angle = glam::DQuat::from_mat3(&drift.matrix3).angle_between(glam::DQuat::IDENTITY);
         peak_deg = peak_deg.max(angle.to_degrees());
     }
     println!("peak drift {:.1} mm, {peak_deg:.2}°", peak_m * 1e3);
@@ -319,4 +318,36 @@ fn every_class_generates_and_a_surfel_map_renders_like_the_mesh() {
         "{close} of {}",
         both.len()
     );
+}
+
+#[test]
+fn the_bundled_samples_are_what_kpa_synth_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_sequences");
+    for (name, class, seed, surfels) in [
+        ("crate-mesh", "crate", 1, false),
+        ("gas-can-surfels", "gas_can", 2, true),
+    ] {
+        let options = SynthOptions {
+            class: class.to_owned(),
+            frames: 50,
+            seed,
+            surfels,
+            width_px: 320,
+            height_px: 240,
+        };
+        write_synthetic_sequence(&dir.path().join(name), &options, false).unwrap();
+        let (fresh, committed) = (files(&dir.path().join(name)), files(&samples.join(name)));
+        assert_eq!(
+            fresh.keys().collect::<Vec<_>>(),
+            committed.keys().collect::<Vec<_>>(),
+            "{name}"
+        );
+        for (file, bytes) in &fresh {
+            assert!(
+                bytes == &committed[file],
+                "{name}/{file} differs from `kpa synth` output"
+            );
+        }
+    }
 }

@@ -423,13 +423,16 @@ fn write_into(
     let reconstruction_kind = if options.surfels {
         let object_lo = (prepared.region_min_m - DVec3::splat(0.05)).as_vec3();
         let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
-        let spacing = |p: glam::Vec3| {
-            if p.z < -0.5 {
-                0.015
+        // Cameras are always above the table: faces looking down are never seen.
+        let spacing = |p: glam::Vec3, normal: glam::Vec3| {
+            if normal.z < -0.9 {
+                None
+            } else if p.z < -0.5 {
+                Some(0.03)
             } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
-                0.004
+                Some(0.004)
             } else {
-                0.006
+                Some(0.006)
             }
         };
         let map =

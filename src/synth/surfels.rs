@@ -10,11 +10,12 @@ use rand_chacha::ChaCha8Rng;
 use crate::model::reconstruction::NormalSource;
 use crate::model::{Reconstruction, ReconstructionKind};
 
-/// Samples surfels over `mesh`; `spacing_m(point)` gives the spacing wanted near a point.
+/// Samples surfels over `mesh`; `spacing_m(point, normal)` gives the spacing wanted on a
+/// triangle, or `None` for surfaces no camera sees (ElasticFusion maps only what it saw).
 #[must_use]
 pub fn sample_surfels(
     mesh: &Reconstruction,
-    spacing_m: impl Fn(Vec3) -> f32,
+    spacing_m: impl Fn(Vec3, Vec3) -> Option<f32>,
     rng: &mut ChaCha8Rng,
 ) -> Reconstruction {
     let mut positions = Vec::new();
@@ -30,7 +31,9 @@ pub fn sample_surfels(
         if area <= 0.0 || normal == Vec3::ZERO {
             continue;
         }
-        let spacing = spacing_m((a + b + c) / 3.0);
+        let Some(spacing) = spacing_m((a + b + c) / 3.0, normal) else {
+            continue;
+        };
         let expected = area / (spacing * spacing);
         // Whole samples plus one more with the fractional probability: unbiased density.
         let count = expected.floor() as usize + usize::from(rng.random::<f32>() < expected.fract());
