@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 
 use glam::{DVec3, Vec3};
-use kpa::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer, render};
+use kpa::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
 use kpa::model::reconstruction::NormalSource;
 use kpa::model::{Intrinsics, Reconstruction, ReconstructionKind};
 use kpa::synth::box_scene::look_at;
