@@ -92,9 +92,10 @@ mod tests {
     #[test]
     fn closest_points_on_a_triangle() {
         let (a, b, c) = (Vec3::ZERO, Vec3::X, Vec3::Y);
-        assert_eq!(
-            closest_point_on_triangle(Vec3::new(0.2, 0.2, 1.0), a, b, c),
-            Vec3::new(0.2, 0.2, 0.0)
+        let inside = closest_point_on_triangle(Vec3::new(0.2, 0.2, 1.0), a, b, c);
+        assert!(
+            inside.abs_diff_eq(Vec3::new(0.2, 0.2, 0.0), 1e-6),
+            "{inside}"
         );
         assert_eq!(
             closest_point_on_triangle(Vec3::new(-1.0, -1.0, 0.0), a, b, c),
