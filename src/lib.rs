@@ -6,6 +6,8 @@
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
 //! - [`synth`]: synthetic recordings with known ground truth;
+//! - [`pipeline`]: one frame in, labels out, for the export, the GUI and the review;
+//! - [`refine`]: drift refinement: jump-edge, FPFH, ICP;
 //! - [`model`]: plain data: cameras, poses, depth images, reconstructions, problems.
 //!
 //! Nothing in the library needs a display or a GPU.
@@ -15,4 +17,6 @@ pub mod export;
 pub mod geometry;
 pub mod io;
 pub mod model;
+pub mod pipeline;
+pub mod refine;
 pub mod synth;

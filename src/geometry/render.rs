@@ -412,25 +412,37 @@ fn draw_clipped_triangle(
     let inv_z_du = nx * inverse_offset;
     let inv_z_dv = ny * inverse_offset;
     let inv_z_0 = (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset;
-    let edge = |px: f32, py: f32, qx: f32, qy: f32, x: f32, y: f32| {
-        sign * ((qx - px) * (y - py) - (qy - py) * (x - px))
+    // Edge functions E(x, y) = a·x + b·y + c, non-negative inside (after orienting).
+    let edge_coefficients = |px: f32, py: f32, qx: f32, qy: f32| {
+        let (a, b) = (-sign * (qy - py), sign * (qx - px));
+        (a, b, -(a * px + b * py))
     };
+    let edges = [
+        edge_coefficients(bx, by, cx, cy),
+        edge_coefficients(cx, cy, ax, ay),
+        edge_coefficients(ax, ay, bx, by),
+    ];
     let width = projection.width as usize;
-    let (x0, x1, y0, y1) = (
-        min_x as usize,
-        max_x as usize,
-        min_y as usize,
-        max_y as usize,
-    );
+    let (x0, x1, y0, y1) = (min_x as i64, max_x as i64, min_y as usize, max_y as usize);
     for y in y0..=y1 {
         let yf = y as f32;
+        // The span of this row inside all three edges, widened by a pixel against
+        // rounding; the exact test below decides the boundary pixels.
+        let (mut lo, mut hi) = (x0, x1);
+        for &(a, b, c) in &edges {
+            let rest = b * yf + c;
+            if a > 0.0 {
+                lo = lo.max((-rest / a).floor() as i64 - 1);
+            } else if a < 0.0 {
+                hi = hi.min((-rest / a).ceil() as i64 + 1);
+            } else if rest < 0.0 {
+                hi = lo - 1;
+            }
+        }
         let row = y * width;
-        for x in x0..=x1 {
+        for x in lo.max(x0)..=hi.min(x1) {
             let xf = x as f32;
-            let w0 = edge(bx, by, cx, cy, xf, yf);
-            let w1 = edge(cx, cy, ax, ay, xf, yf);
-            let w2 = edge(ax, ay, bx, by, xf, yf);
-            if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+            if edges.iter().any(|&(a, b, c)| a * xf + b * yf + c < 0.0) {
                 continue;
             }
             let inv_z = inv_z_du * xf + inv_z_dv * yf + inv_z_0;
@@ -439,7 +451,7 @@ fn draw_clipped_triangle(
             }
             let depth = 1.0 / inv_z;
             if depth >= NEAR_PLANE_M {
-                buffers.offer(row + x, depth, face);
+                buffers.offer(row + x as usize, depth, face);
             }
         }
     }

@@ -1,0 +1,114 @@
+//! Drift refinement on synthetic sequences with known truth: per class, the pixel error of
+//! each method against the true labels (all / visible / occluded keypoints), visibility
+//! agreement, flagged frames and frames made worse without a flag; then the per-frame time
+//! of each method at 640×480 beside the time to decode one depth PNG.
+//! `cargo bench --bench refinement` (about three minutes on 2 cores).
+
+use std::time::Instant;
+
+use kpa::geometry::render::Renderer;
+use kpa::io::annotation::read_annotation;
+use kpa::io::class_schema::ClassLibrary;
+use kpa::io::sequence::{OpenOptions, Sequence};
+use kpa::pipeline::{LabellingScene, PipelineParams, label_frame};
+use kpa::refine::RefineMethod;
+use kpa::refine::accuracy::evaluate_synthetic;
+use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
+
+const FRAMES: usize = 60;
+
+fn main() {
+    let dir = std::env::temp_dir().join(format!("kpa-refinement-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "Accuracy on `kpa synth` sequences ({FRAMES} frames, 640×480, seed 7, drifting `recording.freiburg`); pixel error against the true labels:\n"
+    );
+    println!(
+        "| class | method | all median | all p95 | visible median | visible p95 | occluded median | occluded p95 | visibility agreement | flagged frames | worse unflagged |"
+    );
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for class in kpa::synth::classes::SYNTHETIC_CLASSES {
+        let folder = dir.join(class);
+        let options = SynthOptions {
+            class: class.to_owned(),
+            frames: FRAMES,
+            seed: 7,
+            ..SynthOptions::default()
+        };
+        write_synthetic_sequence(&folder, &options, false).expect("write a synthetic sequence");
+        let results = evaluate_synthetic(&folder, &RefineMethod::ALL, PipelineParams::default())
+            .expect("evaluate");
+        for r in results {
+            println!(
+                "| {class} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1}% | {}/{} | {} |",
+                r.method.name(),
+                r.all.median_px,
+                r.all.p95_px,
+                r.visible.median_px,
+                r.visible.p95_px,
+                r.occluded.median_px,
+                r.occluded.p95_px,
+                100.0 * r.visibility_agreement,
+                r.flagged_frames,
+                r.frames,
+                r.worse_unflagged_frames
+            );
+        }
+    }
+
+    // Timing on the crate sequence: every frame, each method, decode excluded.
+    let folder = dir.join("crate");
+    let sequence = Sequence::open(&folder, &OpenOptions::default()).expect("open");
+    let (mesh, _) = sequence
+        .load_reconstruction()
+        .expect("reconstruction")
+        .expect("read");
+    let annotation = read_annotation(&folder.join("annotation.json")).expect("annotation");
+    let scene = LabellingScene::new(
+        mesh,
+        &annotation,
+        &ClassLibrary::built_in(),
+        sequence.intrinsics.value,
+        PipelineParams::default(),
+    );
+    let depths: Vec<_> = (0..sequence.frames.len())
+        .map(|i| sequence.load_depth(i).expect("depth"))
+        .collect();
+    let decode_start = Instant::now();
+    for i in 0..sequence.frames.len() {
+        let _ = sequence.load_depth(i).expect("depth");
+    }
+    let decode_ms = decode_start.elapsed().as_secs_f64() * 1e3 / sequence.frames.len() as f64;
+    println!(
+        "\nPer-frame time at 640×480 (crate, 12 keypoints, {} frames, {} threads):\n",
+        sequence.frames.len(),
+        rayon::current_num_threads()
+    );
+    println!("| work | ms per frame |");
+    println!("|---|---:|");
+    println!("| decode one depth PNG (the floor) | {decode_ms:.2} |");
+    let mut renderer = Renderer::new();
+    for method in RefineMethod::ALL {
+        let start = Instant::now();
+        for _ in 0..3 {
+            for (i, frame) in sequence.frames.iter().enumerate() {
+                let _ = label_frame(
+                    &scene,
+                    &mut renderer,
+                    &frame.world_from_camera.expect("pose"),
+                    Some(&depths[i]),
+                    method,
+                );
+            }
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3 / (3 * sequence.frames.len()) as f64;
+        let what = match method {
+            RefineMethod::None => "projection and visibility (window render)",
+            RefineMethod::JumpEdge => "projection + jump-edge",
+            RefineMethod::Fpfh => "projection + jump-edge/FPFH matching",
+            RefineMethod::Icp => "projection + ICP + re-projection",
+        };
+        println!("| {what} | {ms:.2} |");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,454 @@
+//! One frame in, labels out: the single path that the headless export, the GUI and the
+//! review all call. For each annotated object it renders the reconstruction over the
+//! object's window at the frame's pose, projects and tests the keypoints, and applies the
+//! chosen refinement against the frame's measured depth.
+
+use glam::{DAffine3, DVec2, DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
+use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_object};
+use crate::io::class_schema::ClassLibrary;
+use crate::model::annotation::Annotation;
+use crate::model::labels::{KeypointLabel, ObjectLabel, Visibility};
+use crate::model::{DepthImage, Intrinsics, Reconstruction, ReconstructionKind};
+use crate::refine::RefineMethod;
+use crate::refine::fpfh::{DescriptorCache, FpfhParams, OrientedImage, match_keypoint};
+use crate::refine::icp::{IcpFailure, IcpParams, IcpResult, IcpTarget, align, source_points};
+use crate::refine::jump_edge::{JumpEdgeParams, is_jump_edge, nearest_measured_point};
+
+/// Every parameter of the labelling pipeline.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineParams {
+    /// Visibility tests and object region.
+    pub visibility: VisibilityParams,
+    /// Object-level ICP.
+    pub icp: IcpParams,
+    /// Jump-edge adjustment.
+    pub jump_edge: JumpEdgeParams,
+    /// FPFH matching.
+    pub fpfh: FpfhParams,
+}
+
+/// The reconstruction and annotated objects of a sequence, prepared once.
+pub struct LabellingScene {
+    /// The reconstruction, world frame.
+    pub reconstruction: Reconstruction,
+    /// Unit normal of each face (meshes) or surfel/point, world frame.
+    pub face_normals: Vec<Vec3>,
+    /// The annotated objects.
+    pub objects: Vec<PreparedObject>,
+    /// The camera.
+    pub intrinsics: Intrinsics,
+    /// Parameters.
+    pub params: PipelineParams,
+}
+
+impl LabellingScene {
+    /// Prepares the objects of `annotation` on `reconstruction`.
+    #[must_use]
+    pub fn new(
+        reconstruction: Reconstruction,
+        annotation: &Annotation,
+        library: &ClassLibrary,
+        intrinsics: Intrinsics,
+        params: PipelineParams,
+    ) -> Self {
+        let objects = annotation
+            .objects
+            .iter()
+            .map(|o| {
+                PreparedObject::new(
+                    o,
+                    library.get(&o.class),
+                    &reconstruction,
+                    &params.visibility,
+                )
+            })
+            .collect();
+        let face_normals = match reconstruction.kind {
+            ReconstructionKind::Mesh => reconstruction
+                .triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| reconstruction.positions_m[i as usize]);
+                    (b - a).cross(c - a).normalize_or_zero()
+                })
+                .collect(),
+            ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
+                reconstruction.normals.clone()
+            }
+        };
+        Self {
+            reconstruction,
+            face_normals,
+            objects,
+            intrinsics,
+            params,
+        }
+    }
+}
+
+/// How one keypoint's refined position was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeypointRefinement {
+    /// Not moved.
+    Unchanged,
+    /// Moved to the nearest measured point (it had jumped past its object).
+    JumpEdge,
+    /// Moved to the best FPFH match.
+    Fpfh,
+    /// Moved rigidly with the ICP-corrected pose.
+    Icp,
+}
+
+/// One object in one frame: projected and refined labels, and what refinement did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectResult {
+    /// Labels at the trajectory's pose.
+    pub projected: ObjectLabel,
+    /// Labels after refinement (the projected ones when it failed or was not asked for).
+    pub refined: ObjectLabel,
+    /// The method asked for.
+    pub method: RefineMethod,
+    /// Per keypoint, how its refined label was found.
+    pub keypoint_refinements: Vec<KeypointRefinement>,
+    /// ICP's outcome, for the ICP method.
+    pub icp: Option<IcpResult>,
+    /// The corrected pose, when ICP succeeded (row-major 4×4).
+    pub corrected_world_from_camera: Option<[[f64; 4]; 4]>,
+    /// Why refinement did not apply, if it did not: the frame is flagged.
+    pub flags: Vec<String>,
+}
+
+fn rows(pose: &DAffine3) -> [[f64; 4]; 4] {
+    let m = glam::DMat4::from(*pose);
+    std::array::from_fn(|r| m.row(r).to_array())
+}
+
+/// Rendered surface with face normals, as FPFH reads it.
+struct RenderedSurface<'a> {
+    view: &'a RenderedView,
+    intrinsics: Intrinsics,
+    normals: &'a [Vec3],
+    rotation: glam::DMat3,
+}
+
+impl OrientedImage for RenderedSurface<'_> {
+    fn oriented_point(&self, u: i64, v: i64) -> Option<(DVec3, DVec3)> {
+        let w = self.view.window;
+        if u < i64::from(w.u0) || v < i64::from(w.v0) {
+            return None;
+        }
+        let (u, v) = (u as u32, v as u32);
+        let depth = self.view.depth_at(u, v)?;
+        let face = self.view.face_ids[((v - w.v0) * w.width + (u - w.u0)) as usize];
+        let point = self
+            .intrinsics
+            .unproject(DVec2::new(f64::from(u), f64::from(v)), f64::from(depth));
+        let normal = self.rotation * self.normals[face as usize].as_dvec3();
+        // Face the camera: FPFH compares surfaces as seen.
+        let normal = if normal.dot(point) > 0.0 {
+            -normal
+        } else {
+            normal
+        };
+        Some((point, normal))
+    }
+}
+
+/// Measured depth with normals from the nearest valid neighbours.
+struct MeasuredSurface<'a> {
+    depth: &'a DepthImage,
+    intrinsics: Intrinsics,
+}
+
+impl MeasuredSurface<'_> {
+    fn point(&self, u: i64, v: i64) -> Option<DVec3> {
+        if u < 0 || v < 0 {
+            return None;
+        }
+        let d = self.depth.at(u as u32, v as u32)?;
+        Some(
+            self.intrinsics
+                .unproject(DVec2::new(u as f64, v as f64), f64::from(d)),
+        )
+    }
+
+    fn neighbour(&self, u: i64, v: i64, du: i64, dv: i64, centre: DVec3) -> Option<DVec3> {
+        (1..=3).find_map(|k| {
+            self.point(u + k * du, v + k * dv)
+                .filter(|p| (p.z - centre.z).abs() < 0.03 * k as f64)
+        })
+    }
+}
+
+impl OrientedImage for MeasuredSurface<'_> {
+    fn oriented_point(&self, u: i64, v: i64) -> Option<(DVec3, DVec3)> {
+        let centre = self.point(u, v)?;
+        let right = self.neighbour(u, v, 1, 0, centre).unwrap_or(centre);
+        let left = self.neighbour(u, v, -1, 0, centre).unwrap_or(centre);
+        let down = self.neighbour(u, v, 0, 1, centre).unwrap_or(centre);
+        let up = self.neighbour(u, v, 0, -1, centre).unwrap_or(centre);
+        let normal = (right - left).cross(down - up).normalize_or_zero();
+        if normal == DVec3::ZERO {
+            return None;
+        }
+        Some((
+            centre,
+            if normal.dot(centre) > 0.0 {
+                -normal
+            } else {
+                normal
+            },
+        ))
+    }
+}
+
+/// Labels every object of the scene in one frame.
+pub fn label_frame(
+    scene: &LabellingScene,
+    renderer: &mut Renderer,
+    world_from_camera: &DAffine3,
+    measured: Option<&DepthImage>,
+    method: RefineMethod,
+) -> Vec<ObjectResult> {
+    scene
+        .objects
+        .iter()
+        .map(|object| label_one(scene, object, renderer, world_from_camera, measured, method))
+        .collect()
+}
+
+fn render_window(
+    scene: &LabellingScene,
+    renderer: &mut Renderer,
+    object: &PreparedObject,
+    camera_from_world: &DAffine3,
+    margin_px: u32,
+) -> Option<RenderedView> {
+    let k = &scene.intrinsics;
+    let window = object.window_px(k, camera_from_world)?;
+    let u0 = window.u0.saturating_sub(margin_px);
+    let v0 = window.v0.saturating_sub(margin_px);
+    let u1 = (window.u0 + window.width + margin_px).min(k.width_px);
+    let v1 = (window.v0 + window.height + margin_px).min(k.height_px);
+    let window = PixelWindow {
+        u0,
+        v0,
+        width: u1 - u0,
+        height: v1 - v0,
+    };
+    Some(renderer.render(
+        &scene.reconstruction,
+        k,
+        camera_from_world,
+        window,
+        RenderOutputs::default(),
+    ))
+}
+
+fn label_one(
+    scene: &LabellingScene,
+    object: &PreparedObject,
+    renderer: &mut Renderer,
+    world_from_camera: &DAffine3,
+    measured: Option<&DepthImage>,
+    method: RefineMethod,
+) -> ObjectResult {
+    let k = &scene.intrinsics;
+    let params = &scene.params;
+    let camera_from_world = world_from_camera.inverse();
+    let centre = (object.region_min_m + object.region_max_m) / 2.0;
+    let centre_depth = camera_from_world.transform_point3(centre).z.max(0.1);
+    let margin_px = (k.fx_px * params.icp.crop_margin_m / centre_depth).ceil() as u32;
+    let view = render_window(scene, renderer, object, &camera_from_world, margin_px);
+    let empty = || RenderedView {
+        window: PixelWindow {
+            u0: 0,
+            v0: 0,
+            width: 0,
+            height: 0,
+        },
+        depth_m: Vec::new(),
+        face_ids: Vec::new(),
+        normals: None,
+        colors: None,
+    };
+    let view = view.unwrap_or_else(empty);
+    let projected = label_object(
+        object,
+        k,
+        &camera_from_world,
+        &view,
+        measured,
+        &params.visibility,
+    );
+    let unchanged = vec![KeypointRefinement::Unchanged; projected.keypoints.len()];
+    let mut result = ObjectResult {
+        refined: projected.clone(),
+        projected,
+        method,
+        keypoint_refinements: unchanged,
+        icp: None,
+        corrected_world_from_camera: None,
+        flags: Vec::new(),
+    };
+    if method == RefineMethod::None {
+        return result;
+    }
+    let Some(measured) = measured else {
+        result
+            .flags
+            .push("no measured depth: refinement skipped".to_owned());
+        return result;
+    };
+    if view.window.is_empty() {
+        result
+            .flags
+            .push("object not in view: refinement skipped".to_owned());
+        return result;
+    }
+    match method {
+        RefineMethod::None => {}
+        RefineMethod::JumpEdge | RefineMethod::Fpfh => {
+            refine_keypoints(
+                scene,
+                object,
+                &camera_from_world,
+                &view,
+                measured,
+                method,
+                &mut result,
+            );
+        }
+        RefineMethod::Icp => {
+            let rotation = camera_from_world.matrix3;
+            let normals = &scene.face_normals;
+            let face_normal = |face: u32| (rotation * normals[face as usize].as_dvec3()).as_vec3();
+            let world_from_camera = *world_from_camera;
+            let (lo, hi) = (object.region_min_m, object.region_max_m);
+            let margin = DVec3::splat(params.icp.crop_margin_m);
+            let in_region = |p: DVec3| {
+                let w = world_from_camera.transform_point3(p);
+                w.cmpge(lo).all() && w.cmple(hi).all()
+            };
+            let in_dilated = |p: DVec3| {
+                let w = world_from_camera.transform_point3(p);
+                w.cmpge(lo - margin).all() && w.cmple(hi + margin).all()
+            };
+            let target = IcpTarget {
+                view: &view,
+                face_normals_in_camera: &face_normal,
+                in_region: &in_region,
+                in_dilated_region: &in_dilated,
+            };
+            let source = source_points(measured, k, &target, params.icp.max_source_points);
+            match align(&source, k, &target, &params.icp) {
+                Ok(icp) => {
+                    let corrected = world_from_camera * icp.estimated_from_true;
+                    let corrected_camera_from_world = corrected.inverse();
+                    let view =
+                        render_window(scene, renderer, object, &corrected_camera_from_world, 2)
+                            .unwrap_or_else(empty);
+                    result.refined = label_object(
+                        object,
+                        k,
+                        &corrected_camera_from_world,
+                        &view,
+                        Some(measured),
+                        &params.visibility,
+                    );
+                    result.keypoint_refinements =
+                        vec![KeypointRefinement::Icp; result.refined.keypoints.len()];
+                    result.corrected_world_from_camera = Some(rows(&corrected));
+                    result.icp = Some(icp);
+                }
+                Err(failure) => result
+                    .flags
+                    .push(format!("ICP failed: {}", describe(&failure))),
+            }
+        }
+    }
+    result
+}
+
+fn describe(failure: &IcpFailure) -> String {
+    failure.to_string()
+}
+
+fn refine_keypoints(
+    scene: &LabellingScene,
+    object: &PreparedObject,
+    camera_from_world: &DAffine3,
+    view: &RenderedView,
+    measured: &DepthImage,
+    method: RefineMethod,
+    result: &mut ObjectResult,
+) {
+    let k = scene.intrinsics;
+    let params = &scene.params;
+    let rendered_surface = RenderedSurface {
+        view,
+        intrinsics: k,
+        normals: &scene.face_normals,
+        rotation: camera_from_world.matrix3,
+    };
+    let measured_surface = MeasuredSurface {
+        depth: measured,
+        intrinsics: k,
+    };
+    let radius = params
+        .fpfh
+        .feature_radius_m
+        .unwrap_or_else(|| 0.1 * (object.region_max_m - object.region_min_m).length());
+    let mut rendered_cache = DescriptorCache::new(&rendered_surface, k, radius);
+    let mut measured_cache = DescriptorCache::new(&measured_surface, k, radius);
+    let mut unmatched = 0;
+    for (index, keypoint) in object.keypoints.iter().enumerate() {
+        let (Some(keypoint), Some(label)) = (keypoint, result.projected.keypoints[index]) else {
+            continue;
+        };
+        if label.visibility != Visibility::Visible {
+            continue;
+        }
+        let Some(pixel) = label.pixel.map(DVec2::from_array) else {
+            continue;
+        };
+        let in_camera = camera_from_world.transform_point3(keypoint.position_m);
+        let moved = if is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
+            nearest_measured_point(in_camera, measured, &k, &params.jump_edge)
+                .map(|m| (m, KeypointRefinement::JumpEdge))
+        } else if method == RefineMethod::Fpfh {
+            let normal = camera_from_world.transform_vector3(keypoint.normal);
+            match_keypoint(
+                in_camera,
+                normal,
+                &mut rendered_cache,
+                &mut measured_cache,
+                &params.fpfh,
+            )
+            .map(|m| (m, KeypointRefinement::Fpfh))
+        } else {
+            continue;
+        };
+        match moved {
+            Some(((pixel, point), how)) => {
+                result.refined.keypoints[index] = Some(KeypointLabel {
+                    pixel: Some(pixel.to_array()),
+                    depth_m: point.z,
+                    visibility: Visibility::Visible,
+                });
+                result.keypoint_refinements[index] = how;
+            }
+            None => unmatched += 1,
+        }
+    }
+    if unmatched > 0 {
+        result.flags.push(format!(
+            "{unmatched} keypoints found no measured point within the search radius"
+        ));
+    }
+}

@@ -1,0 +1,208 @@
+//! How close each refinement method comes to the true labels of a synthetic sequence:
+//! pixel error statistics for all, visible and occluded keypoints (by the truth's flags),
+//! visibility agreement, and frames that refinement made worse without flagging them.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::export::coco::read_coco;
+use crate::geometry::render::Renderer;
+use crate::io::annotation::read_annotation;
+use crate::io::class_schema::ClassLibrary;
+use crate::io::sequence::{OpenOptions, Sequence};
+use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::refine::RefineMethod;
+
+/// Error statistics, pixels.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ErrorStats {
+    /// Keypoints compared.
+    pub count: usize,
+    /// Median error.
+    pub median_px: f64,
+    /// 95th percentile.
+    pub p95_px: f64,
+    /// Mean.
+    pub mean_px: f64,
+}
+
+impl ErrorStats {
+    /// Statistics of a list of errors.
+    #[must_use]
+    pub fn of(errors: &[f64]) -> Self {
+        if errors.is_empty() {
+            return Self::default();
+        }
+        let mut sorted = errors.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)]
+        };
+        Self {
+            count: sorted.len(),
+            median_px: at(0.5),
+            p95_px: at(0.95),
+            mean_px: sorted.iter().sum::<f64>() / sorted.len() as f64,
+        }
+    }
+}
+
+/// One method's accuracy on a sequence.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MethodAccuracy {
+    /// The method.
+    pub method: RefineMethod,
+    /// All keypoints in the image (truth flag 1 or 2).
+    pub all: ErrorStats,
+    /// Truly visible keypoints.
+    pub visible: ErrorStats,
+    /// Truly occluded keypoints.
+    pub occluded: ErrorStats,
+    /// Fraction of keypoints whose COCO flag equals the truth's.
+    pub visibility_agreement: f64,
+    /// Frames the method flagged (refinement not applied).
+    pub flagged_frames: usize,
+    /// Frames whose mean error grew by more than 1 px over plain projection without a flag.
+    pub worse_unflagged_frames: usize,
+    /// Frames evaluated.
+    pub frames: usize,
+}
+
+/// Errors and flag agreement collected for one method.
+#[derive(Debug, Clone, Default)]
+struct Tally {
+    visible: Vec<f64>,
+    occluded: Vec<f64>,
+    agree: usize,
+    total: usize,
+}
+
+/// Evaluation failed to read its inputs.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct AccuracyError(String);
+
+/// Evaluates `methods` on a `kpa synth` sequence, labelling with its estimated (drifting)
+/// trajectory and comparing with `synthetic/true_labels.coco.json`.
+pub fn evaluate_synthetic(
+    folder: &Path,
+    methods: &[RefineMethod],
+    params: PipelineParams,
+) -> Result<Vec<MethodAccuracy>, AccuracyError> {
+    let error = |e: &dyn std::fmt::Display| AccuracyError(e.to_string());
+    let sequence = Sequence::open(folder, &OpenOptions::default()).map_err(|e| error(&e))?;
+    let (reconstruction, _) = sequence
+        .load_reconstruction()
+        .ok_or_else(|| AccuracyError(format!("{}: no reconstruction", folder.display())))?
+        .map_err(|e| error(&e))?;
+    let annotation = read_annotation(&folder.join("annotation.json")).map_err(|e| error(&e))?;
+    let truth =
+        read_coco(&folder.join("synthetic/true_labels.coco.json")).map_err(|e| error(&e))?;
+    let scene = LabellingScene::new(
+        reconstruction,
+        &annotation,
+        &ClassLibrary::built_in(),
+        sequence.intrinsics.value,
+        params,
+    );
+    let mut renderer = Renderer::new();
+    let mut per_method: Vec<Tally> = vec![Tally::default(); methods.len()];
+    let mut baseline_frame_error: Vec<Option<f64>> = Vec::new();
+    let mut frame_errors: Vec<Vec<Option<f64>>> = vec![Vec::new(); methods.len()];
+    let mut frame_flagged: Vec<Vec<bool>> = vec![Vec::new(); methods.len()];
+    for (index, frame) in sequence.frames.iter().enumerate() {
+        let (Some(world_from_camera), Ok(measured)) =
+            (frame.world_from_camera, sequence.load_depth(index))
+        else {
+            continue;
+        };
+        let Some(expected) = truth
+            .annotations
+            .iter()
+            .find(|a| a.image_id == index as u64 + 1)
+        else {
+            continue;
+        };
+        let mut baseline = None;
+        for (m, method) in methods.iter().enumerate() {
+            let results = label_frame(
+                &scene,
+                &mut renderer,
+                &world_from_camera,
+                Some(&measured),
+                *method,
+            );
+            let Some(result) = results.first() else {
+                continue;
+            };
+            let Tally {
+                visible,
+                occluded,
+                agree,
+                total,
+            } = &mut per_method[m];
+            let mut errors = Vec::new();
+            for (j, keypoint) in result.refined.keypoints.iter().enumerate() {
+                // COCO flags are the integers 0, 1, 2.
+                let flag = expected.keypoints[3 * j + 2].round() as u8;
+                let kpa_flag = keypoint.map_or(0, |k| k.visibility.coco_flag());
+                *total += 1;
+                *agree += usize::from(kpa_flag == flag);
+                let Some(pixel) = keypoint.and_then(|k| k.pixel) else {
+                    continue;
+                };
+                if flag > 0 {
+                    let e = (pixel[0] - expected.keypoints[3 * j])
+                        .hypot(pixel[1] - expected.keypoints[3 * j + 1]);
+                    errors.push(e);
+                    if flag == 2 {
+                        visible.push(e);
+                    } else {
+                        occluded.push(e);
+                    }
+                }
+            }
+            let mean =
+                (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64);
+            if *method == RefineMethod::None {
+                baseline = mean;
+            }
+            frame_errors[m].push(mean);
+            frame_flagged[m].push(!result.flags.is_empty());
+        }
+        baseline_frame_error.push(baseline);
+    }
+    Ok(methods
+        .iter()
+        .enumerate()
+        .map(|(m, method)| {
+            let Tally {
+                visible,
+                occluded,
+                agree,
+                total,
+            } = &per_method[m];
+            let all: Vec<f64> = visible.iter().chain(occluded).copied().collect();
+            let flagged = frame_flagged[m].iter().filter(|f| **f).count();
+            let worse = frame_errors[m]
+                .iter()
+                .zip(&baseline_frame_error)
+                .zip(&frame_flagged[m])
+                .filter(|((e, b), flagged)| {
+                    !**flagged && matches!((e, b), (Some(e), Some(b)) if *e > *b + 1.0)
+                })
+                .count();
+            MethodAccuracy {
+                method: *method,
+                all: ErrorStats::of(&all),
+                visible: ErrorStats::of(visible),
+                occluded: ErrorStats::of(occluded),
+                visibility_agreement: *agree as f64 / (*total).max(1) as f64,
+                flagged_frames: flagged,
+                worse_unflagged_frames: worse,
+                frames: frame_errors[m].len(),
+            }
+        })
+        .collect())
+}
