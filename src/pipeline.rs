@@ -6,7 +6,7 @@
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
+use crate::geometry::render::{ClusterIndex, PixelWindow, RenderOutputs, RenderedView, Renderer};
 use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_object};
 use crate::io::class_schema::ClassLibrary;
 use crate::model::annotation::Annotation;
@@ -43,6 +43,8 @@ pub struct LabellingScene {
     pub intrinsics: Intrinsics,
     /// Parameters.
     pub params: PipelineParams,
+    /// Spatial clusters of the reconstruction, so object windows render fast.
+    pub index: ClusterIndex,
 }
 
 impl LabellingScene {
@@ -80,12 +82,14 @@ impl LabellingScene {
                 reconstruction.normals.clone()
             }
         };
+        let index = ClusterIndex::new(&reconstruction);
         Self {
             reconstruction,
             face_normals,
             objects,
             intrinsics,
             params,
+            index,
         }
     }
 }

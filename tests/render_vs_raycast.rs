@@ -360,3 +360,39 @@ fn triangles_crossing_the_near_plane_are_clipped_not_dropped() {
         "above the horizon nothing is seen"
     );
 }
+
+#[test]
+fn the_cluster_index_renders_exactly_what_the_plain_renderer_does() {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let scene = bumpy_scene(&mut rng);
+    let index = kpa::geometry::render::ClusterIndex::new(&scene);
+    let mut renderer = kpa::geometry::render::Renderer::new();
+    for window in [
+        PixelWindow::full(&CAMERA),
+        PixelWindow {
+            u0: 40,
+            v0: 100,
+            width: 70,
+            height: 50,
+        },
+    ] {
+        for _ in 0..3 {
+            let camera_from_world = random_camera(&mut rng).inverse();
+            let outputs = RenderOutputs {
+                normals: true,
+                colors: false,
+            };
+            let plain = render(&scene, &CAMERA, &camera_from_world, window, outputs);
+            let mut indexed = plain.clone();
+            renderer.render_indexed_into(
+                &scene,
+                &index,
+                &CAMERA,
+                &camera_from_world,
+                outputs,
+                &mut indexed,
+            );
+            assert_eq!(plain, indexed);
+        }
+    }
+}

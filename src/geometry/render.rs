@@ -204,13 +204,58 @@ impl Renderer {
         outputs: RenderOutputs,
         view: &mut RenderedView,
     ) {
+        self.draw(
+            reconstruction,
+            None,
+            intrinsics,
+            camera_from_world,
+            outputs,
+            view,
+        );
+    }
+
+    /// Like [`Renderer::render_into`], skipping the clusters of `index` that fall outside
+    /// the view's window: the way to render small windows of large reconstructions.
+    pub fn render_indexed_into(
+        &mut self,
+        reconstruction: &Reconstruction,
+        index: &ClusterIndex,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+        outputs: RenderOutputs,
+        view: &mut RenderedView,
+    ) {
+        self.draw(
+            reconstruction,
+            Some(index),
+            intrinsics,
+            camera_from_world,
+            outputs,
+            view,
+        );
+    }
+
+    fn draw(
+        &mut self,
+        reconstruction: &Reconstruction,
+        index: Option<&ClusterIndex>,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+        outputs: RenderOutputs,
+        view: &mut RenderedView,
+    ) {
         let window = view.window;
         let projection = Projection::new(intrinsics, window);
         let rotation = camera_from_world.matrix3.as_mat3();
         let translation = camera_from_world.translation.as_vec3();
         self.positions_in_camera.clear();
-        reconstruction
-            .positions_m
+        self.projected.clear();
+        let positions = if index.is_some() {
+            &[][..]
+        } else {
+            &reconstruction.positions_m[..]
+        };
+        positions
             .par_iter()
             .with_min_len(8192)
             .map(|p| rotation * *p + translation)
@@ -235,40 +280,69 @@ impl Renderer {
             .with_min_len(8192)
             .for_each(|p| p.store(EMPTY_PIXEL, Ordering::Relaxed));
         let nearest = NearestBuffer { packed };
-        match reconstruction.kind {
-            ReconstructionKind::Mesh => {
-                reconstruction
-                    .triangles
-                    .par_iter()
-                    .enumerate()
-                    .with_min_len(4096)
-                    .for_each(|(face, indices)| {
-                        let corners = indices.map(|i| positions_in_camera[i as usize]);
-                        if corners.iter().all(|p| p.z >= NEAR_PLANE_M) {
-                            let screen = indices.map(|i| projected[i as usize]);
-                            draw_clipped_triangle(
-                                &projection,
-                                &nearest,
-                                corners,
-                                screen,
-                                face as u32,
-                            );
-                        } else {
-                            draw_triangle(&projection, &nearest, corners, face as u32);
-                        }
-                    });
-            }
-            ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
-                let radii = reconstruction.radii_m.as_deref();
-                positions_in_camera
-                    .par_iter()
-                    .enumerate()
-                    .with_min_len(4096)
-                    .for_each(|(index, centre)| {
-                        let radius = radii.map_or(POINT_RADIUS_M, |r| r[index]);
-                        let normal = rotation * reconstruction.normals[index];
-                        draw_disc(&projection, &nearest, *centre, normal, radius, index as u32);
-                    });
+        if let Some(index) = index {
+            let to_camera = |p: Vec3| rotation * p + translation;
+            let radii = reconstruction.radii_m.as_deref();
+            index.clusters.par_iter().for_each(|cluster| {
+                if !cluster.may_be_seen(rotation, translation, &projection) {
+                    return;
+                }
+                for &primitive in &index.order[cluster.start as usize..cluster.end as usize] {
+                    if reconstruction.kind == ReconstructionKind::Mesh {
+                        let corners = reconstruction.triangles[primitive as usize]
+                            .map(|i| to_camera(reconstruction.positions_m[i as usize]));
+                        draw_triangle(&projection, &nearest, corners, primitive);
+                    } else {
+                        let i = primitive as usize;
+                        let radius = radii.map_or(POINT_RADIUS_M, |r| r[i]);
+                        let centre = to_camera(reconstruction.positions_m[i]);
+                        draw_disc(
+                            &projection,
+                            &nearest,
+                            centre,
+                            rotation * reconstruction.normals[i],
+                            radius,
+                            primitive,
+                        );
+                    }
+                }
+            });
+        } else {
+            match reconstruction.kind {
+                ReconstructionKind::Mesh => {
+                    reconstruction
+                        .triangles
+                        .par_iter()
+                        .enumerate()
+                        .with_min_len(4096)
+                        .for_each(|(face, indices)| {
+                            let corners = indices.map(|i| positions_in_camera[i as usize]);
+                            if corners.iter().all(|p| p.z >= NEAR_PLANE_M) {
+                                let screen = indices.map(|i| projected[i as usize]);
+                                draw_clipped_triangle(
+                                    &projection,
+                                    &nearest,
+                                    corners,
+                                    screen,
+                                    face as u32,
+                                );
+                            } else {
+                                draw_triangle(&projection, &nearest, corners, face as u32);
+                            }
+                        });
+                }
+                ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
+                    let radii = reconstruction.radii_m.as_deref();
+                    positions_in_camera
+                        .par_iter()
+                        .enumerate()
+                        .with_min_len(4096)
+                        .for_each(|(index, centre)| {
+                            let radius = radii.map_or(POINT_RADIUS_M, |r| r[index]);
+                            let normal = rotation * reconstruction.normals[index];
+                            draw_disc(&projection, &nearest, *centre, normal, radius, index as u32);
+                        });
+                }
             }
         }
         packed
@@ -289,8 +363,8 @@ impl Renderer {
             shade(
                 reconstruction,
                 &projection,
-                positions_in_camera,
                 rotation,
+                translation,
                 outputs,
                 view,
             );
@@ -314,6 +388,146 @@ pub fn render(
         window,
         outputs,
     )
+}
+
+/// Primitives per cluster of a [`ClusterIndex`].
+const CLUSTER_SIZE: usize = 256;
+
+/// A reconstruction's triangles (or surfels) sorted along a Morton curve and grouped into
+/// clusters of [`CLUSTER_SIZE`] with world bounding boxes, built once per
+/// reconstruction. Rendering a window then skips every cluster whose box projects
+/// outside it; the image is the same as without the index.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClusterIndex {
+    order: Vec<u32>,
+    clusters: Vec<Cluster>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Cluster {
+    min: Vec3,
+    max: Vec3,
+    start: u32,
+    end: u32,
+}
+
+/// Spreads the low 10 bits of `v` to every third bit.
+fn spread_bits(v: u32) -> u32 {
+    let mut x = v & 0x3ff;
+    x = (x | (x << 16)) & 0x0300_00ff;
+    x = (x | (x << 8)) & 0x0300_f00f;
+    x = (x | (x << 4)) & 0x030c_30c3;
+    (x | (x << 2)) & 0x0924_9249
+}
+
+impl ClusterIndex {
+    /// Builds the index of a reconstruction.
+    #[must_use]
+    pub fn new(reconstruction: &Reconstruction) -> Self {
+        let radii = reconstruction.radii_m.as_deref();
+        let bounds = |i: usize| -> (Vec3, Vec3) {
+            if reconstruction.kind == ReconstructionKind::Mesh {
+                let [a, b, c] =
+                    reconstruction.triangles[i].map(|k| reconstruction.positions_m[k as usize]);
+                (a.min(b).min(c), a.max(b).max(c))
+            } else {
+                let r = Vec3::splat(radii.map_or(POINT_RADIUS_M, |r| r[i]).max(0.0));
+                let p = reconstruction.positions_m[i];
+                (p - r, p + r)
+            }
+        };
+        let count = if reconstruction.kind == ReconstructionKind::Mesh {
+            reconstruction.triangles.len()
+        } else {
+            reconstruction.positions_m.len()
+        };
+        let (lo, hi) = reconstruction
+            .bounding_box_m()
+            .unwrap_or((Vec3::ZERO, Vec3::ONE));
+        let extent = (hi - lo).max(Vec3::splat(1e-6));
+        let code = |i: usize| {
+            let (a, b) = bounds(i);
+            let cell = (((a + b) * 0.5 - lo) / extent * 1023.0)
+                .clamp(Vec3::ZERO, Vec3::splat(1023.0))
+                .as_uvec3();
+            spread_bits(cell.x) | (spread_bits(cell.y) << 1) | (spread_bits(cell.z) << 2)
+        };
+        let mut order: Vec<u32> = (0..count as u32).collect();
+        order.sort_by_key(|&i| (code(i as usize), i));
+        let clusters = order
+            .chunks(CLUSTER_SIZE)
+            .enumerate()
+            .map(|(k, members)| {
+                let (min, max) = members.iter().fold(
+                    (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+                    |(lo, hi), &i| {
+                        let (a, b) = bounds(i as usize);
+                        (lo.min(a), hi.max(b))
+                    },
+                );
+                let start = (k * CLUSTER_SIZE) as u32;
+                Cluster {
+                    min,
+                    max,
+                    start,
+                    end: start + members.len() as u32,
+                }
+            })
+            .collect();
+        Self { order, clusters }
+    }
+}
+
+impl Cluster {
+    /// Whether any part of the box may land in the window (conservative).
+    fn may_be_seen(
+        &self,
+        rotation: glam::Mat3,
+        translation: Vec3,
+        projection: &Projection,
+    ) -> bool {
+        let (mut lo_x, mut hi_x, mut lo_y, mut hi_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+        for corner in 0..8 {
+            let p = Vec3::new(
+                if corner & 1 == 0 {
+                    self.min.x
+                } else {
+                    self.max.x
+                },
+                if corner & 2 == 0 {
+                    self.min.y
+                } else {
+                    self.max.y
+                },
+                if corner & 4 == 0 {
+                    self.min.z
+                } else {
+                    self.max.z
+                },
+            );
+            let q = rotation * p + translation;
+            if q.z < NEAR_PLANE_M {
+                // Straddling or behind the camera: keep it unless wholly behind.
+                return (0..8).any(|c| {
+                    let p = Vec3::new(
+                        if c & 1 == 0 { self.min.x } else { self.max.x },
+                        if c & 2 == 0 { self.min.y } else { self.max.y },
+                        if c & 4 == 0 { self.min.z } else { self.max.z },
+                    );
+                    (rotation * p + translation).z >= NEAR_PLANE_M
+                });
+            }
+            let (x, y) = projection.project(q);
+            lo_x = lo_x.min(x);
+            hi_x = hi_x.max(x);
+            lo_y = lo_y.min(y);
+            hi_y = hi_y.max(y);
+        }
+        hi_x >= -1.0
+            && lo_x <= projection.width as f32
+            && hi_y >= -1.0
+            && lo_y <= projection.height as f32
+    }
 }
 
 /// Disc radius given to the points of a bare point cloud, metres.
@@ -515,8 +729,8 @@ fn draw_disc(
 fn shade(
     reconstruction: &Reconstruction,
     projection: &Projection,
-    positions_in_camera: &[Vec3],
     rotation: glam::Mat3,
+    translation: Vec3,
     outputs: RenderOutputs,
     view: &mut RenderedView,
 ) {
@@ -542,7 +756,10 @@ fn shade(
             }
             let point = projection.ray((i % width) as f32, (i / width) as f32) * view.depth_m[i];
             let corners = reconstruction.triangles[face];
-            let weights = barycentric(point, corners.map(|k| positions_in_camera[k as usize]));
+            let weights = barycentric(
+                point,
+                corners.map(|k| rotation * reconstruction.positions_m[k as usize] + translation),
+            );
             let normal = corners
                 .iter()
                 .zip(weights)
