@@ -1,11 +1,27 @@
 //! The `kpa` binary.
 
 use clap::Parser as _;
-use kpa::cli::{Cli, Command, info, synth};
+use kpa::cli::{Cli, Command, export, info, synth};
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {
+    let Some(command) = cli.command else {
+        if cli.export.is_empty() {
+            use clap::CommandFactory as _;
+            Cli::command().print_help()?;
+            return Ok(());
+        }
+        if !export::run(&cli.export, &cli.export_options) {
+            std::process::exit(1);
+        }
+        return Ok(());
+    };
+    match command {
+        Command::Export(args) => {
+            if !export::run(&args.sequences, &args.options) {
+                std::process::exit(1);
+            }
+        }
         Command::Info(args) => {
             let report = info::report(&args)?;
             if args.json {

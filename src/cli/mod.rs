@@ -1,6 +1,7 @@
 //! The `kpa` command line: one file per subcommand. The `///` doc of a command is its
 //! `--help`.
 
+pub mod export;
 pub mod info;
 pub mod synth;
 
@@ -11,15 +12,25 @@ use clap::{Parser, Subcommand};
 /// Semi-automatic keypoint annotation of RGB-D sequences.
 #[derive(Debug, Parser)]
 #[command(name = "kpa", version, about)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
+    /// Label these sequences headlessly (the main job; same as `kpa export`).
+    #[arg(long, num_args = 1.., value_name = "SEQ")]
+    pub export: Vec<PathBuf>,
+    /// Options of `--export`.
+    #[command(flatten)]
+    pub export_options: export::ExportArgs,
     /// What to do.
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Label whole sequences headlessly: COCO, YOLO-pose, the hourglass trainer's layout,
+    /// BOP poses, per-frame JSON Lines and the keypoint shape models.
+    Export(export::ExportCommand),
     /// Print what kpa finds in a sequence folder: frames, resolution, depth scale,
     /// intrinsics, trajectory coverage, reconstruction, and every problem.
     Info(info::InfoArgs),

@@ -1,3 +1,9 @@
-//! Label writers, one file per format.
+//! The headless labelling run (`kpa --export`) and its label writers, one file per format.
 
 pub mod coco;
+pub mod layout;
+pub mod progress;
+pub mod run;
+pub mod shape_model;
+pub mod staging;
+pub mod writers;

@@ -6,6 +6,7 @@ pub mod camera;
 pub mod class_schema;
 pub mod depth_image;
 pub mod labels;
+pub mod object_frame;
 pub mod pose;
 pub mod problem;
 pub mod reconstruction;

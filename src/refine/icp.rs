@@ -334,19 +334,25 @@ pub fn align(
                 0.0,
             )
         };
-        let (normal_matrix, rhs, count, squared) = source
-            .par_iter()
-            .with_min_len(512)
-            .fold(zero, |mut sums, p| {
-                if let Some((jacobian, residual, weight)) = pair(p) {
-                    sums.0 += weight * jacobian * jacobian.transpose();
-                    sums.1 -= weight * residual * jacobian;
-                    sums.2 += 1;
-                    sums.3 += residual * residual;
-                }
-                sums
+        // Fixed chunks summed in order: the same floating-point sums, and so the same
+        // result, whatever the number of threads.
+        let partial: Vec<Sums> = source
+            .par_chunks(512)
+            .map(|chunk| {
+                chunk.iter().fold(zero(), |mut sums, p| {
+                    if let Some((jacobian, residual, weight)) = pair(p) {
+                        sums.0 += weight * jacobian * jacobian.transpose();
+                        sums.1 -= weight * residual * jacobian;
+                        sums.2 += 1;
+                        sums.3 += residual * residual;
+                    }
+                    sums
+                })
             })
-            .reduce(zero, |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
+            .collect();
+        let (normal_matrix, rhs, count, squared) = partial
+            .into_iter()
+            .fold(zero(), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
         last = (count, squared);
         if count < params.min_correspondences {
             return Err(IcpFailure::TooFewPoints {

@@ -1,0 +1,114 @@
+//! `kpa --export` / `kpa export`: label whole sequences headlessly.
+
+use std::path::PathBuf;
+
+use crate::export::run::{ExportError, ExportOptions, SequenceSummary, export_sequences};
+use crate::export::writers::Formats;
+use crate::refine::RefineMethod;
+
+/// Options of a labelling run (shared by `--export` and `export`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExportArgs {
+    /// Output root: each sequence's labels go to OUT/<sequence folder name>
+    /// (default: <SEQ>/labels).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Annotation file (default: <SEQ>/annotation.json).
+    #[arg(long, value_name = "FILE")]
+    pub annotation: Option<PathBuf>,
+    /// Trajectory to use instead of the discovered one.
+    #[arg(long, value_name = "FILE")]
+    pub trajectory: Option<PathBuf>,
+    /// Drift refinement.
+    #[arg(long, value_enum, default_value_t = RefineMethod::Icp)]
+    pub refine: RefineMethod,
+    /// Label every N-th frame.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub every: usize,
+    /// Comma-separated formats: coco, yolo, hourglass, bop, frames, shape-model, or all.
+    #[arg(long, default_value = "all", value_parser = Formats::parse, value_name = "LIST")]
+    pub formats: Formats,
+    /// Replace existing output folders.
+    #[arg(long)]
+    pub force: bool,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Arguments of `kpa export`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExportCommand {
+    /// Sequence folders.
+    #[arg(required = true, value_name = "SEQ")]
+    pub sequences: Vec<PathBuf>,
+    /// Options.
+    #[command(flatten)]
+    pub options: ExportArgs,
+}
+
+/// Runs the export and prints a summary per sequence; returns whether every sequence
+/// succeeded.
+#[must_use]
+pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
+    let options = ExportOptions {
+        out: args.out.clone(),
+        annotation: args.annotation.clone(),
+        trajectory: args.trajectory.clone(),
+        refine: args.refine,
+        every: args.every,
+        formats: args.formats,
+        force: args.force,
+        quiet: args.quiet,
+        ..ExportOptions::default()
+    };
+    let results = export_sequences(sequences, &options);
+    let mut ok = true;
+    for (sequence, result) in sequences.iter().zip(results) {
+        match result {
+            Ok(summary) => println!("{}", describe(&summary)),
+            Err(error) => {
+                ok = false;
+                eprintln!("error: {}: {}", sequence.display(), describe_error(&error));
+            }
+        }
+    }
+    ok
+}
+
+fn describe_error(error: &ExportError) -> String {
+    error.to_string()
+}
+
+/// The summary of one sequence in words.
+#[must_use]
+pub fn describe(summary: &SequenceSummary) -> String {
+    if let Some(reason) = &summary.skipped_because {
+        return format!("{}: skipped: {reason}", summary.sequence.display());
+    }
+    let skipped: Vec<String> = summary
+        .skipped
+        .iter()
+        .map(|(why, n)| format!("{n} {why}"))
+        .collect();
+    let skipped = if skipped.is_empty() {
+        "none".to_owned()
+    } else {
+        skipped.join(", ")
+    };
+    let fitness = summary
+        .mean_fitness
+        .map_or_else(|| "n/a".to_owned(), |f| format!("{f:.2}"));
+    format!(
+        "{}: labelled {} of {} frames ({:.1} frames/s); skipped: {skipped}; refinement flagged {} object-frames; mean ICP fitness {fitness}; labels in {}",
+        summary.sequence.display(),
+        summary.labelled,
+        summary.frames,
+        summary.frames_per_second,
+        summary.flagged,
+        summary
+            .output
+            .as_ref()
+            .map_or_else(String::new, |p| p.display().to_string())
+    )
+}
