@@ -27,6 +27,7 @@ fn synth(folder: &Path, class: &str, frames: usize, surfels: bool) {
         surfels,
         width_px: 320,
         height_px: 240,
+        subdivision: 1,
     };
     write_synthetic_sequence(folder, &options, false).unwrap();
 }
@@ -335,6 +336,7 @@ fn the_bundled_samples_are_what_kpa_synth_writes() {
             surfels,
             width_px: 320,
             height_px: 240,
+            subdivision: 1,
         };
         write_synthetic_sequence(&dir.path().join(name), &options, false).unwrap();
         let (fresh, committed) = (files(&dir.path().join(name)), files(&samples.join(name)));

@@ -24,6 +24,9 @@ pub struct SynthArgs {
     /// Image size, WIDTHxHEIGHT.
     #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
     pub resolution: (u32, u32),
+    /// Split every reconstruction triangle into N² (a denser mesh, as real ones are).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub subdivide: usize,
     /// Replace the output folder if it exists.
     #[arg(long)]
     pub force: bool,
@@ -48,6 +51,7 @@ pub fn run(args: &SynthArgs) -> Result<SceneFacts, SynthError> {
         surfels: args.surfels,
         width_px: args.resolution.0,
         height_px: args.resolution.1,
+        subdivision: args.subdivide,
     };
     write_synthetic_sequence(&args.out, &options, args.force)
 }

@@ -118,9 +118,14 @@ fn rotation_rows(pose: &DAffine3) -> [f64; 9] {
     ]
 }
 
-/// A flat file name for an image path (`rgb/1.png` → `rgb_1.png`).
-fn flat_name(path: &str) -> String {
-    path.replace(['/', '\\'], "_")
+/// A flat, unique file name for a frame's image (`rgb/1.png` of frame 7 →
+/// `000007_rgb_1.png`): a list may name one file for several frames.
+fn flat_name(frame: usize, path: &str) -> String {
+    format!(
+        "{frame:06}_{}",
+        path.replace(['/', '\\'], "_")
+            .trim_start_matches(['.', '_'])
+    )
 }
 
 fn create_dir(path: &Path) -> Result<(), FileError> {
@@ -190,8 +195,10 @@ pub struct Writers<'a> {
     next_annotation_id: u64,
     frames_jsonl: Option<std::io::BufWriter<std::fs::File>>,
     hourglass: Vec<HourglassRow>,
-    scene_camera: serde_json::Map<String, serde_json::Value>,
-    scene_gt: serde_json::Map<String, serde_json::Value>,
+    /// `scene_camera.json` and `scene_gt.json` entries, serialised as they come so that
+    /// long sequences keep a string per frame, not a JSON tree.
+    scene_camera: Vec<(usize, String)>,
+    scene_gt: Vec<(usize, String)>,
     objects_world_from_object: Vec<(String, String, DAffine3)>,
 }
 
@@ -260,8 +267,8 @@ impl<'a> Writers<'a> {
             next_annotation_id: 1,
             frames_jsonl,
             hourglass: Vec::new(),
-            scene_camera: serde_json::Map::new(),
-            scene_gt: serde_json::Map::new(),
+            scene_camera: Vec::new(),
+            scene_gt: Vec::new(),
             objects_world_from_object,
         })
     }
@@ -282,7 +289,7 @@ impl<'a> Writers<'a> {
             width: k.width_px,
             height: k.height_px,
         };
-        let name = flat_name(&frame.rgb);
+        let name = flat_name(frame.frame, &frame.rgb);
         let mut yolo_rows = String::new();
         let mut any = false;
         for object in &frame.objects {
@@ -358,15 +365,15 @@ impl<'a> Writers<'a> {
             .find_map(|o| o.corrected_world_from_camera.as_ref())
             .map_or(trajectory_pose, from_rows);
         let camera_from_world = world_from_camera.inverse();
-        self.scene_camera.insert(
-            frame.frame.to_string(),
-            serde_json::json!({
+        self.scene_camera.push((
+            frame.frame,
+            compact(&serde_json::json!({
                 "cam_K": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
                 "depth_scale": 1000.0 / self.depth_units_per_m,
                 "cam_R_w2c": rotation_rows(&camera_from_world),
                 "cam_t_w2c": (camera_from_world.translation * 1000.0).to_array(),
-            }),
-        );
+            })),
+        ));
         let gt: Vec<serde_json::Value> = frame
             .objects
             .iter()
@@ -389,7 +396,7 @@ impl<'a> Writers<'a> {
             })
             .collect();
         self.scene_gt
-            .insert(frame.frame.to_string(), serde_json::Value::Array(gt));
+            .push((frame.frame, compact(&serde_json::Value::Array(gt))));
     }
 
     /// Writes the files that need every frame.
@@ -410,16 +417,13 @@ impl<'a> Writers<'a> {
             self.write_hourglass()?;
         }
         if self.formats.bop {
-            let json = |value: &serde_json::Map<String, serde_json::Value>| {
-                serde_json::to_string_pretty(value).unwrap_or_default() + "\n"
-            };
             write_text(
                 &self.staging.join("bop/scene_camera.json"),
-                &json(&self.scene_camera),
+                &json_object(&self.scene_camera),
             )?;
             write_text(
                 &self.staging.join("bop/scene_gt.json"),
-                &json(&self.scene_gt),
+                &json_object(&self.scene_gt),
             )?;
             let objects: Vec<serde_json::Value> = self
                 .objects_world_from_object
@@ -526,6 +530,19 @@ impl<'a> Writers<'a> {
         )?;
         Ok(())
     }
+}
+
+fn compact(value: &serde_json::Value) -> String {
+    serde_json::to_string(value).unwrap_or_default()
+}
+
+/// A JSON object from entries already serialised, one per line, keyed by image id.
+fn json_object(entries: &[(usize, String)]) -> String {
+    let body: Vec<String> = entries
+        .iter()
+        .map(|(id, value)| format!("  \"{id}\": {value}"))
+        .collect();
+    format!("{{\n{}\n}}\n", body.join(",\n"))
 }
 
 /// One YOLO-pose row: class, box centre and size, then `x y v` per keypoint, all

@@ -196,9 +196,91 @@ impl MeshBuilder {
     }
 }
 
+/// Splits every triangle of a mesh into `n²` on a barycentric grid, interpolating normals
+/// and colours: the same surface with `n²` times the triangles.
+#[must_use]
+pub fn subdivide(mesh: &Reconstruction, n: usize) -> Reconstruction {
+    let n = n.max(1);
+    let mut positions = Vec::new();
+    let mut normals = Vec::new();
+    let mut colors = Vec::new();
+    let mut triangles = Vec::new();
+    let mesh_colors = mesh.colors_rgb.as_deref();
+    for triangle in &mesh.triangles {
+        let [a, b, c] = triangle.map(|i| i as usize);
+        let base = positions.len() as u32;
+        // Grid point (i, j) with i + j ≤ n at a + (b − a)·i/n + (c − a)·j/n.
+        let index = |i: usize, j: usize| base + (i * (2 * n + 3 - i) / 2 + j) as u32;
+        for i in 0..=n {
+            for j in 0..=n - i {
+                let (s, t) = (i as f32 / n as f32, j as f32 / n as f32);
+                let w = [1.0 - s - t, s, t];
+                let mix = |v: [Vec3; 3]| v[0] * w[0] + v[1] * w[1] + v[2] * w[2];
+                positions.push(mix([
+                    mesh.positions_m[a],
+                    mesh.positions_m[b],
+                    mesh.positions_m[c],
+                ]));
+                normals.push(
+                    mix([mesh.normals[a], mesh.normals[b], mesh.normals[c]]).normalize_or_zero(),
+                );
+                if let Some(mc) = mesh_colors {
+                    let rgb = mix([a, b, c].map(|k| Vec3::from_array(mc[k].map(f32::from))));
+                    colors.push(rgb.to_array().map(|v| v.round().clamp(0.0, 255.0) as u8));
+                }
+            }
+        }
+        for i in 0..n {
+            for j in 0..n - i {
+                triangles.push([index(i, j), index(i + 1, j), index(i, j + 1)]);
+                if i + j + 1 < n {
+                    triangles.push([index(i + 1, j), index(i + 1, j + 1), index(i, j + 1)]);
+                }
+            }
+        }
+    }
+    Reconstruction {
+        kind: ReconstructionKind::Mesh,
+        positions_m: positions,
+        normals,
+        normal_source: mesh.normal_source,
+        colors_rgb: mesh_colors.map(|_| colors),
+        radii_m: None,
+        triangles,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn subdivision_keeps_the_surface_and_its_winding() {
+        let mut builder = MeshBuilder::new();
+        builder.aligned_box(Vec3::ZERO, Vec3::ONE, [10, 20, 30], 1);
+        let mesh = builder.build();
+        let fine = subdivide(&mesh, 4);
+        assert_eq!(fine.triangles.len(), 16 * mesh.triangles.len());
+        let area = |m: &Reconstruction| -> f32 {
+            m.triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| m.positions_m[i as usize]);
+                    0.5 * (b - a).cross(c - a).length()
+                })
+                .sum()
+        };
+        assert!((area(&fine) - area(&mesh)).abs() < 1e-4);
+        for t in &fine.triangles {
+            let [a, b, c] = t.map(|i| fine.positions_m[i as usize]);
+            assert!(
+                (b - a)
+                    .cross(c - a)
+                    .dot((a + b + c) / 3.0 - Vec3::splat(0.5))
+                    > 0.0
+            );
+        }
+    }
 
     #[test]
     fn every_face_points_away_from_its_part() {

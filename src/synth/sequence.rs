@@ -53,6 +53,9 @@ pub struct SynthOptions {
     pub width_px: u32,
     /// Image height, pixels.
     pub height_px: u32,
+    /// Split every triangle of the reconstruction into n² (1: as built), for
+    /// reconstructions as dense as real ones.
+    pub subdivision: usize,
 }
 
 impl Default for SynthOptions {
@@ -64,6 +67,7 @@ impl Default for SynthOptions {
             surfels: false,
             width_px: 640,
             height_px: 480,
+            subdivision: 1,
         }
     }
 }
@@ -184,8 +188,12 @@ pub fn write_synthetic_sequence(
     let schema = library
         .get(&options.class)
         .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
-    let scene = SyntheticScene::new(&options.class, &mut stream(options.seed, 1))
+    let mut scene = SyntheticScene::new(&options.class, &mut stream(options.seed, 1))
         .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
+    if options.subdivision > 1 {
+        scene.reconstruction =
+            crate::synth::mesh_builder::subdivide(&scene.reconstruction, options.subdivision);
+    }
     if folder.exists()
         && std::fs::read_dir(folder).map_or(true, |mut d| d.next().is_some())
         && !force
