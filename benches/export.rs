@@ -57,10 +57,10 @@ fn long_sequence(short: &Path, long: &Path) {
                     .and_then(|t| t.parse().ok())
                     .expect("timestamp");
                 let rest: Vec<&str> = fields.collect();
-                let rest: Vec<String> = if name != "recording.freiburg" {
-                    rest.iter().map(|p| format!("../short/{p}")).collect()
-                } else {
+                let rest: Vec<String> = if name == "recording.freiburg" {
                     rest.iter().map(|s| (*s).to_owned()).collect()
+                } else {
+                    rest.iter().map(|p| format!("../short/{p}")).collect()
                 };
                 let _ = writeln!(text, "{:.6} {}", t + repeat as f64 * period, rest.join(" "));
             }
