@@ -7,6 +7,7 @@
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
 //! - [`synth`]: synthetic recordings with known ground truth;
 //! - [`pipeline`]: one frame in, labels out, for the export, the GUI and the review;
+//! - [`pose`]: 6-DoF pose from keypoints with a deformable shape model;
 //! - [`refine`]: drift refinement: jump-edge, FPFH, ICP;
 //! - [`model`]: plain data: cameras, poses, depth images, reconstructions, problems.
 //!
@@ -18,5 +19,6 @@ pub mod geometry;
 pub mod io;
 pub mod model;
 pub mod pipeline;
+pub mod pose;
 pub mod refine;
 pub mod synth;

@@ -1,7 +1,7 @@
 //! The `kpa` binary.
 
 use clap::Parser as _;
-use kpa::cli::{Cli, Command, export, info, synth};
+use kpa::cli::{Cli, Command, export, info, pose, synth};
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -29,6 +29,33 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", info::format_text(&report));
             }
+        }
+        Command::Pose(args) => {
+            let poses = pose::run_pose(&args)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&poses)?);
+            } else {
+                print!("{}", pose::format_poses(&poses));
+            }
+        }
+        Command::ShapeModel(args) => {
+            let model = pose::run_shape_model(&args)?;
+            let variance: Vec<String> = model
+                .explained_variance
+                .iter()
+                .map(|v| format!("{:.1}%", 100.0 * v))
+                .collect();
+            println!(
+                "{} keypoints from {} instances, {} modes (explained variance: {})",
+                model.mean_shape_m.len(),
+                model.instances.len(),
+                model.modes.len(),
+                if variance.is_empty() {
+                    "none".to_owned()
+                } else {
+                    variance.join(", ")
+                }
+            );
         }
         Command::Synth(args) => {
             let facts = synth::run(&args)?;

@@ -3,6 +3,7 @@
 
 pub mod export;
 pub mod info;
+pub mod pose;
 pub mod synth;
 
 use std::path::PathBuf;
@@ -38,6 +39,11 @@ pub enum Command {
     /// clutter, a camera loop at 0.6–1.5 m, noisy depth, a drifting estimated trajectory,
     /// the reconstruction, the annotation, true labels and simulated manual labels.
     Synth(synth::SynthArgs),
+    /// Estimate 6-DoF poses from detected keypoints with a shape model: full perspective
+    /// with intrinsics, weak perspective without.
+    Pose(pose::PoseArgs),
+    /// Build a keypoint shape model (mean shape and PCA modes) from annotated instances.
+    ShapeModel(pose::ShapeModelArgs),
 }
 
 /// Options shared by commands that open a sequence.

@@ -4,6 +4,5 @@ pub mod coco;
 pub mod layout;
 pub mod progress;
 pub mod run;
-pub mod shape_model;
 pub mod staging;
 pub mod writers;

@@ -440,7 +440,7 @@ impl<'a> Writers<'a> {
         if self.formats.shape_model {
             create_dir(&self.staging.join("shape_model"))?;
             for object in shape_models {
-                crate::export::shape_model::write_instance_model(
+                crate::pose::shape_model::write_instance_model(
                     &self.staging.join("shape_model"),
                     object,
                 )?;
