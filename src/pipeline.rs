@@ -226,32 +226,58 @@ pub fn label_frame(
         .collect()
 }
 
+/// `window` grown by `margin` pixels on every side, within the image.
+fn grown(window: PixelWindow, margin: u32, k: &Intrinsics) -> PixelWindow {
+    let u0 = window.u0.saturating_sub(margin);
+    let v0 = window.v0.saturating_sub(margin);
+    let u1 = (window.u0 + window.width + margin).min(k.width_px);
+    let v1 = (window.v0 + window.height + margin).min(k.height_px);
+    PixelWindow {
+        u0,
+        v0,
+        width: u1 - u0,
+        height: v1 - v0,
+    }
+}
+
+/// How much of the image around an object a render covers.
+#[derive(Debug, Clone, Copy)]
+enum RenderScope {
+    /// The pixels the visibility tests read: around the keypoints.
+    Keypoints,
+    /// The object's whole box grown by a margin (pixels): what refinement compares.
+    Object(u32),
+}
+
 fn render_window(
     scene: &LabellingScene,
     renderer: &mut Renderer,
     object: &PreparedObject,
     camera_from_world: &DAffine3,
-    margin_px: u32,
+    scope: RenderScope,
 ) -> Option<RenderedView> {
     let k = &scene.intrinsics;
-    let window = object.window_px(k, camera_from_world)?;
-    let u0 = window.u0.saturating_sub(margin_px);
-    let v0 = window.v0.saturating_sub(margin_px);
-    let u1 = (window.u0 + window.width + margin_px).min(k.width_px);
-    let v1 = (window.v0 + window.height + margin_px).min(k.height_px);
-    let window = PixelWindow {
-        u0,
-        v0,
-        width: u1 - u0,
-        height: v1 - v0,
+    let (window, margin_px) = match scope {
+        RenderScope::Keypoints => (object.keypoint_window_px(k, camera_from_world)?, 0),
+        RenderScope::Object(margin) => (object.window_px(k, camera_from_world)?, margin),
     };
-    Some(renderer.render(
+    let window = grown(window, margin_px, k);
+    let mut view = RenderedView {
+        window,
+        depth_m: Vec::new(),
+        face_ids: Vec::new(),
+        normals: None,
+        colors: None,
+    };
+    renderer.render_indexed_into(
         &scene.reconstruction,
+        &scene.index,
         k,
         camera_from_world,
-        window,
         RenderOutputs::default(),
-    ))
+        &mut view,
+    );
+    Some(view)
 }
 
 fn label_one(
@@ -268,7 +294,14 @@ fn label_one(
     let centre = (object.region_min_m + object.region_max_m) / 2.0;
     let centre_depth = camera_from_world.transform_point3(centre).z.max(0.1);
     let margin_px = (k.fx_px * params.icp.crop_margin_m / centre_depth).ceil() as u32;
-    let view = render_window(scene, renderer, object, &camera_from_world, margin_px);
+    let scope = match method {
+        RefineMethod::None | RefineMethod::JumpEdge => RenderScope::Keypoints,
+        // Refinement compares the surroundings too: the drift may have moved the object
+        // by up to the margin. (Rendering ICP's target without the margin is faster but
+        // let a barrier frame get worse unflagged.)
+        RefineMethod::Fpfh | RefineMethod::Icp => RenderScope::Object(margin_px),
+    };
+    let view = render_window(scene, renderer, object, &camera_from_world, scope);
     let empty = || RenderedView {
         window: PixelWindow {
             u0: 0,
@@ -349,14 +382,25 @@ fn label_one(
                 in_region: &in_region,
                 in_dilated_region: &in_dilated,
             };
-            let source = source_points(measured, k, &target, params.icp.max_source_points);
+            let source = source_points(
+                measured,
+                k,
+                &target,
+                view.window,
+                params.icp.max_source_points,
+            );
             match align(&source, k, &target, &params.icp) {
                 Ok(icp) => {
                     let corrected = world_from_camera * icp.estimated_from_true;
                     let corrected_camera_from_world = corrected.inverse();
-                    let view =
-                        render_window(scene, renderer, object, &corrected_camera_from_world, 2)
-                            .unwrap_or_else(empty);
+                    let view = render_window(
+                        scene,
+                        renderer,
+                        object,
+                        &corrected_camera_from_world,
+                        RenderScope::Keypoints,
+                    )
+                    .unwrap_or_else(empty);
                     result.refined = label_object(
                         object,
                         k,

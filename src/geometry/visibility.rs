@@ -149,6 +149,42 @@ impl PreparedObject {
         clip_box(lo, hi, intrinsics)
     }
 
+    /// The smallest window holding the 2×2 pixels around every keypoint in the image:
+    /// all the visibility tests read. `None` when no keypoint is in the image.
+    #[must_use]
+    pub fn keypoint_window_px(
+        &self,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+    ) -> Option<PixelWindow> {
+        let mut bounds: Option<[f64; 4]> = None;
+        for k in self.keypoints.iter().flatten() {
+            if let Some(pixel) =
+                intrinsics.project(camera_from_world.transform_point3(k.position_m))
+                && intrinsics.contains(pixel)
+            {
+                let b = bounds.get_or_insert([pixel.x, pixel.y, pixel.x, pixel.y]);
+                *b = [
+                    b[0].min(pixel.x),
+                    b[1].min(pixel.y),
+                    b[2].max(pixel.x),
+                    b[3].max(pixel.y),
+                ];
+            }
+        }
+        let [x0, y0, x1, y1] = bounds?;
+        let u0 = x0.floor().max(0.0) as u32;
+        let v0 = y0.floor().max(0.0) as u32;
+        let u1 = ((x1.floor() + 1.0) as u32).min(intrinsics.width_px - 1);
+        let v1 = ((y1.floor() + 1.0) as u32).min(intrinsics.height_px - 1);
+        Some(PixelWindow {
+            u0,
+            v0,
+            width: u1 - u0 + 1,
+            height: v1 - v0 + 1,
+        })
+    }
+
     /// The smallest window holding the object's box and the 2×2 pixels around every
     /// keypoint in the image, or `None` when nothing of the object is in the image.
     #[must_use]

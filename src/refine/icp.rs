@@ -19,7 +19,7 @@ use glam::{DAffine3, DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::render::{NO_FACE, RenderedView};
+use crate::geometry::render::{NO_FACE, PixelWindow, RenderedView};
 use crate::model::{DepthImage, Intrinsics};
 
 /// ICP parameters (metres and degrees).
@@ -158,16 +158,18 @@ pub struct IcpTarget<'a> {
     pub in_dilated_region: &'a (dyn Fn(DVec3) -> bool + Sync),
 }
 
-/// The measured points ICP aligns: back-projected pixels of `measured` inside the view's
-/// window on a grid giving at most about `max_points`, kept when inside the dilated region.
+/// The measured points ICP aligns: back-projected pixels of `measured` inside `window` (the
+/// object's window grown by the drift margin) on a grid giving at most about
+/// `max_points`, kept when inside the dilated region.
 #[must_use]
 pub fn source_points(
     measured: &DepthImage,
     intrinsics: &Intrinsics,
     target: &IcpTarget<'_>,
+    window: PixelWindow,
     max_points: usize,
 ) -> Vec<DVec3> {
-    let w = target.view.window;
+    let w = window;
     let stride = ((w.len() as f64 / max_points.max(1) as f64).sqrt().ceil() as u32).max(1);
     let mut points = Vec::new();
     for v in (w.v0..w.v0 + w.height).step_by(stride as usize) {
