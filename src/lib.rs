@@ -2,6 +2,7 @@
 //!
 //! Crate map, data flowing top to bottom:
 //! - [`cli`]: one file per subcommand of the `kpa` binary;
+//! - [`review`]: comparison with reference labels;
 //! - [`export`]: label writers, one file per format;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
@@ -21,4 +22,5 @@ pub mod model;
 pub mod pipeline;
 pub mod pose;
 pub mod refine;
+pub mod review;
 pub mod synth;

@@ -1,7 +1,7 @@
 //! The `kpa` binary.
 
 use clap::Parser as _;
-use kpa::cli::{Cli, Command, export, info, pose, synth};
+use kpa::cli::{Cli, Command, export, info, pose, review, synth};
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -28,6 +28,14 @@ fn main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print!("{}", info::format_text(&report));
+            }
+        }
+        Command::Review(args) => {
+            let result = review::run(&args)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                print!("{}", kpa::review::to_markdown(&result));
             }
         }
         Command::Pose(args) => {

@@ -4,6 +4,7 @@
 pub mod export;
 pub mod info;
 pub mod pose;
+pub mod review;
 pub mod synth;
 
 use std::path::PathBuf;
@@ -42,6 +43,9 @@ pub enum Command {
     /// Estimate 6-DoF poses from detected keypoints with a shape model: full perspective
     /// with intrinsics, weak perspective without.
     Pose(pose::PoseArgs),
+    /// Compare kpa's labels, for every refinement method, with reference labels (a COCO
+    /// keypoints file): pixel distances per class, visibility agreement.
+    Review(review::ReviewArgs),
     /// Build a keypoint shape model (mean shape and PCA modes) from annotated instances.
     ShapeModel(pose::ShapeModelArgs),
 }

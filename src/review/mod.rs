@@ -1,0 +1,378 @@
+//! Review of kpa's labels against reference labels (manual clicks, or kpa's synthetic
+//! ground truth): per class and overall, for every refinement method side by side, the
+//! L2 pixel distance to the reference for all, visible and occluded keypoints (visibility
+//! as kpa decided it) as mean ± standard error, median and 95th percentile, and the
+//! agreement of kpa's visibility flags with the reference's.
+//!
+//! Matching: a reference image is a frame whose RGB path (relative to the sequence
+//! folder) equals its `file_name`; a reference annotation is the object of the same class
+//! (and the same instance, when the reference names one). Only keypoints the reference
+//! labels (v > 0) and kpa places in the image are compared.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::export::coco::{CocoDataset, read_coco};
+use crate::geometry::render::Renderer;
+use crate::io::annotation::read_annotation;
+use crate::io::class_schema::ClassLibrary;
+use crate::io::sequence::{ImageSource, OpenOptions, Sequence};
+use crate::model::labels::Visibility;
+use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::refine::RefineMethod;
+
+/// Distance statistics, pixels.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct DistanceStats {
+    /// Keypoints compared.
+    pub count: usize,
+    /// Mean distance.
+    pub mean_px: f64,
+    /// Standard error of the mean (sample standard deviation / √n).
+    pub standard_error_px: f64,
+    /// Median.
+    pub median_px: f64,
+    /// 95th percentile (nearest rank).
+    pub p95_px: f64,
+}
+
+impl DistanceStats {
+    /// Statistics of a list of distances.
+    #[must_use]
+    pub fn of(distances: &[f64]) -> Self {
+        let n = distances.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let mut sorted = distances.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let mean = sorted.iter().sum::<f64>() / n as f64;
+        let variance = if n > 1 {
+            sorted.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1) as f64
+        } else {
+            0.0
+        };
+        let median = if n % 2 == 1 {
+            sorted[n / 2]
+        } else {
+            0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+        };
+        let rank = ((0.95 * n as f64).ceil() as usize).clamp(1, n);
+        Self {
+            count: n,
+            mean_px: mean,
+            standard_error_px: (variance / n as f64).sqrt(),
+            median_px: median,
+            p95_px: sorted[rank - 1],
+        }
+    }
+}
+
+/// One method's comparison for one class (or all).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MethodReview {
+    /// The method.
+    pub method: RefineMethod,
+    /// All compared keypoints.
+    pub all: DistanceStats,
+    /// Keypoints kpa calls visible.
+    pub visible: DistanceStats,
+    /// Keypoints kpa calls occluded.
+    pub occluded: DistanceStats,
+    /// Fraction of reference-labelled keypoints whose visibility (visible / not) kpa
+    /// decided as the reference flags it (v = 2 / v = 1).
+    pub visibility_agreement: f64,
+}
+
+/// The review of one class (or `"all"`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassReview {
+    /// Class name, or `all`.
+    pub class: String,
+    /// One row per method.
+    pub methods: Vec<MethodReview>,
+}
+
+/// A whole review.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Review {
+    /// The sequence reviewed.
+    pub sequence: PathBuf,
+    /// The reference file.
+    pub reference: PathBuf,
+    /// Reference images matched to frames.
+    pub matched_images: usize,
+    /// Reference images with no frame of that name.
+    pub unmatched_images: usize,
+    /// Per class, then `all`.
+    pub classes: Vec<ClassReview>,
+    /// Active annotation minutes, when the annotation records them.
+    pub annotation_minutes: Option<f64>,
+    /// Frames labelled per minute of human work.
+    pub frames_per_annotation_minute: Option<f64>,
+}
+
+/// The review could not be made.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ReviewError(String);
+
+#[derive(Default)]
+struct Tally {
+    all: Vec<f64>,
+    visible: Vec<f64>,
+    occluded: Vec<f64>,
+    agree: usize,
+    flagged: usize,
+}
+
+/// The sequence folder of a review target: itself, or the sequence an export folder's
+/// `summary.json` names.
+fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
+    let summary = target.join("summary.json");
+    if !summary.is_file() {
+        return Ok(target.to_owned());
+    }
+    let text = std::fs::read_to_string(&summary)
+        .map_err(|e| ReviewError(format!("{}: {e}", summary.display())))?;
+    let value: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| ReviewError(format!("{}: {e}", summary.display())))?;
+    value["sequence"]
+        .as_str()
+        .map(PathBuf::from)
+        .ok_or_else(|| ReviewError(format!("{}: no `sequence`", summary.display())))
+}
+
+/// Reviews the labels of `target` (a sequence, or an export folder of one) against
+/// `reference`, computing every refinement method.
+pub fn review(
+    target: &Path,
+    reference: &Path,
+    params: PipelineParams,
+) -> Result<Review, ReviewError> {
+    let error = |e: &dyn std::fmt::Display| ReviewError(e.to_string());
+    let root = sequence_of(target)?;
+    let sequence = Sequence::open(&root, &OpenOptions::default()).map_err(|e| error(&e))?;
+    let annotation = read_annotation(&root.join(crate::io::annotation::ANNOTATION_FILE))
+        .map_err(|e| error(&e))?;
+    let (mesh, _) = sequence
+        .load_reconstruction()
+        .ok_or_else(|| ReviewError(format!("{}: no reconstruction", root.display())))?
+        .map_err(|e| error(&e))?;
+    let coco: CocoDataset = read_coco(reference).map_err(|e| error(&e))?;
+    let scene = LabellingScene::new(
+        mesh,
+        &annotation,
+        &ClassLibrary::built_in(),
+        sequence.intrinsics.value,
+        params,
+    );
+    let frame_of: BTreeMap<String, usize> = sequence
+        .frames
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| match &f.rgb {
+            Some(ImageSource::File(p)) => Some((p.to_string_lossy().replace('\\', "/"), i)),
+            _ => None,
+        })
+        .collect();
+    let category_names: BTreeMap<u64, String> = coco
+        .categories
+        .iter()
+        .map(|c| (c.id, c.name.clone()))
+        .collect();
+    let mut tallies: BTreeMap<(String, usize), Tally> = BTreeMap::new();
+    let (mut matched, mut unmatched) = (0, 0);
+    let mut renderer = Renderer::new();
+    for image in &coco.images {
+        let Some(&index) = frame_of.get(&image.file_name) else {
+            unmatched += 1;
+            continue;
+        };
+        let (Some(world_from_camera), Ok(measured)) = (
+            sequence.frames[index].world_from_camera,
+            sequence.load_depth(index),
+        ) else {
+            unmatched += 1;
+            continue;
+        };
+        matched += 1;
+        for (m, method) in RefineMethod::ALL.iter().enumerate() {
+            let results = label_frame(
+                &scene,
+                &mut renderer,
+                &world_from_camera,
+                Some(&measured),
+                *method,
+            );
+            for reference_object in coco.annotations.iter().filter(|a| a.image_id == image.id) {
+                let Some(class) = category_names.get(&reference_object.category_id) else {
+                    continue;
+                };
+                let Some(result) = results.iter().find(|r| {
+                    &r.refined.class == class
+                        && reference_object
+                            .instance
+                            .as_ref()
+                            .is_none_or(|i| *i == r.refined.instance)
+                }) else {
+                    continue;
+                };
+                for key in [class.clone(), "all".to_owned()] {
+                    let tally = tallies.entry((key, m)).or_default();
+                    for (j, keypoint) in result.refined.keypoints.iter().enumerate() {
+                        let Some(reference_point) =
+                            reference_object.keypoints.get(3 * j..3 * j + 3)
+                        else {
+                            continue;
+                        };
+                        if reference_point[2] <= 0.0 {
+                            continue;
+                        }
+                        let Some(keypoint) = keypoint else { continue };
+                        let visible = keypoint.visibility == Visibility::Visible;
+                        tally.agree += usize::from(visible == (reference_point[2] >= 2.0));
+                        tally.flagged += 1;
+                        let Some(pixel) = keypoint.pixel.filter(|_| keypoint.visibility.in_image())
+                        else {
+                            continue;
+                        };
+                        let distance =
+                            (pixel[0] - reference_point[0]).hypot(pixel[1] - reference_point[1]);
+                        tally.all.push(distance);
+                        if visible {
+                            tally.visible.push(distance);
+                        } else {
+                            tally.occluded.push(distance);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut classes: Vec<String> = tallies
+        .keys()
+        .map(|(c, _)| c.clone())
+        .filter(|c| c != "all")
+        .collect();
+    classes.dedup();
+    classes.push("all".to_owned());
+    let classes = classes
+        .into_iter()
+        .map(|class| ClassReview {
+            methods: RefineMethod::ALL
+                .iter()
+                .enumerate()
+                .map(|(m, method)| {
+                    let empty = Tally::default();
+                    let t = tallies.get(&(class.clone(), m)).unwrap_or(&empty);
+                    MethodReview {
+                        method: *method,
+                        all: DistanceStats::of(&t.all),
+                        visible: DistanceStats::of(&t.visible),
+                        occluded: DistanceStats::of(&t.occluded),
+                        visibility_agreement: t.agree as f64 / t.flagged.max(1) as f64,
+                    }
+                })
+                .collect(),
+            class,
+        })
+        .collect();
+    let annotation_minutes = annotation.annotation_time_s.map(|s| s / 60.0);
+    Ok(Review {
+        sequence: root,
+        reference: reference.to_owned(),
+        matched_images: matched,
+        unmatched_images: unmatched,
+        classes,
+        annotation_minutes,
+        frames_per_annotation_minute: annotation_minutes
+            .filter(|m| *m > 0.0)
+            .map(|m| sequence.labelable_frames().count() as f64 / m),
+    })
+}
+
+/// The review as a Markdown table (one row per class, method and subset).
+#[must_use]
+pub fn to_markdown(review: &Review) -> String {
+    let mut out = format!(
+        "Review of {} against {} ({} images matched, {} not).\n\n| class | method | keypoints | subset | n | mean ± s.e. px | median px | p95 px | visibility agreement |\n|---|---|---|---|---:|---:|---:|---:|---:|\n",
+        review.sequence.display(),
+        review.reference.display(),
+        review.matched_images,
+        review.unmatched_images
+    );
+    for class in &review.classes {
+        for m in &class.methods {
+            for (subset, stats) in [
+                ("all", &m.all),
+                ("visible", &m.visible),
+                ("occluded", &m.occluded),
+            ] {
+                let _ = writeln!(
+                    out,
+                    "| {} | {} | {} | {subset} | {} | {:.2} ± {:.2} | {:.2} | {:.2} | {:.1}% |",
+                    class.class,
+                    m.method.name(),
+                    if m.method == RefineMethod::Icp {
+                        "object level"
+                    } else if m.method == RefineMethod::None {
+                        "projected"
+                    } else {
+                        "keypoint level"
+                    },
+                    stats.count,
+                    stats.mean_px,
+                    stats.standard_error_px,
+                    stats.median_px,
+                    stats.p95_px,
+                    100.0 * m.visibility_agreement
+                );
+            }
+        }
+    }
+    if let (Some(minutes), Some(rate)) = (
+        review.annotation_minutes,
+        review.frames_per_annotation_minute,
+    ) {
+        let _ = write!(
+            out,
+            "\nEffort: {minutes:.1} active minutes of annotation, {rate:.0} labelled frames per minute of human work.\n"
+        );
+    }
+    out
+}
+
+/// The review as CSV.
+#[must_use]
+pub fn to_csv(review: &Review) -> String {
+    let mut out = String::from(
+        "class,method,subset,n,mean_px,standard_error_px,median_px,p95_px,visibility_agreement\n",
+    );
+    for class in &review.classes {
+        for m in &class.methods {
+            for (subset, s) in [
+                ("all", &m.all),
+                ("visible", &m.visible),
+                ("occluded", &m.occluded),
+            ] {
+                let _ = writeln!(
+                    out,
+                    "{},{},{subset},{},{:.6},{:.6},{:.6},{:.6},{:.6}",
+                    class.class,
+                    m.method.name(),
+                    s.count,
+                    s.mean_px,
+                    s.standard_error_px,
+                    s.median_px,
+                    s.p95_px,
+                    m.visibility_agreement
+                );
+            }
+        }
+    }
+    out
+}
