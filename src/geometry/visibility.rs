@@ -157,22 +157,7 @@ impl PreparedObject {
         intrinsics: &Intrinsics,
         camera_from_world: &DAffine3,
     ) -> Option<PixelWindow> {
-        let mut bounds: Option<[f64; 4]> = None;
-        for k in self.keypoints.iter().flatten() {
-            if let Some(pixel) =
-                intrinsics.project(camera_from_world.transform_point3(k.position_m))
-                && intrinsics.contains(pixel)
-            {
-                let b = bounds.get_or_insert([pixel.x, pixel.y, pixel.x, pixel.y]);
-                *b = [
-                    b[0].min(pixel.x),
-                    b[1].min(pixel.y),
-                    b[2].max(pixel.x),
-                    b[3].max(pixel.y),
-                ];
-            }
-        }
-        let [x0, y0, x1, y1] = bounds?;
+        let [x0, y0, x1, y1] = self.keypoint_pixel_bounds(intrinsics, camera_from_world, None)?;
         let u0 = x0.floor().max(0.0) as u32;
         let v0 = y0.floor().max(0.0) as u32;
         let u1 = ((x1.floor() + 1.0) as u32).min(intrinsics.width_px - 1);
@@ -185,15 +170,14 @@ impl PreparedObject {
         })
     }
 
-    /// The smallest window holding the object's box and the 2×2 pixels around every
-    /// keypoint in the image, or `None` when nothing of the object is in the image.
-    #[must_use]
-    pub fn window_px(
+    /// `start` grown to hold the pixel of every keypoint in the image.
+    fn keypoint_pixel_bounds(
         &self,
         intrinsics: &Intrinsics,
         camera_from_world: &DAffine3,
-    ) -> Option<PixelWindow> {
-        let mut bounds = self.bbox_px(intrinsics, camera_from_world);
+        start: Option<PixelBox>,
+    ) -> Option<PixelBox> {
+        let mut bounds = start;
         for k in self.keypoints.iter().flatten() {
             if let Some(pixel) =
                 intrinsics.project(camera_from_world.transform_point3(k.position_m))
@@ -208,6 +192,22 @@ impl PreparedObject {
                 ];
             }
         }
+        bounds
+    }
+
+    /// The smallest window holding the object's box and the 2×2 pixels around every
+    /// keypoint in the image, or `None` when nothing of the object is in the image.
+    #[must_use]
+    pub fn window_px(
+        &self,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+    ) -> Option<PixelWindow> {
+        let bounds = self.keypoint_pixel_bounds(
+            intrinsics,
+            camera_from_world,
+            self.bbox_px(intrinsics, camera_from_world),
+        );
         let [x0, y0, x1, y1] = bounds?;
         let u0 = (x0.floor() - 1.0).max(0.0) as u32;
         let v0 = (y0.floor() - 1.0).max(0.0) as u32;

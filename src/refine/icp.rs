@@ -201,23 +201,28 @@ fn lever_arm(source: &[DVec3]) -> f64 {
     spread.sqrt().max(0.01)
 }
 
-/// Solves the normal equations only along the directions the geometry constrains: in
-/// units where a rotation counts as the displacement it causes at the lever arm, the
-/// eigen-directions with eigenvalues under [`DEGENERACY_RATIO`] of the largest are left at
-/// zero (a plane does not say where along it the camera is), the rest solved exactly.
+/// The normal matrix in units where a rotation counts as the displacement it causes at
+/// the lever arm (so that its six directions are comparable), with its eigen-decomposition
+/// and the scaling that gets back.
+fn scaled_eigen(
+    normal_matrix: &nalgebra::Matrix6<f64>,
+    lever_arm_m: f64,
+) -> (
+    nalgebra::SymmetricEigen<f64, nalgebra::U6>,
+    nalgebra::Matrix6<f64>,
+) {
+    let r = 1.0 / lever_arm_m;
+    let scaling = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(r, r, r, 1.0, 1.0, 1.0));
+    (
+        nalgebra::SymmetricEigen::new(scaling * normal_matrix * scaling),
+        scaling,
+    )
+}
+
 /// Smallest over largest eigenvalue of the scaled normal matrix: 1 when every direction
 /// is constrained alike, near 0 when the geometry leaves one free.
 fn conditioning(normal_matrix: &nalgebra::Matrix6<f64>, lever_arm_m: f64) -> f64 {
-    let scale = nalgebra::Vector6::new(
-        1.0 / lever_arm_m,
-        1.0 / lever_arm_m,
-        1.0 / lever_arm_m,
-        1.0,
-        1.0,
-        1.0,
-    );
-    let scaling = nalgebra::Matrix6::from_diagonal(&scale);
-    let eigen = nalgebra::SymmetricEigen::new(scaling * normal_matrix * scaling);
+    let (eigen, _) = scaled_eigen(normal_matrix, lever_arm_m);
     let largest = eigen.eigenvalues.max();
     if largest > 0.0 {
         eigen.eigenvalues.min().max(0.0) / largest
@@ -226,23 +231,17 @@ fn conditioning(normal_matrix: &nalgebra::Matrix6<f64>, lever_arm_m: f64) -> f64
     }
 }
 
+/// Solves the normal equations only along the directions the geometry constrains: in
+/// the scaled units of [`scaled_eigen`], the eigen-directions with eigenvalues under
+/// [`DEGENERACY_RATIO`] of the largest are left at zero (numerically free directions),
+/// the rest solved exactly.
 fn constrained_step(
     normal_matrix: &nalgebra::Matrix6<f64>,
     rhs: &nalgebra::Vector6<f64>,
     lever_arm_m: f64,
 ) -> Option<nalgebra::Vector6<f64>> {
-    let scale = nalgebra::Vector6::new(
-        1.0 / lever_arm_m,
-        1.0 / lever_arm_m,
-        1.0 / lever_arm_m,
-        1.0,
-        1.0,
-        1.0,
-    );
-    let scaling = nalgebra::Matrix6::from_diagonal(&scale);
-    let scaled = scaling * normal_matrix * scaling;
+    let (eigen, scaling) = scaled_eigen(normal_matrix, lever_arm_m);
     let scaled_rhs = scaling * rhs;
-    let eigen = nalgebra::SymmetricEigen::new(scaled);
     let largest = eigen.eigenvalues.max();
     if largest.is_nan() || largest <= 0.0 {
         return None;
