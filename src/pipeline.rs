@@ -94,6 +94,67 @@ impl LabellingScene {
     }
 }
 
+/// A sequence opened for labelling: the recording, its annotation and the prepared scene.
+pub struct OpenedSequence {
+    /// The recording.
+    pub sequence: crate::io::sequence::Sequence,
+    /// Its annotation.
+    pub annotation: Annotation,
+    /// Reconstruction and objects, prepared.
+    pub scene: LabellingScene,
+}
+
+/// Opening a sequence for labelling failed.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The recording.
+    #[error(transparent)]
+    Sequence(#[from] crate::io::sequence::SequenceError),
+    /// The annotation.
+    #[error(transparent)]
+    Annotation(#[from] crate::io::annotation::AnnotationError),
+    /// The reconstruction is missing or unreadable.
+    #[error("{0}")]
+    Reconstruction(String),
+}
+
+/// Opens `root` with its annotation (`annotation.json` in it unless given) and prepares
+/// the scene with the built-in classes.
+pub fn open_for_labelling(
+    root: &std::path::Path,
+    annotation: Option<&std::path::Path>,
+    options: &crate::io::sequence::OpenOptions,
+    params: PipelineParams,
+) -> Result<OpenedSequence, OpenError> {
+    let annotation_path = annotation.map_or_else(
+        || root.join(crate::io::annotation::ANNOTATION_FILE),
+        std::path::Path::to_path_buf,
+    );
+    let annotation = crate::io::annotation::read_annotation(&annotation_path)?;
+    let sequence = crate::io::sequence::Sequence::open(root, options)?;
+    let (reconstruction, _) = sequence
+        .load_reconstruction()
+        .ok_or_else(|| {
+            OpenError::Reconstruction(format!(
+                "{}: no reconstruction to label with",
+                root.display()
+            ))
+        })?
+        .map_err(|e| OpenError::Reconstruction(e.to_string()))?;
+    let scene = LabellingScene::new(
+        reconstruction,
+        &annotation,
+        &ClassLibrary::built_in(),
+        sequence.intrinsics.value,
+        params,
+    );
+    Ok(OpenedSequence {
+        sequence,
+        annotation,
+        scene,
+    })
+}
+
 /// How one keypoint's refined position was found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -8,10 +8,8 @@ use serde::Serialize;
 
 use crate::export::coco::read_coco;
 use crate::geometry::render::Renderer;
-use crate::io::annotation::read_annotation;
-use crate::io::class_schema::ClassLibrary;
-use crate::io::sequence::{OpenOptions, Sequence};
-use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::io::sequence::OpenOptions;
+use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
 use crate::refine::RefineMethod;
 
 /// Error statistics, pixels.
@@ -91,21 +89,11 @@ pub fn evaluate_synthetic(
     params: PipelineParams,
 ) -> Result<Vec<MethodAccuracy>, AccuracyError> {
     let error = |e: &dyn std::fmt::Display| AccuracyError(e.to_string());
-    let sequence = Sequence::open(folder, &OpenOptions::default()).map_err(|e| error(&e))?;
-    let (reconstruction, _) = sequence
-        .load_reconstruction()
-        .ok_or_else(|| AccuracyError(format!("{}: no reconstruction", folder.display())))?
-        .map_err(|e| error(&e))?;
-    let annotation = read_annotation(&folder.join("annotation.json")).map_err(|e| error(&e))?;
     let truth =
         read_coco(&folder.join("synthetic/true_labels.coco.json")).map_err(|e| error(&e))?;
-    let scene = LabellingScene::new(
-        reconstruction,
-        &annotation,
-        &ClassLibrary::built_in(),
-        sequence.intrinsics.value,
-        params,
-    );
+    let OpenedSequence {
+        sequence, scene, ..
+    } = open_for_labelling(folder, None, &OpenOptions::default(), params).map_err(|e| error(&e))?;
     let mut renderer = Renderer::new();
     let mut per_method: Vec<Tally> = vec![Tally::default(); methods.len()];
     let mut baseline_frame_error: Vec<Option<f64>> = Vec::new();

@@ -17,11 +17,9 @@ use serde::Serialize;
 
 use crate::export::coco::{CocoDataset, read_coco};
 use crate::geometry::render::Renderer;
-use crate::io::annotation::read_annotation;
-use crate::io::class_schema::ClassLibrary;
-use crate::io::sequence::{ImageSource, OpenOptions, Sequence};
+use crate::io::sequence::{ImageSource, OpenOptions};
 use crate::model::labels::Visibility;
-use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
 use crate::refine::RefineMethod;
 
 /// Distance statistics, pixels.
@@ -155,21 +153,12 @@ pub fn review(
 ) -> Result<Review, ReviewError> {
     let error = |e: &dyn std::fmt::Display| ReviewError(e.to_string());
     let root = sequence_of(target)?;
-    let sequence = Sequence::open(&root, &OpenOptions::default()).map_err(|e| error(&e))?;
-    let annotation = read_annotation(&root.join(crate::io::annotation::ANNOTATION_FILE))
-        .map_err(|e| error(&e))?;
-    let (mesh, _) = sequence
-        .load_reconstruction()
-        .ok_or_else(|| ReviewError(format!("{}: no reconstruction", root.display())))?
-        .map_err(|e| error(&e))?;
     let coco: CocoDataset = read_coco(reference).map_err(|e| error(&e))?;
-    let scene = LabellingScene::new(
-        mesh,
-        &annotation,
-        &ClassLibrary::built_in(),
-        sequence.intrinsics.value,
-        params,
-    );
+    let OpenedSequence {
+        sequence,
+        annotation,
+        scene,
+    } = open_for_labelling(&root, None, &OpenOptions::default(), params).map_err(|e| error(&e))?;
     let frame_of: BTreeMap<String, usize> = sequence
         .frames
         .iter()
