@@ -495,3 +495,86 @@ print(total)
     );
     assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "50");
 }
+
+#[test]
+fn a_klg_recording_exports_with_its_frames_written_as_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("log");
+    std::fs::create_dir_all(&folder).unwrap();
+    let camera = kpa::model::Intrinsics {
+        fx_px: 132.0,
+        fy_px: 132.0,
+        cx_px: 79.5,
+        cy_px: 59.5,
+        width_px: 160,
+        height_px: 120,
+    };
+    let recording = kpa::synth::SyntheticRecording::box_orbit(camera, 4);
+    recording
+        .write_klg_folder(
+            &folder,
+            "log",
+            kpa::io::klg::KlgDepthEncoding::Zlib,
+            kpa::io::klg::KlgImageEncoding::Jpeg,
+        )
+        .unwrap();
+    std::fs::write(
+        folder.join("sequence.toml"),
+        "width_px = 160\nheight_px = 120\n",
+    )
+    .unwrap();
+    // The box's top corners as a user's own four-keypoint class.
+    let scene = kpa::synth::BoxScene::default();
+    let (lo, hi) = (scene.box_min_m, scene.box_max_m);
+    let keypoints = [(lo.x, lo.y), (hi.x, lo.y), (hi.x, hi.y), (lo.x, hi.y)]
+        .iter()
+        .enumerate()
+        .map(|(i, (x, y))| kpa::model::annotation::AnnotatedKeypoint {
+            name: format!("top_{i}"),
+            position_m: [*x, *y, hi.z],
+            normal: None,
+            extra: serde_json::Map::new(),
+        })
+        .collect();
+    let annotation = kpa::model::annotation::Annotation {
+        objects: vec![kpa::model::annotation::AnnotatedObject {
+            class: "box".to_owned(),
+            instance: "box-1".to_owned(),
+            keypoints,
+            extra: serde_json::Map::new(),
+        }],
+        ..Default::default()
+    };
+    kpa::io::annotation::write_annotation(&folder.join("annotation.json"), &annotation).unwrap();
+    let output = kpa(&["--export", folder.to_str().unwrap(), "--quiet"], "2");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let labels = folder.join("labels");
+    let coco = read_coco(&labels.join("coco.json")).unwrap();
+    assert_eq!(coco.images.len(), 4);
+    for image in &coco.images {
+        assert!(
+            image.file_name.starts_with("labels/images/"),
+            "{}",
+            image.file_name
+        );
+        assert!(
+            folder.join(&image.file_name).is_file(),
+            "{}",
+            image.file_name
+        );
+    }
+    for entry in std::fs::read_dir(labels.join("yolo/images")).unwrap() {
+        assert!(
+            entry.unwrap().path().is_file(),
+            "the link must resolve after the rename"
+        );
+    }
+    assert_eq!(
+        coco.categories[0].keypoints,
+        ["top_0", "top_1", "top_2", "top_3"]
+    );
+}

@@ -108,6 +108,12 @@ pub enum ExportError {
     Write(#[from] WriteError),
 }
 
+/// The file name an extracted frame image gets.
+#[must_use]
+pub fn extracted_image_name(frame: usize) -> String {
+    format!("{frame:06}.png")
+}
+
 /// Frames decoded and labelled together before their results are written.
 const CHUNK_FRAMES: usize = 32;
 
@@ -234,6 +240,17 @@ fn export_sequence(
             None => selected.push(index),
         }
     }
+    // Where extracted images appear, as a path relative to the sequence folder when the
+    // output lies inside it (the default), absolute otherwise.
+    let extracted_prefix = match absolute_destination
+        .strip_prefix(std::path::absolute(root).unwrap_or_else(|_| root.to_owned()))
+    {
+        Ok(relative) => relative.join("images").to_string_lossy().into_owned(),
+        Err(_) => absolute_destination
+            .join("images")
+            .to_string_lossy()
+            .into_owned(),
+    };
     let label = root.file_name().map_or_else(
         || root.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
@@ -254,10 +271,19 @@ fn export_sequence(
                     Some(&measured),
                     options.refine,
                 );
-                let rgb = match &frame.rgb {
-                    Some(ImageSource::File(path)) => path.to_string_lossy().into_owned(),
-                    Some(ImageSource::Klg(i)) => format!("klg:{i}"),
-                    None => String::new(),
+                // Frames of a .klg log have no image file: the export writes one, as
+                // `images/<frame>.png` in the output folder.
+                let (rgb, extracted) = match &frame.rgb {
+                    Some(ImageSource::File(path)) => (path.to_string_lossy().into_owned(), None),
+                    Some(ImageSource::Klg(_)) => {
+                        let image = sequence
+                            .load_rgb(index)
+                            .map_err(|e| e.to_string())?
+                            .ok_or("no colour image")?;
+                        let name = format!("{}/{}", extracted_prefix, extracted_image_name(index));
+                        (name, Some(image))
+                    }
+                    None => (String::new(), None),
                 };
                 let m = glam::DMat4::from(world_from_camera);
                 Ok(LabelledFrame {
@@ -267,6 +293,7 @@ fn export_sequence(
                     depth_timestamp_s: frame.depth_timestamp_s,
                     world_from_camera: std::array::from_fn(|r| m.row(r).to_array()),
                     objects,
+                    extracted,
                 })
             })
             .collect();

@@ -95,3 +95,19 @@ pub fn link_file(target: &Path, link: &Path) -> Result<(), FileError> {
             .map_err(file_error(link))
     }
 }
+
+/// Makes `link` point at `target`, a path relative to the link's folder inside the same
+/// output (a symbolic link where the system has them, a copy elsewhere).
+pub fn link_relative(target: &Path, link: &Path) -> Result<(), FileError> {
+    #[cfg(unix)]
+    {
+        std::os::unix::fs::symlink(target, link).map_err(file_error(link))
+    }
+    #[cfg(not(unix))]
+    {
+        let source = link.parent().unwrap_or(Path::new(".")).join(target);
+        std::fs::copy(&source, link)
+            .map(|_| ())
+            .map_err(file_error(link))
+    }
+}

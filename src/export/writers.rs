@@ -99,6 +99,10 @@ pub struct LabelledFrame {
     pub world_from_camera: [[f64; 4]; 4],
     /// Per object: projected and refined labels, refinement outcome.
     pub objects: Vec<ObjectResult>,
+    /// The colour image, for frames without an image file (a `.klg` log): written to
+    /// `images/` of the output.
+    #[serde(skip)]
+    pub extracted: Option<crate::model::RgbImage>,
 }
 
 fn rows(pose: &DAffine3) -> [[f64; 4]; 4] {
@@ -159,6 +163,26 @@ pub enum WriteError {
         /// What went wrong.
         message: String,
     },
+}
+
+/// Where a frame's image is, for the links of the YOLO and hourglass folders.
+enum ImageLink {
+    /// A file of the sequence.
+    Sequence(PathBuf),
+    /// `images/<name>` of this output, written by the export: linked relatively, so the
+    /// link survives the output's rename into place.
+    Extracted(String),
+}
+
+impl ImageLink {
+    fn link(&self, link: &Path) -> Result<(), FileError> {
+        match self {
+            Self::Sequence(target) => link_file(target, link),
+            Self::Extracted(name) => {
+                crate::export::staging::link_relative(&Path::new("../../images").join(name), link)
+            }
+        }
+    }
 }
 
 /// One row of the hourglass trainer's annotation.
@@ -325,6 +349,21 @@ impl<'a> Writers<'a> {
                 }
             }
         }
+        // The image the links point at: the sequence's file, or one written here.
+        let source = if let Some(pixels) = &frame.extracted {
+            let folder = self.staging.join("images");
+            create_dir(&folder)?;
+            let name = crate::export::run::extracted_image_name(frame.frame);
+            crate::io::depth_png::write_rgb(&folder.join(&name), pixels).map_err(|e| {
+                FileError {
+                    path: folder.join(&name),
+                    source: std::io::Error::other(e.to_string()),
+                }
+            })?;
+            ImageLink::Extracted(name)
+        } else {
+            ImageLink::Sequence(self.sequence_root.join(&frame.rgb))
+        };
         if any {
             if self.formats.coco {
                 self.coco.images.push(image);
@@ -337,16 +376,10 @@ impl<'a> Writers<'a> {
                     &self.staging.join("yolo/labels").join(format!("{stem}.txt")),
                     &yolo_rows,
                 )?;
-                link_file(
-                    &self.sequence_root.join(&frame.rgb),
-                    &self.staging.join("yolo/images").join(&name),
-                )?;
+                source.link(&self.staging.join("yolo/images").join(&name))?;
             }
             if self.formats.hourglass {
-                link_file(
-                    &self.sequence_root.join(&frame.rgb),
-                    &self.staging.join("hourglass/images").join(&name),
-                )?;
+                source.link(&self.staging.join("hourglass/images").join(&name))?;
             }
         }
         if self.formats.bop {
