@@ -131,6 +131,17 @@ pub fn open_for_labelling(
         std::path::Path::to_path_buf,
     );
     let annotation = crate::io::annotation::read_annotation(&annotation_path)?;
+    prepare_for_labelling(root, annotation, options, &ClassLibrary::built_in(), params)
+}
+
+/// Opens `root` for an annotation already read, with the classes of `library`.
+pub fn prepare_for_labelling(
+    root: &std::path::Path,
+    annotation: Annotation,
+    options: &crate::io::sequence::OpenOptions,
+    library: &ClassLibrary,
+    params: PipelineParams,
+) -> Result<OpenedSequence, OpenError> {
     let sequence = crate::io::sequence::Sequence::open(root, options)?;
     let (reconstruction, _) = sequence
         .load_reconstruction()
@@ -144,7 +155,7 @@ pub fn open_for_labelling(
     let scene = LabellingScene::new(
         reconstruction,
         &annotation,
-        &ClassLibrary::built_in(),
+        library,
         sequence.intrinsics.value,
         params,
     );

@@ -29,24 +29,7 @@ const CAMERA: Intrinsics = Intrinsics {
 };
 
 fn annotation_of(scene: &SyntheticScene) -> Annotation {
-    Annotation {
-        objects: vec![AnnotatedObject {
-            class: scene.class.clone(),
-            instance: "object".to_owned(),
-            keypoints: scene
-                .keypoints_m
-                .iter()
-                .map(|(name, p)| AnnotatedKeypoint {
-                    name: name.clone(),
-                    position_m: p.to_array(),
-                    normal: None,
-                    extra: serde_json::Map::new(),
-                })
-                .collect(),
-            extra: serde_json::Map::new(),
-        }],
-        ..Annotation::default()
-    }
+    scene.annotation("object")
 }
 
 fn pose_from_rows(rows: [[f64; 4]; 4]) -> DAffine3 {

@@ -16,9 +16,11 @@ use crate::export::writers::{Formats, LabelledFrame, OutputPaths, WriteError, Wr
 use crate::geometry::render::Renderer;
 use crate::io::annotation::{ANNOTATION_FILE, read_annotation};
 use crate::io::class_schema::ClassLibrary;
-use crate::io::sequence::{ImageSource, OpenOptions, Sequence};
+use crate::io::sequence::{ImageSource, OpenOptions};
 use crate::model::annotation::Annotation;
-use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::pipeline::{
+    OpenError, OpenedSequence, PipelineParams, label_frame, prepare_for_labelling,
+};
 use crate::refine::RefineMethod;
 
 /// Options of a labelling run.
@@ -91,15 +93,12 @@ pub struct SequenceSummary {
 /// A sequence could not be exported.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    /// The sequence could not be opened.
-    #[error(transparent)]
-    Sequence(#[from] crate::io::sequence::SequenceError),
     /// No annotation.
     #[error(transparent)]
     Annotation(#[from] crate::io::annotation::AnnotationError),
-    /// No usable reconstruction.
-    #[error("{0}")]
-    Reconstruction(String),
+    /// The sequence or its reconstruction could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
     /// The output folder.
     #[error(transparent)]
     Staging(#[from] StagingError),
@@ -182,29 +181,13 @@ fn export_sequence(
     let destination = output_folder(root, options);
     // Fail before any work when the output exists.
     let staging = Staging::new(&destination, options.force)?;
-    let sequence = Sequence::open(
-        root,
-        &OpenOptions {
-            trajectory: options.trajectory.clone(),
-        },
-    )?;
+    let open_options = OpenOptions {
+        trajectory: options.trajectory.clone(),
+    };
+    let OpenedSequence {
+        sequence, scene, ..
+    } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
     summary.frames = sequence.frames.len();
-    let (reconstruction, _) = sequence
-        .load_reconstruction()
-        .ok_or_else(|| {
-            ExportError::Reconstruction(format!(
-                "{}: no reconstruction to label with",
-                root.display()
-            ))
-        })?
-        .map_err(|e| ExportError::Reconstruction(e.to_string()))?;
-    let scene = LabellingScene::new(
-        reconstruction,
-        &annotation,
-        library,
-        sequence.intrinsics.value,
-        options.params,
-    );
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());
     let paths = OutputPaths {

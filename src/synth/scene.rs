@@ -150,6 +150,31 @@ impl SyntheticScene {
         })
     }
 
+    /// The annotation a user would have made: the object's true keypoints, normals left
+    /// to be computed from the reconstruction.
+    #[must_use]
+    pub fn annotation(&self, instance: &str) -> crate::model::annotation::Annotation {
+        use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
+        Annotation {
+            objects: vec![AnnotatedObject {
+                class: self.class.clone(),
+                instance: instance.to_owned(),
+                keypoints: self
+                    .keypoints_m
+                    .iter()
+                    .map(|(name, p)| AnnotatedKeypoint {
+                        name: name.clone(),
+                        position_m: p.to_array(),
+                        normal: None,
+                        extra: serde_json::Map::new(),
+                    })
+                    .collect(),
+                extra: serde_json::Map::new(),
+            }],
+            ..Annotation::default()
+        }
+    }
+
     /// The hand's pose in the camera frame at `progress` ∈ [0, 1] of its pass: 45 cm in
     /// front of the camera, sweeping from right to left across the view.
     #[must_use]

@@ -30,7 +30,6 @@ use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_keypoi
 use crate::io::class_schema::ClassLibrary;
 use crate::io::trajectory::{TimedPose, format_tum_trajectory};
 use crate::io::{calibration, depth_png, ply, tum_lists};
-use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
 use crate::model::labels::{KeypointLabel, ObjectLabel, Visibility};
 use crate::model::{Intrinsics, RgbImage};
 use crate::synth::box_scene::look_at;
@@ -244,24 +243,7 @@ fn write_into(
     let mut sensor_rng = stream(options.seed, 4);
     let mut manual_rng = stream(options.seed, 5);
 
-    let annotation = Annotation {
-        objects: vec![AnnotatedObject {
-            class: scene.class.clone(),
-            instance: format!("{}-1", scene.class),
-            keypoints: scene
-                .keypoints_m
-                .iter()
-                .map(|(name, p)| AnnotatedKeypoint {
-                    name: name.clone(),
-                    position_m: p.to_array(),
-                    normal: None,
-                    extra: serde_json::Map::new(),
-                })
-                .collect(),
-            extra: serde_json::Map::new(),
-        }],
-        ..Annotation::default()
-    };
+    let annotation = scene.annotation(&format!("{}-1", scene.class));
     let params = VisibilityParams::default();
     let prepared = PreparedObject::new(
         &annotation.objects[0],
