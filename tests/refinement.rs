@@ -265,9 +265,9 @@ fn icp_brings_drifted_real_poses_back_to_the_recorded_ones() {
     };
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
-    // The whole reconstructed desk scene as the region, given by eight corners. (The
-    // open box alone gives 3.9 mm and 0.5°, even from the recorded poses: the single
-    // frames disagree that much with the fused model on so small a region.)
+    // The whole reconstructed desk scene as the region, given by eight corners. (Over
+    // the open box alone single frames disagree with the fused model by more than the
+    // target, even started at the recorded poses.)
     let centre = DVec3::new(-0.142, -0.122, 0.625);
     let half = DVec3::new(0.45, 0.272, 0.382);
     let keypoints = (0..8)
