@@ -13,7 +13,7 @@ use crate::model::annotation::Annotation;
 use crate::model::labels::{KeypointLabel, ObjectLabel, Visibility};
 use crate::model::{DepthImage, Intrinsics, Reconstruction, ReconstructionKind};
 use crate::refine::RefineMethod;
-use crate::refine::fpfh::{DescriptorCache, FpfhParams, OrientedImage, match_keypoint};
+use crate::refine::fpfh::{DescriptorCache, FpfhMatch, FpfhParams, OrientedImage, match_keypoint};
 use crate::refine::icp::{IcpFailure, IcpParams, IcpResult, IcpTarget, align, source_points};
 use crate::refine::jump_edge::{JumpEdgeParams, is_jump_edge, nearest_measured_point};
 
@@ -543,14 +543,19 @@ fn refine_keypoints(
                 .map(|m| (m, KeypointRefinement::JumpEdge))
         } else if method == RefineMethod::Fpfh {
             let normal = camera_from_world.transform_vector3(keypoint.normal);
-            match_keypoint(
+            match match_keypoint(
                 in_camera,
                 normal,
                 &mut rendered_cache,
                 &mut measured_cache,
                 &params.fpfh,
-            )
-            .map(|m| (m, KeypointRefinement::Fpfh))
+            ) {
+                FpfhMatch::Moved { pixel, point } => {
+                    Some(((pixel, point), KeypointRefinement::Fpfh))
+                }
+                FpfhMatch::Kept => continue,
+                FpfhMatch::NoCandidate => None,
+            }
         } else {
             continue;
         };

@@ -42,6 +42,8 @@ pub struct FpfhParams {
     pub feature_weight: f64,
     /// Candidates are taken every n-th pixel.
     pub candidate_stride_px: u32,
+    /// A move is taken only when its score is below this fraction of staying put's.
+    pub move_ratio: f64,
 }
 
 impl Default for FpfhParams {
@@ -52,6 +54,7 @@ impl Default for FpfhParams {
             distance_weight: 0.7,
             feature_weight: 0.3,
             candidate_stride_px: 3,
+            move_ratio: 0.8,
         }
     }
 }
@@ -235,7 +238,7 @@ fn descriptor_distance(a: &Fpfh, b: &Fpfh) -> f64 {
 }
 
 /// The refined pixel of a visible keypoint: the measured candidate minimising the
-/// weighted score; `None` when no measured point lies within the search radius.
+/// weighted score, when it beats staying put by `move_ratio`.
 #[must_use]
 pub fn match_keypoint(
     keypoint_in_camera: DVec3,
@@ -243,9 +246,11 @@ pub fn match_keypoint(
     rendered: &mut DescriptorCache<'_>,
     measured: &mut DescriptorCache<'_>,
     params: &FpfhParams,
-) -> Option<(DVec2, DVec3)> {
+) -> FpfhMatch {
     let intrinsics = rendered.intrinsics;
-    let pixel = intrinsics.project(keypoint_in_camera)?;
+    let Some(pixel) = intrinsics.project(keypoint_in_camera) else {
+        return FpfhMatch::NoCandidate;
+    };
     let reference = rendered.descriptor(keypoint_in_camera, keypoint_normal_in_camera);
     let reach =
         (intrinsics.fx_px * params.search_radius_m / keypoint_in_camera.z.max(0.05)).ceil() as i64;
@@ -282,20 +287,50 @@ pub fn match_keypoint(
             }
         }
     }
+    let stay = candidates
+        .first()
+        .filter(|c| c.0 == DVec2::new(cu as f64, cv as f64))
+        .map(|c| (c.2, c.3));
     let largest = candidates
         .iter()
         .map(|c| c.3)
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
-    candidates
+    let score = |distance: f64, feature: f64| {
+        params.distance_weight * distance / params.search_radius_m
+            + params.feature_weight * feature / largest
+    };
+    let best = candidates
         .into_iter()
-        .map(|(pixel, point, distance, feature)| {
-            let score = params.distance_weight * distance / params.search_radius_m
-                + params.feature_weight * feature / largest;
-            (score, pixel, point)
-        })
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, pixel, point)| (pixel, point))
+        .map(|(pixel, point, distance, feature)| (score(distance, feature), pixel, point))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    match (best, stay) {
+        (None, _) => FpfhMatch::NoCandidate,
+        // A move must beat staying put by a clear margin (a ratio test, as for feature
+        // matches), or the keypoint keeps its projection.
+        (Some((best_score, ..)), Some((distance, feature)))
+            if best_score > params.move_ratio * score(distance, feature) =>
+        {
+            FpfhMatch::Kept
+        }
+        (Some((_, pixel, point)), _) => FpfhMatch::Moved { pixel, point },
+    }
+}
+
+/// The outcome of matching one keypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FpfhMatch {
+    /// Moved to this measured point.
+    Moved {
+        /// Its pixel.
+        pixel: DVec2,
+        /// The point, camera frame.
+        point: DVec3,
+    },
+    /// No candidate beat staying put clearly: the projection stands.
+    Kept,
+    /// No measured point within the search radius.
+    NoCandidate,
 }
 
 #[cfg(test)]
