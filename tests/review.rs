@@ -115,9 +115,51 @@ fn review_statistics_match_an_independent_computation_on_known_noise() {
     );
     // Flags agree with kpa's own.
     assert!((none["visibility_agreement"].as_f64().unwrap() - 1.0).abs() < 1e-12);
-    for file in ["review.md", "review.csv", "review.json"] {
+    for file in [
+        "review.md",
+        "review.csv",
+        "review.json",
+        "histogram_crate.png",
+        "histogram_all.png",
+        "report.html",
+    ] {
         assert!(review_dir.join(file).is_file(), "{file}");
     }
+    let tiles = std::fs::read_dir(&review_dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("tile_")
+        })
+        .count();
+    assert_eq!(tiles, 6);
+    let tile = image::open(review_dir.join(format!(
+        "tile_{:06}.png",
+        review["worst_frames"][0]["frame"].as_u64().unwrap()
+    )))
+    .unwrap();
+    assert_eq!(
+        (tile.width(), tile.height()),
+        (640, 240),
+        "frame and rendering side by side"
+    );
+    // Self-contained: every image is embedded, nothing is fetched.
+    let html = std::fs::read_to_string(review_dir.join("report.html")).unwrap();
+    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 2 + 6);
+    assert!(!html.contains("src=\"http") && !html.contains("src=\"tile_"));
+    let worst: Vec<f64> = review["worst_frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["mean_distance_px"].as_f64().unwrap())
+        .collect();
+    assert!(
+        worst.windows(2).all(|w| w[0] >= w[1]),
+        "worst first: {worst:?}"
+    );
     let csv = std::fs::read_to_string(review_dir.join("review.csv")).unwrap();
     assert!(csv.starts_with("class,method,subset,n,mean_px"));
     assert_eq!(csv.lines().count(), 1 + 2 * 4 * 3);

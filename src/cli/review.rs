@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use crate::pipeline::PipelineParams;
-use crate::review::{Review, review, to_csv, to_markdown};
+use crate::review::{Review, review};
 
 /// Arguments of `kpa review`.
 #[derive(Debug, Clone, clap::Args)]
@@ -13,7 +13,8 @@ pub struct ReviewArgs {
     /// Reference labels: any COCO keypoints file (manual labels, or kpa's synthetic truth).
     #[arg(long, value_name = "COCO")]
     pub reference: PathBuf,
-    /// Write `review.md`, `review.csv` and `review.json` into this folder.
+    /// Write the tables (`review.md`, `.csv`, `.json`), histograms, tiles of the worst
+    /// frames and a self-contained `report.html` into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Print JSON instead of the table.
@@ -25,13 +26,7 @@ pub struct ReviewArgs {
 pub fn run(args: &ReviewArgs) -> anyhow::Result<Review> {
     let result = review(&args.target, &args.reference, PipelineParams::default())?;
     if let Some(out) = &args.out {
-        std::fs::create_dir_all(out)?;
-        crate::io::write_atomically(&out.join("review.md"), to_markdown(&result).as_bytes())?;
-        crate::io::write_atomically(&out.join("review.csv"), to_csv(&result).as_bytes())?;
-        crate::io::write_atomically(
-            &out.join("review.json"),
-            (serde_json::to_string_pretty(&result)? + "\n").as_bytes(),
-        )?;
+        crate::review::report::write_report(&result, out)?;
     }
     Ok(result)
 }

@@ -16,7 +16,19 @@ pub mod jump_edge;
 use serde::{Deserialize, Serialize};
 
 /// Which refinement a labelling run applies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum RefineMethod {
     /// Plain projection with the trajectory's pose.

@@ -9,6 +9,9 @@
 //! (and the same instance, when the reference names one). Only keypoints the reference
 //! labels (v > 0) and kpa places in the image are compared.
 
+pub mod draw;
+pub mod report;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -94,6 +97,27 @@ pub struct ClassReview {
     pub methods: Vec<MethodReview>,
 }
 
+/// One frame compared: where the reference, the projection and the default refinement
+/// (ICP) put each keypoint of its first matched object.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameComparison {
+    /// 0-based frame.
+    pub frame: usize,
+    /// RGB image, relative to the sequence folder.
+    pub rgb: String,
+    /// Mean distance of ICP's labels to the reference, pixels.
+    pub mean_distance_px: f64,
+    /// Per keypoint the reference's pixel, when it labels it.
+    pub reference: Vec<Option<[f64; 2]>>,
+    /// Per keypoint the projected pixel (no refinement), when in the image.
+    pub projected: Vec<Option<[f64; 2]>>,
+    /// Per keypoint ICP's pixel, when in the image.
+    pub refined: Vec<Option<[f64; 2]>>,
+}
+
+/// Frames kept as the worst, for the report's tiles.
+pub const WORST_FRAMES: usize = 6;
+
 /// A whole review.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Review {
@@ -107,6 +131,11 @@ pub struct Review {
     pub unmatched_images: usize,
     /// Per class, then `all`.
     pub classes: Vec<ClassReview>,
+    /// Per method and class (or `all`), every compared distance, for histograms.
+    #[serde(skip)]
+    pub distances: BTreeMap<(String, RefineMethod), Vec<f64>>,
+    /// The frames where ICP's labels are farthest from the reference, worst first.
+    pub worst_frames: Vec<FrameComparison>,
     /// Active annotation minutes, when the annotation records them.
     pub annotation_minutes: Option<f64>,
     /// Frames labelled per minute of human work.
@@ -176,6 +205,7 @@ pub fn review(
     let mut tallies: BTreeMap<(String, usize), Tally> = BTreeMap::new();
     let (mut matched, mut unmatched) = (0, 0);
     let mut renderer = Renderer::new();
+    let mut comparisons: Vec<FrameComparison> = Vec::new();
     for image in &coco.images {
         let Some(&index) = frame_of.get(&image.file_name) else {
             unmatched += 1;
@@ -189,6 +219,14 @@ pub fn review(
             continue;
         };
         matched += 1;
+        let mut comparison = FrameComparison {
+            frame: index,
+            rgb: image.file_name.clone(),
+            mean_distance_px: 0.0,
+            reference: Vec::new(),
+            projected: Vec::new(),
+            refined: Vec::new(),
+        };
         for (m, method) in RefineMethod::ALL.iter().enumerate() {
             let results = label_frame(
                 &scene,
@@ -210,6 +248,29 @@ pub fn review(
                 }) else {
                     continue;
                 };
+                let pixels = |labels: &crate::model::labels::ObjectLabel| -> Vec<Option<[f64; 2]>> {
+                    labels
+                        .keypoints
+                        .iter()
+                        .map(|k| k.and_then(|k| k.pixel.filter(|_| k.visibility.in_image())))
+                        .collect()
+                };
+                if comparison.reference.is_empty() {
+                    comparison.reference = reference_object
+                        .keypoints
+                        .chunks(3)
+                        .map(|k| (k[2] > 0.0).then_some([k[0], k[1]]))
+                        .collect();
+                }
+                match method {
+                    RefineMethod::None if comparison.projected.is_empty() => {
+                        comparison.projected = pixels(&result.refined);
+                    }
+                    RefineMethod::Icp if comparison.refined.is_empty() => {
+                        comparison.refined = pixels(&result.refined);
+                    }
+                    _ => {}
+                }
                 for key in [class.clone(), "all".to_owned()] {
                     let tally = tallies.entry((key, m)).or_default();
                     for (j, keypoint) in result.refined.keypoints.iter().enumerate() {
@@ -241,7 +302,28 @@ pub fn review(
                 }
             }
         }
+        let distances: Vec<f64> = comparison
+            .refined
+            .iter()
+            .zip(&comparison.reference)
+            .filter_map(|(a, b)| Some((a.as_ref()?, b.as_ref()?)))
+            .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+            .collect();
+        if !distances.is_empty() {
+            comparison.mean_distance_px = distances.iter().sum::<f64>() / distances.len() as f64;
+            comparisons.push(comparison);
+        }
     }
+    comparisons.sort_by(|a, b| {
+        b.mean_distance_px
+            .total_cmp(&a.mean_distance_px)
+            .then(a.frame.cmp(&b.frame))
+    });
+    comparisons.truncate(WORST_FRAMES);
+    let distances = tallies
+        .iter()
+        .map(|((class, m), tally)| ((class.clone(), RefineMethod::ALL[*m]), tally.all.clone()))
+        .collect();
     let mut classes: Vec<String> = tallies
         .keys()
         .map(|(c, _)| c.clone())
@@ -272,6 +354,8 @@ pub fn review(
         .collect();
     let annotation_minutes = annotation.annotation_time_s.map(|s| s / 60.0);
     Ok(Review {
+        distances,
+        worst_frames: comparisons,
         sequence: root,
         reference: reference.to_owned(),
         matched_images: matched,
