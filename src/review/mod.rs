@@ -368,6 +368,45 @@ pub fn review(
     })
 }
 
+/// One row of the review's tables.
+#[derive(Debug, Clone, Copy)]
+pub struct TableRow<'a> {
+    /// Class name, or `all`.
+    pub class: &'a str,
+    /// The method.
+    pub method: RefineMethod,
+    /// `all`, `visible` or `occluded`.
+    pub subset: &'static str,
+    /// Its statistics.
+    pub stats: &'a DistanceStats,
+    /// The method's visibility agreement.
+    pub visibility_agreement: f64,
+}
+
+/// Every row of the tables: per class, method and subset.
+#[must_use]
+pub fn table_rows(review: &Review) -> Vec<TableRow<'_>> {
+    let mut rows = Vec::new();
+    for class in &review.classes {
+        for m in &class.methods {
+            for (subset, stats) in [
+                ("all", &m.all),
+                ("visible", &m.visible),
+                ("occluded", &m.occluded),
+            ] {
+                rows.push(TableRow {
+                    class: &class.class,
+                    method: m.method,
+                    subset,
+                    stats,
+                    visibility_agreement: m.visibility_agreement,
+                });
+            }
+        }
+    }
+    rows
+}
+
 /// The review as a Markdown table (one row per class, method and subset).
 #[must_use]
 pub fn to_markdown(review: &Review) -> String {
@@ -378,34 +417,26 @@ pub fn to_markdown(review: &Review) -> String {
         review.matched_images,
         review.unmatched_images
     );
-    for class in &review.classes {
-        for m in &class.methods {
-            for (subset, stats) in [
-                ("all", &m.all),
-                ("visible", &m.visible),
-                ("occluded", &m.occluded),
-            ] {
-                let _ = writeln!(
-                    out,
-                    "| {} | {} | {} | {subset} | {} | {:.2} ± {:.2} | {:.2} | {:.2} | {:.1}% |",
-                    class.class,
-                    m.method.name(),
-                    if m.method == RefineMethod::Icp {
-                        "object level"
-                    } else if m.method == RefineMethod::None {
-                        "projected"
-                    } else {
-                        "keypoint level"
-                    },
-                    stats.count,
-                    stats.mean_px,
-                    stats.standard_error_px,
-                    stats.median_px,
-                    stats.p95_px,
-                    100.0 * m.visibility_agreement
-                );
-            }
-        }
+    for row in table_rows(review) {
+        let level = match row.method {
+            RefineMethod::None => "projected",
+            RefineMethod::Icp => "object level",
+            RefineMethod::JumpEdge | RefineMethod::Fpfh => "keypoint level",
+        };
+        let s = row.stats;
+        let _ = writeln!(
+            out,
+            "| {} | {} | {level} | {} | {} | {:.2} ± {:.2} | {:.2} | {:.2} | {:.1}% |",
+            row.class,
+            row.method.name(),
+            row.subset,
+            s.count,
+            s.mean_px,
+            s.standard_error_px,
+            s.median_px,
+            s.p95_px,
+            100.0 * row.visibility_agreement
+        );
     }
     if let (Some(minutes), Some(rate)) = (
         review.annotation_minutes,
@@ -425,27 +456,21 @@ pub fn to_csv(review: &Review) -> String {
     let mut out = String::from(
         "class,method,subset,n,mean_px,standard_error_px,median_px,p95_px,visibility_agreement\n",
     );
-    for class in &review.classes {
-        for m in &class.methods {
-            for (subset, s) in [
-                ("all", &m.all),
-                ("visible", &m.visible),
-                ("occluded", &m.occluded),
-            ] {
-                let _ = writeln!(
-                    out,
-                    "{},{},{subset},{},{:.6},{:.6},{:.6},{:.6},{:.6}",
-                    class.class,
-                    m.method.name(),
-                    s.count,
-                    s.mean_px,
-                    s.standard_error_px,
-                    s.median_px,
-                    s.p95_px,
-                    m.visibility_agreement
-                );
-            }
-        }
+    for row in table_rows(review) {
+        let s = row.stats;
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            row.class,
+            row.method.name(),
+            row.subset,
+            s.count,
+            s.mean_px,
+            s.standard_error_px,
+            s.median_px,
+            s.p95_px,
+            row.visibility_agreement
+        );
     }
     out
 }

@@ -141,27 +141,21 @@ pub fn write_report(review: &Review, out: &Path) -> Result<(), ReportError> {
         review.unmatched_images
     );
     html.push_str("<table><tr><th>class</th><th>method</th><th>subset</th><th>n</th><th>mean ± s.e. px</th><th>median px</th><th>p95 px</th><th>visibility agreement</th></tr>\n");
-    for class in &review.classes {
-        for m in &class.methods {
-            for (subset, s) in [
-                ("all", &m.all),
-                ("visible", &m.visible),
-                ("occluded", &m.occluded),
-            ] {
-                let _ = writeln!(
-                    html,
-                    "<tr><td>{}</td><td>{}</td><td>{subset}</td><td>{}</td><td>{:.2} ± {:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.1}%</td></tr>",
-                    class.class,
-                    m.method.name(),
-                    s.count,
-                    s.mean_px,
-                    s.standard_error_px,
-                    s.median_px,
-                    s.p95_px,
-                    100.0 * m.visibility_agreement
-                );
-            }
-        }
+    for row in crate::review::table_rows(review) {
+        let s = row.stats;
+        let _ = writeln!(
+            html,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2} ± {:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.1}%</td></tr>",
+            row.class,
+            row.method.name(),
+            row.subset,
+            s.count,
+            s.mean_px,
+            s.standard_error_px,
+            s.median_px,
+            s.p95_px,
+            100.0 * row.visibility_agreement
+        );
     }
     html.push_str("</table>\n");
     if let (Some(minutes), Some(rate)) = (
