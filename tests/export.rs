@@ -578,3 +578,32 @@ fn a_klg_recording_exports_with_its_frames_written_as_images() {
         ["top_0", "top_1", "top_2", "top_3"]
     );
 }
+
+#[test]
+fn a_missing_sequence_folder_is_an_error_and_is_not_created() {
+    let dir = tempfile::tempdir().unwrap();
+    let annotation = dir.path().join("annotation.json");
+    kpa::io::annotation::write_annotation(
+        &annotation,
+        &kpa::model::annotation::Annotation::default(),
+    )
+    .unwrap();
+    let missing = dir.path().join("no-such-sequence");
+    let output = kpa(
+        &[
+            "--export",
+            missing.to_str().unwrap(),
+            "--annotation",
+            annotation.to_str().unwrap(),
+            "--quiet",
+        ],
+        "2",
+    );
+    assert!(!output.status.success());
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("not a folder"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(!missing.exists());
+}

@@ -178,6 +178,15 @@ fn export_sequence(
         ));
         return Ok(summary);
     }
+    if !root.is_dir() {
+        // Before staging, which would create the output's parent folders.
+        return Err(
+            OpenError::Sequence(crate::io::sequence::SequenceError::NotAFolder(
+                root.to_owned(),
+            ))
+            .into(),
+        );
+    }
     let destination = output_folder(root, options);
     // Fail before any work when the output exists.
     let staging = Staging::new(&destination, options.force)?;
