@@ -199,11 +199,6 @@ pub struct ObjectResult {
     pub flags: Vec<String>,
 }
 
-fn rows(pose: &DAffine3) -> [[f64; 4]; 4] {
-    let m = glam::DMat4::from(*pose);
-    std::array::from_fn(|r| m.row(r).to_array())
-}
-
 /// Rendered surface with face normals, as FPFH reads it.
 struct RenderedSurface<'a> {
     view: &'a RenderedView,
@@ -483,7 +478,8 @@ fn label_one(
                     );
                     result.keypoint_refinements =
                         vec![KeypointRefinement::Icp; result.refined.keypoints.len()];
-                    result.corrected_world_from_camera = Some(rows(&corrected));
+                    result.corrected_world_from_camera =
+                        Some(crate::model::pose::pose_to_rows(&corrected));
                     result.icp = Some(icp);
                 }
                 Err(failure) => result

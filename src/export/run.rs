@@ -277,13 +277,12 @@ fn export_sequence(
                     }
                     None => (String::new(), None),
                 };
-                let m = glam::DMat4::from(world_from_camera);
                 Ok(LabelledFrame {
                     frame: index,
                     image_id: index as u64 + 1,
                     rgb,
                     depth_timestamp_s: frame.depth_timestamp_s,
-                    world_from_camera: std::array::from_fn(|r| m.row(r).to_array()),
+                    world_from_camera: crate::model::pose::pose_to_rows(&world_from_camera),
                     objects,
                     extracted,
                 })

@@ -19,6 +19,7 @@ use crate::io::FileError;
 use crate::model::Intrinsics;
 use crate::model::labels::ObjectLabel;
 use crate::model::object_frame::world_from_object;
+use crate::model::pose::{pose_from_rows as from_rows, pose_to_rows as rows};
 use crate::pipeline::ObjectResult;
 
 /// Which formats to write.
@@ -103,15 +104,6 @@ pub struct LabelledFrame {
     /// `images/` of the output.
     #[serde(skip)]
     pub extracted: Option<crate::model::RgbImage>,
-}
-
-fn rows(pose: &DAffine3) -> [[f64; 4]; 4] {
-    let m = glam::DMat4::from(*pose);
-    std::array::from_fn(|r| m.row(r).to_array())
-}
-
-fn from_rows(rows: &[[f64; 4]; 4]) -> DAffine3 {
-    DAffine3::from_mat4(glam::DMat4::from_cols_array_2d(rows).transpose())
 }
 
 fn rotation_rows(pose: &DAffine3) -> [f64; 9] {

@@ -110,3 +110,17 @@ pub fn pose_to_tum(pose: &DAffine3) -> ([f64; 3], [f64; 4]) {
     let q = if q.w < 0.0 { -q } else { q };
     (pose.translation.to_array(), q.to_array())
 }
+
+/// A pose as a row-major 4×4 matrix, as kpa's JSON files write poses.
+#[must_use]
+pub fn pose_to_rows(pose: &DAffine3) -> [[f64; 4]; 4] {
+    let m = glam::DMat4::from(*pose);
+    std::array::from_fn(|r| m.row(r).to_array())
+}
+
+/// A pose from a row-major 4×4 matrix written by [`pose_to_rows`] (not checked for
+/// rigidity; use [`pose_from_matrix_rows`] for input from users).
+#[must_use]
+pub fn pose_from_rows(rows: &[[f64; 4]; 4]) -> DAffine3 {
+    DAffine3::from_mat4(glam::DMat4::from_cols_array_2d(rows).transpose())
+}

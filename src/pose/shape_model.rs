@@ -53,7 +53,6 @@ impl ShapeModel {
         let points: Vec<DVec3> = present.iter().map(|p| p.1).collect();
         let frame = world_from_object(&points);
         let object_from_world = frame.inverse();
-        let m = glam::DMat4::from(frame);
         Self {
             class: object.class.clone(),
             keypoint_names: present.iter().map(|p| p.0.clone()).collect(),
@@ -64,7 +63,7 @@ impl ShapeModel {
             modes: Vec::new(),
             explained_variance: Vec::new(),
             instances: vec![object.instance.clone()],
-            world_from_object: Some(std::array::from_fn(|r| m.row(r).to_array())),
+            world_from_object: Some(crate::model::pose::pose_to_rows(&frame)),
         }
     }
 

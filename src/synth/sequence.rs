@@ -160,11 +160,6 @@ fn camera_loop(frames: usize, target: DVec3, rng: &mut ChaCha8Rng) -> Vec<DAffin
         .collect()
 }
 
-fn pose_rows(pose: &DAffine3) -> [[f64; 4]; 4] {
-    let m = glam::DMat4::from(*pose);
-    std::array::from_fn(|r| m.row(r).to_array())
-}
-
 /// Writes a synthetic sequence into `folder` (which must be absent or empty unless
 /// `force`): all files are written to a temporary folder beside it, then renamed into
 /// place.
@@ -444,7 +439,7 @@ fn write_into(
         seed: options.seed,
         class: scene.class.clone(),
         frames,
-        world_from_object: pose_rows(&scene.world_from_object),
+        world_from_object: crate::model::pose::pose_to_rows(&scene.world_from_object),
         drift_peak_translation_m: peak(|d| d.translation.length()),
         drift_peak_rotation_deg: peak(|d| {
             glam::DQuat::from_mat3(&d.matrix3)
