@@ -2,6 +2,7 @@
 //!
 //! Crate map, data flowing top to bottom:
 //! - [`cli`]: one file per subcommand of the `kpa` binary;
+//! - `gui` (feature `gui`, on by default): the annotator window;
 //! - [`review`]: comparison with reference labels;
 //! - [`export`]: label writers, one file per format;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
@@ -17,6 +18,8 @@
 pub mod cli;
 pub mod export;
 pub mod geometry;
+#[cfg(feature = "gui")]
+pub mod gui;
 pub mod io;
 pub mod model;
 pub mod pipeline;

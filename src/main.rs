@@ -7,9 +7,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let Some(command) = cli.command else {
         if cli.export.is_empty() {
-            use clap::CommandFactory as _;
-            Cli::command().print_help()?;
-            return Ok(());
+            return open_window(&cli);
         }
         if !export::run(&cli.export, &cli.export_options) {
             std::process::exit(1);
@@ -81,4 +79,27 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(feature = "gui")]
+fn open_window(cli: &Cli) -> anyhow::Result<()> {
+    use kpa::cli::WindowTab;
+    use kpa::gui::app::{ScreenshotPlan, Tab};
+    let screenshot = cli.screenshot.clone().map(|path| {
+        let tab = match cli.tab {
+            WindowTab::Scene => Tab::Scene,
+            WindowTab::Frame => Tab::Frame,
+            WindowTab::Review => Tab::Review,
+        };
+        ScreenshotPlan::new(path, tab)
+    });
+    kpa::gui::run(cli.sequence.as_deref(), screenshot)
+}
+
+/// Built without the window: say so, and how to label headlessly.
+#[cfg(not(feature = "gui"))]
+fn open_window(_cli: &Cli) -> anyhow::Result<()> {
+    use clap::CommandFactory as _;
+    Cli::command().print_help()?;
+    anyhow::bail!("this kpa was built without the window (feature `gui`); use `kpa --export SEQ`")
 }

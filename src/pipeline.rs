@@ -31,10 +31,12 @@ pub struct PipelineParams {
     pub fpfh: FpfhParams,
 }
 
-/// The reconstruction and annotated objects of a sequence, prepared once.
+/// The reconstruction and annotated objects of a sequence, prepared once. Cloning shares
+/// the reconstruction.
+#[derive(Clone)]
 pub struct LabellingScene {
-    /// The reconstruction, world frame.
-    pub reconstruction: Reconstruction,
+    /// The reconstruction, world frame, shared with whoever else shows or picks on it.
+    pub reconstruction: std::sync::Arc<Reconstruction>,
     /// Unit normal of each face (meshes) or surfel/point, world frame.
     pub face_normals: Vec<Vec3>,
     /// The annotated objects.
@@ -47,28 +49,37 @@ pub struct LabellingScene {
     pub index: ClusterIndex,
 }
 
+/// The objects of `annotation` prepared on `reconstruction`.
+fn prepare_objects(
+    reconstruction: &Reconstruction,
+    annotation: &Annotation,
+    library: &ClassLibrary,
+    params: &PipelineParams,
+) -> Vec<PreparedObject> {
+    annotation
+        .objects
+        .iter()
+        .map(|o| PreparedObject::new(o, library.get(&o.class), reconstruction, &params.visibility))
+        .collect()
+}
+
 impl LabellingScene {
+    /// Prepares the objects of an edited annotation again, keeping the reconstruction.
+    pub fn set_annotation(&mut self, annotation: &Annotation, library: &ClassLibrary) {
+        self.objects = prepare_objects(&self.reconstruction, annotation, library, &self.params);
+    }
+
     /// Prepares the objects of `annotation` on `reconstruction`.
     #[must_use]
     pub fn new(
-        reconstruction: Reconstruction,
+        reconstruction: impl Into<std::sync::Arc<Reconstruction>>,
         annotation: &Annotation,
         library: &ClassLibrary,
         intrinsics: Intrinsics,
         params: PipelineParams,
     ) -> Self {
-        let objects = annotation
-            .objects
-            .iter()
-            .map(|o| {
-                PreparedObject::new(
-                    o,
-                    library.get(&o.class),
-                    &reconstruction,
-                    &params.visibility,
-                )
-            })
-            .collect();
+        let reconstruction = reconstruction.into();
+        let objects = prepare_objects(&reconstruction, annotation, library, &params);
         let face_normals = match reconstruction.kind {
             ReconstructionKind::Mesh => reconstruction
                 .triangles

@@ -16,6 +16,21 @@ use clap::{Parser, Subcommand};
 #[command(name = "kpa", version, about)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
+    /// Open this sequence folder in the annotator window (`kpa` alone opens it empty).
+    #[arg(value_name = "SEQ")]
+    pub sequence: Option<PathBuf>,
+    /// Save a PNG of the window once the sequence is shown, then close (documentation
+    /// screenshots; run under Xvfb on a headless machine).
+    #[arg(
+        long,
+        value_name = "PNG",
+        requires = "sequence",
+        hide_short_help = true
+    )]
+    pub screenshot: Option<PathBuf>,
+    /// The tab to show with `--screenshot`.
+    #[arg(long, value_enum, default_value = "scene", hide_short_help = true)]
+    pub tab: WindowTab,
     /// Label these sequences headlessly (the main job; same as `kpa export`).
     #[arg(long, num_args = 1.., value_name = "SEQ")]
     pub export: Vec<PathBuf>,
@@ -25,6 +40,17 @@ pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Option<Command>,
+}
+
+/// A tab of the window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WindowTab {
+    /// The 3D view.
+    Scene,
+    /// The frame view.
+    Frame,
+    /// The review.
+    Review,
 }
 
 /// The subcommands.

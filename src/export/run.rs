@@ -45,6 +45,28 @@ pub struct ExportOptions {
     pub quiet: bool,
     /// Pipeline parameters.
     pub params: PipelineParams,
+    /// Progress counters and a cancel switch shared with another thread (the GUI's).
+    pub observer: Option<std::sync::Arc<ExportObserver>>,
+}
+
+/// Watches a run from another thread: frames done and to do, and a switch that stops it
+/// between chunks of frames, leaving no output behind.
+#[derive(Debug, Default)]
+pub struct ExportObserver {
+    /// Frames labelled so far, over all sequences of the run.
+    pub done_frames: std::sync::atomic::AtomicUsize,
+    /// Frames the run will label, known once each sequence is opened.
+    pub total_frames: std::sync::atomic::AtomicUsize,
+    /// Set to stop the run.
+    pub cancel: std::sync::atomic::AtomicBool,
+}
+
+impl ExportObserver {
+    /// Whether a cancel was asked for.
+    #[must_use]
+    pub fn cancelled(&self) -> bool {
+        self.cancel.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 impl Default for ExportOptions {
@@ -59,6 +81,7 @@ impl Default for ExportOptions {
             force: false,
             quiet: false,
             params: PipelineParams::default(),
+            observer: None,
         }
     }
 }
@@ -105,6 +128,9 @@ pub enum ExportError {
     /// A writer.
     #[error(transparent)]
     Write(#[from] WriteError),
+    /// The run was cancelled; nothing was written.
+    #[error("{0}: export cancelled, nothing written")]
+    Cancelled(PathBuf),
 }
 
 /// The file name an extracted frame image gets.
@@ -248,8 +274,18 @@ fn export_sequence(
         |n| n.to_string_lossy().into_owned(),
     );
     let mut progress = Progress::new(&label, selected.len(), options.quiet);
+    let observer = options.observer.as_deref();
+    if let Some(observer) = observer {
+        observer
+            .total_frames
+            .fetch_add(selected.len(), std::sync::atomic::Ordering::Relaxed);
+    }
     let (mut fitness_sum, mut fitness_count) = (0.0, 0usize);
     for chunk in selected.chunks(CHUNK_FRAMES) {
+        if observer.is_some_and(ExportObserver::cancelled) {
+            // Dropping the staging folder removes what was written so far.
+            return Err(ExportError::Cancelled(root.to_owned()));
+        }
         let results: Vec<Result<LabelledFrame, String>> = chunk
             .par_iter()
             .map_init(Renderer::new, |renderer, &index| {
@@ -313,6 +349,11 @@ fn export_sequence(
             }
         }
         progress.advance(chunk.len());
+        if let Some(observer) = observer {
+            observer
+                .done_frames
+                .fetch_add(chunk.len(), std::sync::atomic::Ordering::Relaxed);
+        }
     }
     progress.finish();
     summary.frames_per_second = progress.rate();

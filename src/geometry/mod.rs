@@ -3,5 +3,6 @@
 
 pub mod normals;
 pub mod render;
+pub mod shading;
 pub mod surface_normal;
 pub mod visibility;

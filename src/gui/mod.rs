@@ -1,0 +1,39 @@
+//! The annotator window (eframe/egui on wgpu): a thin shell over the library. Place
+//! keypoints on the reconstruction in the 3D view, check them in every frame, skip bad
+//! sequences, export and review. Everything it shows comes from the same pipeline as the
+//! headless run.
+
+pub mod app;
+pub mod document;
+pub mod frame_view;
+pub mod jobs;
+pub mod orbit;
+pub mod picking;
+pub mod recent;
+pub mod scene_view;
+pub mod session;
+
+use std::path::Path;
+
+/// Opens the window, with `sequence` open if given, and returns when it closes. With
+/// `screenshot`, shows that tab, saves a PNG of the window once it is ready and closes.
+pub fn run(sequence: Option<&Path>, screenshot: Option<app::ScreenshotPlan>) -> anyhow::Result<()> {
+    let options = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_title("kpa")
+            .with_inner_size([1400.0, 900.0])
+            .with_drag_and_drop(true),
+        ..eframe::NativeOptions::default()
+    };
+    let sequence = sequence.map(Path::to_path_buf);
+    eframe::run_native(
+        "kpa",
+        options,
+        Box::new(move |cc| {
+            let mut app = app::KpaApp::new(&cc.egui_ctx, sequence.as_deref());
+            app.screenshot = screenshot;
+            Ok(Box::new(app))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("the window could not be opened: {e}"))
+}

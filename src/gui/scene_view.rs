@@ -1,0 +1,417 @@
+//! The 3D view: the reconstruction drawn by the pipeline's own renderer (what you see is
+//! what the labels are computed against), lit from the camera, with keypoint markers and
+//! the recording's trajectory as small frusta. Left-drag orbits, right- or middle-drag
+//! pans, the wheel zooms; a click on the surface is reported with the point the cursor's
+//! ray meets.
+
+use std::time::Instant;
+
+use egui::{Color32, Pos2, Rect, Sense, Stroke, Vec2};
+use glam::{DAffine3, DVec2, DVec3};
+
+use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
+use crate::geometry::shading::shaded_rgb;
+use crate::gui::orbit::OrbitCamera;
+use crate::gui::picking::{SurfaceHit, SurfacePicker};
+use crate::model::{Intrinsics, Reconstruction};
+
+/// Markers closer than this to the cursor are hit, points.
+pub const MARKER_HIT_RADIUS: f32 = 9.0;
+
+/// Renders slower than this drop to half resolution while the camera moves, ms.
+const INTERACTIVE_BUDGET_MS: f64 = 30.0;
+
+/// A keypoint drawn in the view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Marker {
+    /// Object index in the annotation.
+    pub object: usize,
+    /// Keypoint index in the object's keypoint list.
+    pub keypoint: usize,
+    /// Its label.
+    pub name: String,
+    /// Position, world frame, metres.
+    pub position_m: DVec3,
+    /// Colour of its object.
+    pub color: Color32,
+    /// Whether it is selected.
+    pub selected: bool,
+}
+
+/// What the user did in the view this frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SceneResponse {
+    /// A click (no drag) on the surface, away from markers.
+    pub clicked_surface: Option<SurfaceHit>,
+    /// A click on a marker: (object, keypoint).
+    pub clicked_marker: Option<(usize, usize)>,
+    /// A selected marker being dragged along the surface, with the surface point under
+    /// the cursor.
+    pub dragged_marker: Option<((usize, usize), SurfaceHit)>,
+    /// The drag of a marker ended.
+    pub drag_finished: bool,
+}
+
+/// The view's state between frames.
+pub struct SceneView {
+    /// The camera.
+    pub camera: OrbitCamera,
+    home: OrbitCamera,
+    renderer: Renderer,
+    view: Option<RenderedView>,
+    texture: Option<egui::TextureHandle>,
+    /// What the last image was rendered for: camera, size in pixels, scene revision.
+    rendered_for: Option<(OrbitCamera, [u32; 2], u64)>,
+    /// Rendered pixels per point of the last image.
+    pixels_per_point: f32,
+    /// Screen rectangle of the view last frame.
+    rect: Rect,
+    /// Duration of the last render, ms.
+    pub last_render_ms: f64,
+    /// The marker being dragged.
+    dragging: Option<(usize, usize)>,
+}
+
+impl SceneView {
+    /// A view with `up` vertical framing `focus_m` (the annotated keypoints, grown by a
+    /// margin) when given, else the whole reconstruction.
+    #[must_use]
+    pub fn new(
+        reconstruction: &Reconstruction,
+        focus_m: Option<(DVec3, DVec3)>,
+        up: DVec3,
+    ) -> Self {
+        let (lo, hi) = focus_m
+            .map(|(lo, hi)| {
+                let margin = DVec3::splat(((hi - lo).length() * 0.5).max(0.1));
+                (lo - margin, hi + margin)
+            })
+            .or_else(|| {
+                reconstruction
+                    .bounding_box_m()
+                    .map(|(lo, hi)| (lo.as_dvec3(), hi.as_dvec3()))
+            })
+            .unwrap_or((DVec3::splat(-0.5), DVec3::splat(0.5)));
+        let home = OrbitCamera::framing(lo, hi, up);
+        Self {
+            camera: home,
+            home,
+            renderer: Renderer::new(),
+            view: None,
+            texture: None,
+            rendered_for: None,
+            pixels_per_point: 1.0,
+            rect: Rect::NOTHING,
+            last_render_ms: 0.0,
+            dragging: None,
+        }
+    }
+
+    /// Back to the initial view.
+    pub fn reset(&mut self) {
+        self.camera = self.home;
+    }
+
+    /// Where a world point appears on screen, if in front of the camera.
+    #[must_use]
+    pub fn screen_position(&self, point_m: DVec3) -> Option<Pos2> {
+        let size = self.rect.size();
+        let k = OrbitCamera::intrinsics(size.x.round() as u32, size.y.round() as u32);
+        let pixel = k.project(
+            self.camera
+                .world_from_camera()
+                .inverse()
+                .transform_point3(point_m),
+        )?;
+        Some(self.rect.min + Vec2::new(pixel.x as f32 + 0.5, pixel.y as f32 + 0.5))
+    }
+
+    /// The world ray through a screen position.
+    #[must_use]
+    pub fn ray_at(&self, position: Pos2) -> (DVec3, DVec3) {
+        let size = self.rect.size();
+        let local = position - self.rect.min;
+        self.camera.ray(
+            DVec2::new(f64::from(local.x) - 0.5, f64::from(local.y) - 0.5),
+            size.x.round() as u32,
+            size.y.round() as u32,
+        )
+    }
+
+    /// Shows the view filling the space left in `ui`.
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        reconstruction: &Reconstruction,
+        scene_revision: u64,
+        picker: Option<&SurfacePicker>,
+        markers: &[Marker],
+        trajectory: &Trajectory,
+    ) -> SceneResponse {
+        let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
+        self.rect = rect;
+        let mut result = SceneResponse::default();
+        let hovered_marker = response
+            .hover_pos()
+            .or(response.interact_pointer_pos())
+            .and_then(|p| self.marker_near(markers, p));
+
+        // Dragging a selected marker moves it; any other drag moves the camera.
+        if response.drag_started_by(egui::PointerButton::Primary)
+            && let Some(m) = hovered_marker
+            && markers
+                .iter()
+                .any(|k| (k.object, k.keypoint) == m && k.selected)
+        {
+            self.dragging = Some(m);
+        }
+        let moving = response.dragged();
+        if let Some(m) = self.dragging {
+            if let (Some(pointer), Some(picker)) = (response.interact_pointer_pos(), picker)
+                && response.dragged_by(egui::PointerButton::Primary)
+            {
+                let (origin, direction) = self.ray_at(pointer);
+                if let Some(hit) = picker.cast(origin, direction) {
+                    result.dragged_marker = Some((m, hit));
+                }
+            }
+            if response.drag_stopped() {
+                self.dragging = None;
+                result.drag_finished = true;
+            }
+        } else {
+            let delta = response.drag_delta();
+            let delta = DVec2::new(f64::from(delta.x), f64::from(delta.y));
+            if response.dragged_by(egui::PointerButton::Primary) {
+                self.camera.orbit(delta, f64::from(rect.height()));
+            } else if response.dragged_by(egui::PointerButton::Secondary)
+                || response.dragged_by(egui::PointerButton::Middle)
+            {
+                self.camera.pan(delta, f64::from(rect.height()));
+            }
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.camera.zoom(f64::from(scroll) / 50.0);
+            }
+        }
+        if response.clicked()
+            && let Some(pointer) = response.interact_pointer_pos()
+        {
+            if let Some(m) = self.marker_near(markers, pointer) {
+                result.clicked_marker = Some(m);
+            } else if let Some(picker) = picker {
+                let (origin, direction) = self.ray_at(pointer);
+                result.clicked_surface = picker.cast(origin, direction);
+            }
+        }
+
+        let scale = if moving && self.last_render_ms > INTERACTIVE_BUDGET_MS {
+            0.5
+        } else {
+            ui.ctx().pixels_per_point()
+        };
+        self.render_if_needed(ui.ctx(), reconstruction, scene_revision, rect, scale);
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_rgb(32, 34, 38));
+        if let Some(texture) = &self.texture {
+            painter.image(
+                texture.id(),
+                rect,
+                Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                Color32::WHITE,
+            );
+        }
+        self.paint_trajectory(&painter, trajectory);
+        self.paint_markers(&painter, markers, hovered_marker);
+        result
+    }
+
+    fn marker_near(&self, markers: &[Marker], position: Pos2) -> Option<(usize, usize)> {
+        markers
+            .iter()
+            .filter_map(|m| {
+                let p = self.screen_position(m.position_m)?;
+                let d = p.distance(position);
+                (d <= MARKER_HIT_RADIUS).then_some((d, (m.object, m.keypoint)))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, m)| m)
+    }
+
+    fn render_if_needed(
+        &mut self,
+        ctx: &egui::Context,
+        reconstruction: &Reconstruction,
+        scene_revision: u64,
+        rect: Rect,
+        pixels_per_point: f32,
+    ) {
+        let size = [
+            ((rect.width() * pixels_per_point).round() as u32).max(1),
+            ((rect.height() * pixels_per_point).round() as u32).max(1),
+        ];
+        let key = (self.camera, size, scene_revision);
+        if self.rendered_for == Some(key) {
+            return;
+        }
+        let start = Instant::now();
+        let k = OrbitCamera::intrinsics(size[0], size[1]);
+        let camera_from_world = self.camera.world_from_camera().inverse();
+        let mut view = self.view.take().unwrap_or(RenderedView {
+            window: PixelWindow::full(&k),
+            depth_m: Vec::new(),
+            face_ids: Vec::new(),
+            normals: None,
+            colors: None,
+        });
+        view.window = PixelWindow::full(&k);
+        self.renderer.render_into(
+            reconstruction,
+            &k,
+            &camera_from_world,
+            RenderOutputs {
+                normals: true,
+                colors: true,
+            },
+            &mut view,
+        );
+        let rgb = shaded_rgb(&view);
+        let image =
+            egui::ColorImage::from_rgb([size[0] as usize, size[1] as usize], rgb.as_flattened());
+        match &mut self.texture {
+            Some(texture) => texture.set(image, egui::TextureOptions::LINEAR),
+            None => {
+                self.texture =
+                    Some(ctx.load_texture("kpa-scene", image, egui::TextureOptions::LINEAR));
+            }
+        }
+        self.view = Some(view);
+        self.pixels_per_point = pixels_per_point;
+        self.rendered_for = Some(key);
+        self.last_render_ms = start.elapsed().as_secs_f64() * 1e3;
+    }
+
+    /// Depth of the rendered surface at a screen position, metres.
+    fn surface_depth_at(&self, position: Pos2) -> Option<f32> {
+        let view = self.view.as_ref()?;
+        let local = (position - self.rect.min) * self.pixels_per_point;
+        if local.x < 0.0 || local.y < 0.0 {
+            return None;
+        }
+        view.depth_at(local.x as u32, local.y as u32)
+    }
+
+    fn paint_markers(
+        &self,
+        painter: &egui::Painter,
+        markers: &[Marker],
+        hovered: Option<(usize, usize)>,
+    ) {
+        let camera_from_world = self.camera.world_from_camera().inverse();
+        for marker in markers {
+            let Some(p) = self.screen_position(marker.position_m) else {
+                continue;
+            };
+            let depth = camera_from_world.transform_point3(marker.position_m).z;
+            // Hidden behind other surfaces: drawn as a ring only.
+            let hidden = self
+                .surface_depth_at(p)
+                .is_some_and(|d| f64::from(d) < depth - 0.01 * depth.max(0.5));
+            let radius = if marker.selected { 7.0 } else { 5.0 };
+            if hidden {
+                painter.circle_stroke(p, radius, Stroke::new(2.0, marker.color));
+            } else {
+                painter.circle_filled(p, radius, marker.color);
+                painter.circle_stroke(p, radius, Stroke::new(1.0, Color32::BLACK));
+            }
+            if marker.selected || hovered == Some((marker.object, marker.keypoint)) {
+                painter.circle_stroke(p, radius + 3.0, Stroke::new(2.0, Color32::WHITE));
+            }
+            painter.text(
+                p + Vec2::new(radius + 3.0, -radius - 3.0),
+                egui::Align2::LEFT_BOTTOM,
+                &marker.name,
+                egui::FontId::proportional(12.0),
+                Color32::WHITE,
+            );
+        }
+    }
+
+    fn paint_trajectory(&self, painter: &egui::Painter, trajectory: &Trajectory) {
+        let camera_from_world = self.camera.world_from_camera().inverse();
+        let k = OrbitCamera::intrinsics(
+            self.rect.width().round() as u32,
+            self.rect.height().round() as u32,
+        );
+        let to_screen = |p: DVec3| -> Option<Pos2> {
+            let c = camera_from_world.transform_point3(p);
+            if c.z < 0.02 {
+                return None;
+            }
+            let pixel = k.project(c)?;
+            Some(self.rect.min + Vec2::new(pixel.x as f32 + 0.5, pixel.y as f32 + 0.5))
+        };
+        for (i, pose) in trajectory.poses.iter().enumerate() {
+            let current = trajectory.current == Some(i);
+            if !current && i % trajectory.stride.max(1) != 0 {
+                continue;
+            }
+            let color = if current {
+                Color32::from_rgb(255, 170, 0)
+            } else {
+                Color32::from_rgba_unmultiplied(120, 180, 255, 160)
+            };
+            let size = if current { 0.08 } else { 0.04 };
+            let corners = trajectory.frustum_corners(pose, size);
+            let apex = pose.translation;
+            let lines = [
+                (apex, corners[0]),
+                (apex, corners[1]),
+                (apex, corners[2]),
+                (apex, corners[3]),
+                (corners[0], corners[1]),
+                (corners[1], corners[2]),
+                (corners[2], corners[3]),
+                (corners[3], corners[0]),
+            ];
+            for (a, b) in lines {
+                if let (Some(a), Some(b)) = (to_screen(a), to_screen(b)) {
+                    painter
+                        .line_segment([a, b], Stroke::new(if current { 2.0 } else { 1.0 }, color));
+                }
+            }
+        }
+    }
+}
+
+/// The recording's camera poses, drawn as frusta.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    /// Poses of the frames that have one.
+    pub poses: Vec<DAffine3>,
+    /// The frame shown in the frame view, as an index into `poses`.
+    pub current: Option<usize>,
+    /// Draw every n-th pose.
+    pub stride: usize,
+    /// The recording's camera.
+    pub intrinsics: Option<Intrinsics>,
+}
+
+impl Trajectory {
+    /// The four image corners of a camera at `pose`, `depth_m` in front of it.
+    fn frustum_corners(&self, pose: &DAffine3, depth_m: f64) -> [DVec3; 4] {
+        let k = self.intrinsics.unwrap_or(Intrinsics {
+            fx_px: 525.0,
+            fy_px: 525.0,
+            cx_px: 319.5,
+            cy_px: 239.5,
+            width_px: 640,
+            height_px: 480,
+        });
+        let (w, h) = (f64::from(k.width_px) - 0.5, f64::from(k.height_px) - 0.5);
+        [(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h)]
+            .map(|(u, v)| pose.transform_point3(k.unproject(DVec2::new(u, v), depth_m)))
+    }
+}

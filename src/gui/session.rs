@@ -1,0 +1,403 @@
+//! One sequence open in the window: the recording, the annotation document, the views'
+//! state and the background jobs working on it.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+
+use glam::DVec3;
+
+use crate::gui::document::Document;
+use crate::gui::frame_view::{FrameRequest, FrameWorker, PreparedFrame};
+use crate::gui::jobs::{DriftJob, DriftSample, ExportJob, ReviewJob};
+use crate::gui::picking::SurfacePicker;
+use crate::gui::scene_view::{SceneView, Trajectory};
+use crate::io::annotation::ANNOTATION_FILE;
+use crate::io::class_schema::ClassLibrary;
+use crate::io::sequence::{OpenOptions, Sequence};
+use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
+use crate::pipeline::{LabellingScene, PipelineParams};
+use crate::refine::RefineMethod;
+use crate::review::Review;
+
+/// Key in an object's extra fields that lists the keypoint names of a class typed in by
+/// the user (built-in classes take them from their schema).
+pub const KEYPOINT_NAMES_KEY: &str = "keypoint_names";
+
+/// Textures of the frame shown.
+#[derive(Default)]
+pub struct FrameTextures {
+    /// Colour image.
+    pub rgb: Option<egui::TextureHandle>,
+    /// Reconstruction rendered at the frame's pose.
+    pub rendered: Option<egui::TextureHandle>,
+    /// Measured depth.
+    pub depth: Option<egui::TextureHandle>,
+}
+
+/// An open sequence.
+pub struct Session {
+    /// Its folder.
+    pub root: PathBuf,
+    /// The recording.
+    pub sequence: Arc<Sequence>,
+    /// Reconstruction and objects as the pipeline sees them.
+    pub scene: LabellingScene,
+    /// The annotation being edited.
+    pub document: Document,
+    /// Ray casting on the reconstruction, once its BVH is built.
+    pub picker: Arc<OnceLock<SurfacePicker>>,
+    /// The 3D view.
+    pub scene_view: SceneView,
+    /// The trajectory drawn in the 3D view.
+    pub trajectory: Trajectory,
+    /// Prepares frames.
+    pub frame_worker: FrameWorker,
+    /// Frame shown in the frame view.
+    pub frame: usize,
+    /// Whether frames advance by themselves.
+    pub playing: bool,
+    /// Seconds of playback not yet turned into frames.
+    pub play_accumulator_s: f64,
+    /// Refinement shown in the frame view.
+    pub method: RefineMethod,
+    /// The latest prepared frame.
+    pub prepared: Option<PreparedFrame>,
+    /// Its textures.
+    pub textures: FrameTextures,
+    /// The object keypoints are placed on.
+    pub active_object: Option<usize>,
+    /// Selected keypoint: (object, index in its keypoint list).
+    pub selected: Option<(usize, usize)>,
+    /// The keypoint to place next when the user picked one out of order.
+    pub armed: Option<String>,
+    /// Text of the rename field.
+    pub rename_text: String,
+    /// Class chosen for a new object.
+    pub new_object_class: String,
+    /// Name of a class typed in.
+    pub custom_class_name: String,
+    /// Its keypoint names, comma separated.
+    pub custom_class_keypoints: String,
+    /// Text of the skip reason field.
+    pub skip_reason_text: String,
+    /// Export in progress.
+    pub export: Option<ExportJob>,
+    /// What the last export did, in words.
+    pub export_message: Option<String>,
+    /// Replace an existing export.
+    pub export_force: bool,
+    /// Refinement of the export.
+    pub export_method: RefineMethod,
+    /// Drift analysis in progress or done.
+    pub drift: Option<DriftJob>,
+    /// Its result.
+    pub drift_samples: Option<Vec<DriftSample>>,
+    /// Review in progress.
+    pub review: Option<ReviewJob>,
+    /// Its result.
+    pub review_result: Option<Arc<Review>>,
+    /// Why it failed.
+    pub review_error: Option<String>,
+    /// Reference file text field.
+    pub review_reference_text: String,
+    /// Class whose histogram is shown.
+    pub review_class: Option<String>,
+    /// Reference keypoints to draw on a frame opened from the review: (frame, pixels).
+    pub reference_overlay: Option<(usize, Vec<Option<[f64; 2]>>)>,
+    /// Problems found while opening, in words.
+    pub problems: Vec<String>,
+}
+
+impl Session {
+    /// Opens the sequence in `root` with its `annotation.json`.
+    pub fn open(root: &Path, library: &ClassLibrary, ctx: &egui::Context) -> anyhow::Result<Self> {
+        let sequence = Sequence::open(root, &OpenOptions::default())?;
+        let (reconstruction, _) = sequence
+            .load_reconstruction()
+            .ok_or_else(|| anyhow::anyhow!("{}: no reconstruction found", root.display()))??;
+        let document = Document::open(&root.join(ANNOTATION_FILE))?;
+        let scene = LabellingScene::new(
+            reconstruction,
+            document.annotation(),
+            library,
+            sequence.intrinsics.value,
+            PipelineParams::default(),
+        );
+        let picker = Arc::new(OnceLock::new());
+        {
+            let picker = Arc::clone(&picker);
+            let reconstruction = Arc::clone(&scene.reconstruction);
+            let ctx = ctx.clone();
+            std::thread::Builder::new()
+                .name("kpa-bvh".to_owned())
+                .spawn(move || {
+                    let _ = picker.set(SurfacePicker::new(&reconstruction));
+                    ctx.request_repaint();
+                })?;
+        }
+        let poses: Vec<glam::DAffine3> = sequence
+            .frames
+            .iter()
+            .filter_map(|f| f.world_from_camera)
+            .collect();
+        let up = scene_up(&poses);
+        let keypoints: Vec<DVec3> = document
+            .annotation()
+            .objects
+            .iter()
+            .flat_map(|o| o.keypoints.iter().map(|k| DVec3::from_array(k.position_m)))
+            .collect();
+        let focus = (!keypoints.is_empty()).then(|| {
+            keypoints.iter().fold(
+                (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+                |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+            )
+        });
+        let scene_view = SceneView::new(&scene.reconstruction, focus, up);
+        let trajectory = Trajectory {
+            stride: (poses.len() / 40).max(1),
+            poses,
+            current: None,
+            intrinsics: Some(sequence.intrinsics.value),
+        };
+        let mut problems: Vec<String> = sequence.problems.iter().map(ToString::to_string).collect();
+        if sequence.labelable_frames().next().is_none() {
+            problems.push("no frame has both images and a pose: nothing to label".to_owned());
+        }
+        let sequence = Arc::new(sequence);
+        let frame_worker = FrameWorker::start(
+            Arc::clone(&sequence),
+            scene.clone(),
+            library.clone(),
+            ctx.clone(),
+        );
+        let first_frame = sequence.labelable_frames().next().map_or(0, |(i, _)| i);
+        let annotation = document.annotation().clone();
+        let mut session = Self {
+            root: root.to_owned(),
+            sequence,
+            scene,
+            skip_reason_text: annotation.skip_reason.clone().unwrap_or_default(),
+            document,
+            picker,
+            scene_view,
+            trajectory,
+            frame_worker,
+            frame: first_frame,
+            playing: false,
+            play_accumulator_s: 0.0,
+            method: RefineMethod::Icp,
+            prepared: None,
+            textures: FrameTextures::default(),
+            active_object: (!annotation.objects.is_empty()).then_some(0),
+            selected: None,
+            armed: None,
+            rename_text: String::new(),
+            new_object_class: library
+                .iter()
+                .next()
+                .map(|c| c.name.clone())
+                .unwrap_or_default(),
+            custom_class_name: String::new(),
+            custom_class_keypoints: String::new(),
+            export: None,
+            export_message: None,
+            export_force: false,
+            export_method: RefineMethod::Icp,
+            drift: None,
+            drift_samples: None,
+            review: None,
+            review_result: None,
+            review_error: None,
+            review_reference_text: String::new(),
+            review_class: None,
+            reference_overlay: None,
+            problems,
+        };
+        session.review_reference_text = default_reference(root)
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        Ok(session)
+    }
+
+    /// Asks the worker for the frame shown, if it is not what it has.
+    pub fn request_frame(&mut self) {
+        self.frame_worker.request(FrameRequest {
+            frame: self.frame,
+            method: self.method,
+            annotation: Arc::new(self.document.annotation().clone()),
+            revision: self.document.revision(),
+        });
+    }
+
+    /// Keeps the pipeline's objects in step with the document.
+    pub fn sync_scene(&mut self, library: &ClassLibrary, synced_revision: &mut u64) {
+        if *synced_revision != self.document.revision() {
+            self.scene
+                .set_annotation(self.document.annotation(), library);
+            *synced_revision = self.document.revision();
+        }
+    }
+
+    /// Keypoint names of object `object`: its schema's, the ones typed in for a user
+    /// class, then any placed keypoint not among them.
+    #[must_use]
+    pub fn keypoint_names(&self, library: &ClassLibrary, object: usize) -> Vec<String> {
+        let Some(o) = self.document.annotation().objects.get(object) else {
+            return Vec::new();
+        };
+        keypoint_names_of(o, library)
+    }
+
+    /// The name the next click places on the active object.
+    #[must_use]
+    pub fn next_keypoint(&self, library: &ClassLibrary) -> Option<String> {
+        let object = self.active_object?;
+        let o = self.document.annotation().objects.get(object)?;
+        let placed = |name: &str| o.keypoints.iter().any(|k| k.name == name);
+        if let Some(armed) = &self.armed
+            && !placed(armed)
+        {
+            return Some(armed.clone());
+        }
+        self.keypoint_names(library, object)
+            .into_iter()
+            .find(|n| !placed(n))
+    }
+
+    /// Places the next keypoint at `position_m` with outward `normal`; false when there
+    /// is nothing to place.
+    pub fn place_keypoint(
+        &mut self,
+        library: &ClassLibrary,
+        position_m: DVec3,
+        normal: DVec3,
+    ) -> bool {
+        let (Some(object), Some(name)) = (self.active_object, self.next_keypoint(library)) else {
+            return false;
+        };
+        self.document.edit(|a| {
+            a.objects[object].keypoints.push(AnnotatedKeypoint {
+                name,
+                position_m: position_m.to_array(),
+                normal: Some(normal.to_array()),
+                extra: serde_json::Map::new(),
+            });
+        });
+        self.armed = None;
+        self.selected = Some((
+            object,
+            self.document.annotation().objects[object].keypoints.len() - 1,
+        ));
+        true
+    }
+
+    /// Adds an object of `class` with a fresh instance name; returns its index.
+    pub fn add_object(&mut self, class: &str, keypoint_names: Option<Vec<String>>) -> usize {
+        let annotation = self.document.annotation();
+        let instance = unique_instance(annotation, class);
+        self.document.edit(|a| {
+            let mut extra = serde_json::Map::new();
+            if let Some(names) = keypoint_names {
+                extra.insert(KEYPOINT_NAMES_KEY.to_owned(), serde_json::json!(names));
+            }
+            a.objects.push(AnnotatedObject {
+                class: class.to_owned(),
+                instance,
+                keypoints: Vec::new(),
+                extra,
+            });
+        });
+        let index = self.document.annotation().objects.len() - 1;
+        self.active_object = Some(index);
+        self.selected = None;
+        index
+    }
+
+    /// Deletes the selected keypoint.
+    pub fn delete_selected(&mut self) {
+        if let Some((object, keypoint)) = self.selected.take() {
+            self.document.edit(|a| {
+                if let Some(o) = a.objects.get_mut(object)
+                    && keypoint < o.keypoints.len()
+                {
+                    o.keypoints.remove(keypoint);
+                }
+            });
+        }
+    }
+
+    /// Drops selections that an undo or redo left pointing at nothing.
+    pub fn fix_selection(&mut self) {
+        let annotation = self.document.annotation();
+        if self
+            .active_object
+            .is_some_and(|o| o >= annotation.objects.len())
+        {
+            self.active_object =
+                (!annotation.objects.is_empty()).then_some(annotation.objects.len() - 1);
+        }
+        if let Some((o, k)) = self.selected
+            && annotation
+                .objects
+                .get(o)
+                .is_none_or(|ob| k >= ob.keypoints.len())
+        {
+            self.selected = None;
+        }
+    }
+
+    /// Frames of the recording.
+    #[must_use]
+    pub fn frame_count(&self) -> usize {
+        self.sequence.frames.len()
+    }
+}
+
+/// Keypoint names of an annotated object (see [`Session::keypoint_names`]).
+#[must_use]
+pub fn keypoint_names_of(object: &AnnotatedObject, library: &ClassLibrary) -> Vec<String> {
+    let mut names: Vec<String> = match library.get(&object.class) {
+        Some(schema) => schema.keypoints.clone(),
+        None => object
+            .extra
+            .get(KEYPOINT_NAMES_KEY)
+            .and_then(|v| serde_json::from_value::<Vec<String>>(v.clone()).ok())
+            .unwrap_or_default(),
+    };
+    for k in &object.keypoints {
+        if !names.contains(&k.name) {
+            names.push(k.name.clone());
+        }
+    }
+    names
+}
+
+/// `class-1`, `class-2`, … whichever is free.
+fn unique_instance(annotation: &Annotation, class: &str) -> String {
+    // One of the first n + 1 names is free when there are n objects.
+    (1..=annotation.objects.len() + 1)
+        .map(|i| format!("{class}-{i}"))
+        .find(|name| annotation.objects.iter().all(|o| &o.instance != name))
+        .unwrap_or_else(|| class.to_owned())
+}
+
+/// The scene's up direction: the mean of the cameras' "up" (−y) axes, as people hold
+/// cameras upright; world z when there are no poses.
+#[must_use]
+pub fn scene_up(poses: &[glam::DAffine3]) -> DVec3 {
+    let sum: DVec3 = poses.iter().map(|p| -(p.matrix3 * DVec3::Y)).sum();
+    sum.try_normalize().unwrap_or(DVec3::Z)
+}
+
+/// A reference labels file that comes with the sequence (synthetic sequences have manual
+/// labels), to offer in the review panel.
+fn default_reference(root: &Path) -> Option<PathBuf> {
+    [
+        "synthetic/manual_labels.coco.json",
+        "manual_labels.coco.json",
+    ]
+    .iter()
+    .map(|p| root.join(p))
+    .find(|p| p.is_file())
+}
