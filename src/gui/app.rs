@@ -11,7 +11,7 @@ use glam::DVec3;
 use crate::export::run::ExportOptions;
 use crate::gui::frame_view::{ImageToScreen, OverlayCounts, paint_image, paint_overlay};
 use crate::gui::jobs::{DriftJob, ExportJob, ReviewJob};
-use crate::gui::recent::{RecentSequences, config_dir};
+use crate::gui::recent::RecentSequences;
 use crate::gui::scene_view::Marker;
 use crate::gui::session::{Session, keypoint_names_of};
 use crate::io::class_schema::ClassLibrary;
@@ -71,6 +71,9 @@ pub struct KpaApp {
     last_frame: Option<Instant>,
     /// A screenshot to take once everything is shown, then close.
     pub screenshot: Option<ScreenshotPlan>,
+    /// Show render and preparation times and the active time (off for image snapshots,
+    /// whose pixels must not depend on the machine's speed).
+    pub show_timings: bool,
 }
 
 /// Take a screenshot of the window once the sequence is open and its views are ready,
@@ -102,18 +105,20 @@ impl ScreenshotPlan {
 }
 
 impl KpaApp {
-    /// A window with `sequence` open, if given.
+    /// A window with `sequence` open, if given, keeping its settings (the recent list) in
+    /// `settings_dir`.
     #[must_use]
-    pub fn new(ctx: &egui::Context, sequence: Option<&Path>) -> Self {
+    pub fn new(ctx: &egui::Context, sequence: Option<&Path>, settings_dir: Option<&Path>) -> Self {
         let mut app = Self {
             library: ClassLibrary::built_in(),
-            recent: RecentSequences::load(config_dir().as_deref()),
+            recent: RecentSequences::load(settings_dir),
             session: None,
             open_error: None,
             tab: Tab::Scene,
             synced_revision: 0,
             last_frame: None,
             screenshot: None,
+            show_timings: true,
         };
         if let Some(path) = sequence {
             app.open(ctx, path);
@@ -207,7 +212,7 @@ impl KpaApp {
             ui.menu_button("File", |ui| {
                 if ui
                     .add(
-                        egui::Button::new("Open sequence…")
+                        egui::Button::new("Open sequence...")
                             .shortcut_text(ui.ctx().format_shortcut(&OPEN)),
                     )
                     .clicked()
@@ -280,6 +285,7 @@ impl KpaApp {
             return;
         };
         let library = &self.library;
+        let show_timings = self.show_timings;
         egui::ScrollArea::vertical().show(ui, |ui| {
             ui.heading(session.root.file_name().map_or_else(
                 || session.root.display().to_string(),
@@ -293,7 +299,12 @@ impl KpaApp {
                     .sequence
                     .reconstruction
                     .as_ref()
-                    .map_or_else(String::new, |r| r.value.display().to_string())
+                    .map_or_else(String::new, |r| r
+                        .value
+                        .strip_prefix(&session.root)
+                        .unwrap_or(&r.value)
+                        .display()
+                        .to_string())
             ));
             if !session.problems.is_empty() {
                 egui::CollapsingHeader::new(format!("{} problems", session.problems.len())).show(
@@ -314,11 +325,13 @@ impl KpaApp {
             skip_section(ui, session);
             ui.separator();
             export_section(ui, session);
-            ui.separator();
-            ui.label(format!(
-                "active annotation time {:.1} min",
-                session.document.active_time_s() / 60.0
-            ));
+            if show_timings {
+                ui.separator();
+                ui.label(format!(
+                    "active annotation time {:.1} min",
+                    session.document.active_time_s() / 60.0
+                ));
+            }
         });
     }
 
@@ -327,6 +340,7 @@ impl KpaApp {
             return;
         };
         let library = &self.library;
+        let show_timings = self.show_timings;
         let next = session.next_keypoint(library);
         ui.horizontal(|ui| {
             match (&next, session.active_object) {
@@ -339,12 +353,14 @@ impl KpaApp {
             }
             if session.picker.get().is_none() {
                 ui.spinner();
-                ui.label("building the picking BVH…");
+                ui.label("building the picking BVH...");
             }
-            ui.label(format!(
-                "render {:.1} ms",
-                session.scene_view.last_render_ms
-            ));
+            if show_timings {
+                ui.label(format!(
+                    "render {:.1} ms",
+                    session.scene_view.last_render_ms
+                ));
+            }
         });
         let markers = markers(session, library);
         let current_pose = session
@@ -421,7 +437,9 @@ impl KpaApp {
         let counts = OverlayCounts::of(&prepared.objects);
         ui.horizontal(|ui| {
             ui.label(format!("frame {}: {}", prepared.frame, counts.describe()));
-            ui.label(format!("({:.0} ms)", prepared.prepare_ms));
+            if self.show_timings {
+                ui.label(format!("({:.0} ms)", prepared.prepare_ms));
+            }
         });
         for object in &prepared.objects {
             if !object.flags.is_empty() {
@@ -726,9 +744,9 @@ fn objects_section(ui: &mut egui::Ui, session: &mut Session, library: &ClassLibr
             for name in &names {
                 let placed = object.keypoints.iter().position(|k| &k.name == name);
                 let marker = match (placed, next.as_deref() == Some(name)) {
-                    (Some(_), _) => "✔",
-                    (None, true) => "▶",
-                    (None, false) => "·",
+                    (Some(_), _) => "[x]",
+                    (None, true) => "[>]",
+                    (None, false) => "[ ]",
                 };
                 let selected = placed.is_some_and(|k| session.selected == Some((o, k)));
                 let response = ui.selectable_label(selected, format!("{marker} {name}"));
@@ -747,9 +765,11 @@ fn objects_section(ui: &mut egui::Ui, session: &mut Session, library: &ClassLibr
                 && sk < object.keypoints.len()
             {
                 ui.horizontal(|ui| {
+                    let label = ui.label("name");
                     ui.add(
                         egui::TextEdit::singleline(&mut session.rename_text).desired_width(120.0),
-                    );
+                    )
+                    .labelled_by(label.id);
                     if ui.button("Rename").clicked() {
                         let new_name = session.rename_text.trim().to_owned();
                         if !new_name.is_empty()
@@ -775,7 +795,7 @@ fn objects_section(ui: &mut egui::Ui, session: &mut Session, library: &ClassLibr
     }
     ui.add_space(4.0);
     ui.horizontal(|ui| {
-        egui::ComboBox::from_id_salt("class")
+        egui::ComboBox::from_label("class")
             .selected_text(session.new_object_class.clone())
             .show_ui(ui, |ui| {
                 for class in library.iter() {
@@ -794,11 +814,13 @@ fn objects_section(ui: &mut egui::Ui, session: &mut Session, library: &ClassLibr
     });
     egui::CollapsingHeader::new("New class").show(ui, |ui| {
         ui.horizontal(|ui| {
-            ui.label("name");
-            ui.text_edit_singleline(&mut session.custom_class_name);
+            let label = ui.label("class name");
+            ui.text_edit_singleline(&mut session.custom_class_name)
+                .labelled_by(label.id);
         });
-        ui.label("keypoints, comma separated");
-        ui.text_edit_singleline(&mut session.custom_class_keypoints);
+        let label = ui.label("keypoints, comma separated");
+        ui.text_edit_singleline(&mut session.custom_class_keypoints)
+            .labelled_by(label.id);
         let names: Vec<String> = session
             .custom_class_keypoints
             .split(',')
@@ -838,8 +860,10 @@ fn skip_section(ui: &mut egui::Ui, session: &mut Session) {
         });
     }
     ui.horizontal(|ui| {
-        ui.label("reason");
-        let response = ui.text_edit_singleline(&mut session.skip_reason_text);
+        let label = ui.label("reason");
+        let response = ui
+            .text_edit_singleline(&mut session.skip_reason_text)
+            .labelled_by(label.id);
         if response.lost_focus() && session.document.annotation().skip {
             let reason = session.skip_reason_text.trim().to_owned();
             session
@@ -850,7 +874,7 @@ fn skip_section(ui: &mut egui::Ui, session: &mut Session) {
 }
 
 fn method_combo(ui: &mut egui::Ui, id: &str, method: &mut RefineMethod) {
-    egui::ComboBox::from_id_salt(id)
+    egui::ComboBox::new(id, "refinement")
         .selected_text(method.name())
         .show_ui(ui, |ui| {
             for m in RefineMethod::ALL {
@@ -876,7 +900,6 @@ fn start_export(session: &mut Session, ctx: &egui::Context) {
 fn export_section(ui: &mut egui::Ui, session: &mut Session) {
     ui.strong("Export");
     ui.horizontal(|ui| {
-        ui.label("refinement");
         method_combo(ui, "export-method", &mut session.export_method);
         ui.checkbox(&mut session.export_force, "replace");
     });
@@ -938,18 +961,25 @@ fn poll_jobs(session: &mut Session) {
 fn frame_controls(ui: &mut egui::Ui, session: &mut Session) {
     let last = session.frame_count().saturating_sub(1);
     ui.horizontal(|ui| {
-        if ui.button("◀").on_hover_text("previous frame (←)").clicked() {
+        if ui
+            .button("Previous")
+            .on_hover_text("previous frame (Left arrow)")
+            .clicked()
+        {
             session.frame = session.frame.saturating_sub(1);
         }
         ui.add(egui::Slider::new(&mut session.frame, 0..=last).text("frame"));
-        if ui.button("▶").on_hover_text("next frame (→)").clicked() {
+        if ui
+            .button("Next")
+            .on_hover_text("next frame (Right arrow)")
+            .clicked()
+        {
             session.frame = (session.frame + 1).min(last);
         }
         let play = if session.playing { "Pause" } else { "Play" };
         if ui.button(play).on_hover_text("Space").clicked() {
             session.playing = !session.playing;
         }
-        ui.label("refinement");
         method_combo(ui, "frame-method", &mut session.method);
     });
 }
@@ -1040,9 +1070,10 @@ fn drift_plot(ui: &mut egui::Ui, session: &mut Session) {
 fn review_panel(ui: &mut egui::Ui, session: &mut Session) -> Option<usize> {
     let mut open_frame = None;
     ui.horizontal(|ui| {
-        ui.label("reference (COCO keypoints)");
-        ui.add(egui::TextEdit::singleline(&mut session.review_reference_text).desired_width(360.0));
-        if ui.button("Browse…").clicked()
+        let label = ui.label("reference (COCO keypoints)");
+        ui.add(egui::TextEdit::singleline(&mut session.review_reference_text).desired_width(360.0))
+            .labelled_by(label.id);
+        if ui.button("Browse...").clicked()
             && let Some(file) = rfd::FileDialog::new()
                 .add_filter("COCO JSON", &["json"])
                 .pick_file()
@@ -1115,7 +1146,7 @@ fn review_panel(ui: &mut egui::Ui, session: &mut Session) -> Option<usize> {
         let ui = &mut columns[0];
         ui.horizontal(|ui| {
             ui.label("histogram of");
-            egui::ComboBox::from_id_salt("review-class")
+            egui::ComboBox::new("review-class", "class")
                 .selected_text(session.review_class.clone().unwrap_or_default())
                 .show_ui(ui, |ui| {
                     for c in &review.classes {

@@ -30,7 +30,11 @@ pub fn run(sequence: Option<&Path>, screenshot: Option<app::ScreenshotPlan>) -> 
         "kpa",
         options,
         Box::new(move |cc| {
-            let mut app = app::KpaApp::new(&cc.egui_ctx, sequence.as_deref());
+            let mut app = app::KpaApp::new(
+                &cc.egui_ctx,
+                sequence.as_deref(),
+                recent::config_dir().as_deref(),
+            );
             app.screenshot = screenshot;
             Ok(Box::new(app))
         }),

@@ -107,6 +107,12 @@ impl SceneView {
         }
     }
 
+    /// Where the view was on screen last frame.
+    #[must_use]
+    pub fn rect(&self) -> Rect {
+        self.rect
+    }
+
     /// Back to the initial view.
     pub fn reset(&mut self) {
         self.camera = self.home;

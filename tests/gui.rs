@@ -1,0 +1,343 @@
+//! The annotator window driven the way a user drives it: egui_kittest clicks widgets by
+//! label and the 3D view at screen positions computed from known 3D points, on a copy of
+//! the bundled crate sample. Two wgpu image snapshots (lavapipe on machines without a
+//! GPU) pin down what the views look like.
+#![cfg(feature = "gui")]
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use egui::{Event, Key, Modifiers, PointerButton, Pos2};
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable as _;
+use glam::DVec3;
+use kpa::geometry::render::{PixelWindow, RenderOutputs, Renderer};
+use kpa::gui::app::KpaApp;
+use kpa::gui::frame_view::OverlayCounts;
+use kpa::gui::orbit::OrbitCamera;
+use kpa::io::annotation::read_annotation;
+use kpa::io::sequence::OpenOptions;
+use kpa::model::annotation::Annotation;
+use kpa::pipeline::{PipelineParams, label_frame, open_for_labelling};
+use kpa::refine::RefineMethod;
+
+const WINDOW: [f32; 2] = [1400.0, 900.0];
+
+fn sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_sequences/crate-mesh")
+}
+
+/// A copy of the crate sample (without exported labels) in `dir`.
+fn copy_sample(dir: &Path) -> PathBuf {
+    fn copy(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for entry in std::fs::read_dir(from).unwrap() {
+            let entry = entry.unwrap();
+            let name = entry.file_name();
+            if name == "labels" {
+                continue;
+            }
+            if entry.file_type().unwrap().is_dir() {
+                copy(&entry.path(), &to.join(&name));
+            } else {
+                std::fs::copy(entry.path(), to.join(&name)).unwrap();
+            }
+        }
+    }
+    let to = dir.join("crate-mesh");
+    copy(&sample(), &to);
+    to
+}
+
+fn harness(sequence: &Path, settings: &Path, wgpu: bool) -> Harness<'static, KpaApp> {
+    let sequence = sequence.to_owned();
+    let settings = settings.to_owned();
+    let builder = Harness::builder().with_size(WINDOW).with_max_steps(1000);
+    let builder = if wgpu { builder.wgpu() } else { builder };
+    let mut harness =
+        builder.build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&sequence), Some(&settings)));
+    let app = harness.state();
+    assert!(app.open_error.is_none(), "{:?}", app.open_error);
+    wait_until(&mut harness, KpaApp::picker_ready);
+    harness
+}
+
+/// Steps the window until `condition` holds (background work finishes on its threads).
+fn wait_until(harness: &mut Harness<'static, KpaApp>, condition: impl Fn(&KpaApp) -> bool) {
+    let start = Instant::now();
+    while !condition(harness.state()) {
+        assert!(start.elapsed() < Duration::from_mins(2), "timed out");
+        harness.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    harness.run_steps(3);
+}
+
+fn click_at(harness: &mut Harness<'static, KpaApp>, pos: Pos2) {
+    harness.hover_at(pos);
+    harness.step();
+    for pressed in [true, false] {
+        harness.event(Event::PointerButton {
+            pos,
+            button: PointerButton::Primary,
+            pressed,
+            modifiers: Modifiers::NONE,
+        });
+        harness.step();
+    }
+    harness.run_steps(2);
+}
+
+fn annotation_of(harness: &Harness<'static, KpaApp>) -> Annotation {
+    harness
+        .state()
+        .session
+        .as_ref()
+        .unwrap()
+        .document
+        .annotation()
+        .clone()
+}
+
+/// Whether `point` is the nearest surface along its pixel's ray from the view's camera,
+/// by the z-buffer renderer (not the BVH the window picks with).
+fn visible_from(
+    camera: &OrbitCamera,
+    size: [u32; 2],
+    scene: &kpa::pipeline::LabellingScene,
+    point: DVec3,
+) -> bool {
+    let k = OrbitCamera::intrinsics(size[0], size[1]);
+    let camera_from_world = camera.world_from_camera().inverse();
+    let view = Renderer::new().render(
+        &scene.reconstruction,
+        &k,
+        &camera_from_world,
+        PixelWindow::full(&k),
+        RenderOutputs::default(),
+    );
+    let in_camera = camera_from_world.transform_point3(point);
+    let Some(pixel) = k.project(in_camera) else {
+        return false;
+    };
+    let (u, v) = (pixel.x.round() as i64, pixel.y.round() as i64);
+    // The point's pixel and its neighbours see it (not an edge, where the exact ray may
+    // pass to the surface behind).
+    (-1..=1).all(|dv| {
+        (-1..=1).all(|du| {
+            let (x, y) = (u + du, v + dv);
+            x >= 0
+                && y >= 0
+                && view.depth_at(x as u32, y as u32).is_some_and(|d| {
+                    let tolerance_m = if du == 0 && dv == 0 { 0.002 } else { 0.01 };
+                    (f64::from(d) - in_camera.z).abs() < tolerance_m
+                })
+        })
+    })
+}
+
+#[test]
+fn keypoints_clicked_on_the_reconstruction_land_where_the_cursor_ray_meets_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let truth = read_annotation(&sequence.join("annotation.json")).unwrap();
+    std::fs::remove_file(sequence.join("annotation.json")).unwrap();
+    let opened = open_for_labelling(
+        &sample(),
+        None,
+        &OpenOptions::default(),
+        PipelineParams::default(),
+    )
+    .unwrap();
+
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("class").click();
+    harness.run_steps(3);
+    harness.get_by_label("crate").click();
+    harness.run_steps(3);
+    harness.get_by_label("Add object").click();
+    harness.run_steps(3);
+    assert_eq!(annotation_of(&harness).objects.len(), 1);
+
+    // Zoom onto the object, as a user would before clicking.
+    let (lo, hi) = truth.objects[0].keypoints.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), k| {
+            let p = DVec3::from_array(k.position_m);
+            (lo.min(p), hi.max(p))
+        },
+    );
+    {
+        let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
+        view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
+    }
+    harness.run_steps(2);
+    let camera = harness.state().session.as_ref().unwrap().scene_view.camera;
+    let scene_size = scene_view_size(&harness);
+    // Known surface points: for each true keypoint, the centroid of the nearest
+    // triangle within 3 cm that the view sees away from any edge, by an independent
+    // render (keypoints themselves sit on mesh vertices, where a ray may slip between
+    // triangles).
+    let mesh = &opened.scene.reconstruction;
+    let targets: Vec<(String, DVec3)> = truth.objects[0]
+        .keypoints
+        .iter()
+        .filter_map(|k| {
+            let keypoint = DVec3::from_array(k.position_m);
+            mesh.triangles
+                .iter()
+                .map(|t| t.map(|i| mesh.positions_m[i as usize].as_dvec3()))
+                .map(|[a, b, c]| (a + b + c) / 3.0)
+                .filter(|centroid| (*centroid - keypoint).length() < 0.03)
+                .filter(|centroid| visible_from(&camera, scene_size, &opened.scene, *centroid))
+                .min_by(|a, b| {
+                    (*a - keypoint)
+                        .length()
+                        .total_cmp(&(*b - keypoint).length())
+                })
+                .map(|centroid| (k.name.clone(), centroid))
+        })
+        .collect();
+    assert!(targets.len() >= 4, "the view sees {} points", targets.len());
+    for (name, point) in &targets {
+        harness.get_by_label_contains(&format!(" {name}")).click();
+        harness.run_steps(2);
+        let pos = harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene_view
+            .screen_position(*point)
+            .unwrap();
+        click_at(&mut harness, pos);
+    }
+    let placed = annotation_of(&harness);
+    for (name, point) in &targets {
+        let k = placed.objects[0]
+            .keypoints
+            .iter()
+            .find(|k| &k.name == name)
+            .unwrap();
+        let error_m = (DVec3::from_array(k.position_m) - *point).length();
+        assert!(
+            error_m < 1e-3,
+            "{name}: {:.2} mm from the clicked point",
+            error_m * 1e3
+        );
+    }
+    let saved = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert_eq!(saved.objects, placed.objects, "every edit is saved");
+
+    // Undo removes the last keypoint, redo brings it back, both on disk.
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    harness.run_steps(2);
+    let undone = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert_eq!(undone.objects[0].keypoints.len(), targets.len() - 1);
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::Y);
+    harness.run_steps(2);
+    let redone = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert_eq!(redone.objects, placed.objects);
+    drop(harness);
+
+    // Reloading shows the saved work.
+    let mut again = harness_for_reload(&sequence, dir.path());
+    assert_eq!(annotation_of(&again).objects, placed.objects);
+    again
+        .get_by_label_contains(&format!("crate-1 (crate, {}/12 keypoints)", targets.len()))
+        .click();
+    again.run_steps(2);
+}
+
+fn harness_for_reload(sequence: &Path, settings: &Path) -> Harness<'static, KpaApp> {
+    harness(sequence, settings, false)
+}
+
+/// Size in pixels of the 3D view.
+fn scene_view_size(harness: &Harness<'static, KpaApp>) -> [u32; 2] {
+    let view = &harness.state().session.as_ref().unwrap().scene_view;
+    let rect = view.rect();
+    [rect.width().round() as u32, rect.height().round() as u32]
+}
+
+#[test]
+fn the_frame_view_shows_the_pipelines_labels_and_skip_is_one_click() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let opened = open_for_labelling(
+        &sequence,
+        None,
+        &OpenOptions::default(),
+        PipelineParams::default(),
+    )
+    .unwrap();
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("Frame view").click();
+    for frame in [0usize, 1] {
+        if frame > 0 {
+            harness.key_press(Key::ArrowRight);
+        }
+        wait_until(&mut harness, |app| {
+            app.session
+                .as_ref()
+                .and_then(|s| s.prepared.as_ref())
+                .is_some_and(|p| p.frame == frame)
+        });
+        let pose = opened.sequence.frames[frame].world_from_camera.unwrap();
+        let depth = opened.sequence.load_depth(frame).unwrap();
+        let expected = label_frame(
+            &opened.scene,
+            &mut Renderer::new(),
+            &pose,
+            Some(&depth),
+            RefineMethod::Icp,
+        );
+        let counts = OverlayCounts::of(&expected);
+        assert_eq!(
+            counts.visible
+                + counts.occluded_by_model
+                + counts.occluded_by_normal
+                + counts.occluded_by_unmodelled
+                + counts.outside,
+            12
+        );
+        harness.get_by_label_contains(&format!("frame {frame}: {}", counts.describe()));
+    }
+
+    harness
+        .state_mut()
+        .session
+        .as_mut()
+        .unwrap()
+        .skip_reason_text = "reconstruction torn".to_owned();
+    harness.get_by_label("Skip this reconstruction").click();
+    harness.run_steps(2);
+    let saved = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert!(saved.skip);
+    assert_eq!(saved.skip_reason.as_deref(), Some("reconstruction torn"));
+    harness
+        .get_by_label("Skipped: use this reconstruction again")
+        .click();
+    harness.run_steps(2);
+    assert!(
+        !read_annotation(&sequence.join("annotation.json"))
+            .unwrap()
+            .skip
+    );
+}
+
+#[test]
+fn snapshots_of_the_3d_view_and_the_frame_view() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), true);
+    harness.state_mut().show_timings = false;
+    harness.run_steps(3);
+    harness.snapshot("scene_view");
+    harness.get_by_label("Frame view").click();
+    wait_until(&mut harness, |app| {
+        app.session.as_ref().is_some_and(|s| s.prepared.is_some())
+    });
+    harness.snapshot("frame_view");
+}
