@@ -213,7 +213,12 @@ impl SceneView {
             }
         }
 
-        let scale = if moving && self.last_render_ms > INTERACTIVE_BUDGET_MS {
+        // While the camera moves, slow renders drop to half resolution; the first frame
+        // it stands still renders at full resolution again.
+        let camera_moved = self
+            .rendered_for
+            .is_some_and(|(camera, _, _)| camera != self.camera);
+        let scale = if (moving || camera_moved) && self.last_render_ms > INTERACTIVE_BUDGET_MS {
             0.5
         } else {
             ui.ctx().pixels_per_point()

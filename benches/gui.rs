@@ -1,0 +1,174 @@
+//! The window's speed on this machine: frame time of the 3D view while orbiting (the
+//! pipeline's CPU renderer draws it; egui paints through wgpu, lavapipe without a GPU),
+//! picking latency on the BVH, and how fast the frame view prepares frames when
+//! scrubbing a 640×480 sequence. `cargo bench --bench gui`.
+#![allow(clippy::unwrap_used)]
+
+use std::time::{Duration, Instant};
+
+use egui_kittest::Harness;
+use kpa::geometry::render::Renderer;
+use kpa::gui::app::KpaApp;
+use kpa::gui::frame_view::{FrameRequest, prepare};
+use kpa::gui::picking::SurfacePicker;
+use kpa::refine::RefineMethod;
+use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
+use rand::{Rng as _, SeedableRng as _};
+
+const FRAMES: usize = 30;
+
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+fn main() {
+    let dir = std::env::temp_dir().join(format!("kpa-gui-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{} threads; window 1400×900; the 3D view fills about 1100×850 of it",
+        rayon::current_num_threads()
+    );
+    for subdivision in [6, 10] {
+        let folder = dir.join(format!("s{subdivision}"));
+        let options = SynthOptions {
+            class: "crate".to_owned(),
+            frames: FRAMES,
+            seed: 5,
+            subdivision,
+            ..SynthOptions::default()
+        };
+        write_synthetic_sequence(&folder, &options, false).unwrap();
+        let settings = dir.join("settings");
+        let path = folder.clone();
+        let mut harness = Harness::builder()
+            .with_size([1400.0, 900.0])
+            .with_max_steps(100_000)
+            .wgpu()
+            .build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&path), Some(&settings)));
+        while !harness.state().picker_ready() {
+            harness.step();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let start = Instant::now();
+        let _ = SurfacePicker::new(
+            &harness
+                .state()
+                .session
+                .as_ref()
+                .unwrap()
+                .scene
+                .reconstruction,
+        );
+        let bvh_s = start.elapsed().as_secs_f64();
+        let triangles = harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene
+            .reconstruction
+            .triangles
+            .len();
+        harness.run_steps(3);
+        let _ = harness.render().unwrap();
+
+        // A still view, rendered at full resolution.
+        harness
+            .state_mut()
+            .session
+            .as_mut()
+            .unwrap()
+            .scene_view
+            .camera
+            .yaw_rad += 0.5;
+        harness.step();
+        let still_ms = harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene_view
+            .last_render_ms;
+        // Orbit: every frame the camera moves, so the view is rendered again.
+        let (mut ui_ms, mut paint_ms) = (Vec::new(), Vec::new());
+        for _ in 0..20 {
+            harness
+                .state_mut()
+                .session
+                .as_mut()
+                .unwrap()
+                .scene_view
+                .camera
+                .yaw_rad += 0.02;
+            let t = Instant::now();
+            harness.step();
+            ui_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            let t = Instant::now();
+            let _ = harness.render().unwrap();
+            paint_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+
+        // Picking: rays through random pixels of the view.
+        let session = harness.state().session.as_ref().unwrap();
+        let view = &session.scene_view;
+        let picker = session.picker.get().unwrap();
+        let rect = view.rect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut pick_us = Vec::new();
+        let mut hits = 0;
+        for _ in 0..2000 {
+            let pos = rect.min
+                + egui::vec2(
+                    rng.random::<f32>() * rect.width(),
+                    rng.random::<f32>() * rect.height(),
+                );
+            let (origin, direction) = view.ray_at(pos);
+            let t = Instant::now();
+            hits += usize::from(picker.cast(origin, direction).is_some());
+            pick_us.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        let worst_us = pick_us.iter().copied().fold(0.0, f64::max);
+
+        // Scrubbing: the frame worker's work per frame, on one thread as in the window.
+        let sequence = session.sequence.clone();
+        let scene = session.scene.clone();
+        let annotation = std::sync::Arc::new(session.document.annotation().clone());
+        let mut rows = Vec::new();
+        for method in [RefineMethod::None, RefineMethod::Icp] {
+            let mut renderer = Renderer::new();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(rayon::current_num_threads())
+                .build()
+                .unwrap();
+            let t = Instant::now();
+            pool.install(|| {
+                for frame in 0..FRAMES {
+                    let request = FrameRequest {
+                        frame,
+                        method,
+                        annotation: annotation.clone(),
+                        revision: 0,
+                    };
+                    let prepared = prepare(&sequence, &scene, &mut renderer, &request);
+                    assert!(prepared.problem.is_none(), "{:?}", prepared.problem);
+                }
+            });
+            rows.push((method, FRAMES as f64 / t.elapsed().as_secs_f64()));
+        }
+        println!(
+            "{triangles} triangles: BVH built in {bvh_s:.2} s; 3D view: full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
+            median(ui_ms),
+            median(paint_ms),
+            median(pick_us),
+            worst_us
+        );
+        for (method, fps) in rows {
+            println!(
+                "  scrubbing 640×480 frames, refinement {}: {fps:.1} frames/s",
+                method.name()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
