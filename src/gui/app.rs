@@ -613,7 +613,8 @@ impl eframe::App for KpaApp {
     fn on_exit(&mut self) {
         if let Some(session) = self.session.as_mut() {
             session.document.end_gesture();
-            if session.document.can_undo() || session.document.active_time_s() > 0.0 {
+            // With the active time of this session; a window only looked at writes nothing.
+            if session.document.can_undo() || session.document.can_redo() {
                 session.document.save();
             }
         }
