@@ -90,6 +90,14 @@ fn main() {
             .unwrap()
             .scene_view
             .last_render_ms;
+        // Nothing changes: the UI pass alone.
+        let mut idle_ms = Vec::new();
+        for _ in 0..10 {
+            let t = Instant::now();
+            harness.step();
+            idle_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let idle_ms = median(idle_ms);
         // Orbit: every frame the camera moves, so the view is rendered again.
         let (mut ui_ms, mut paint_ms) = (Vec::new(), Vec::new());
         for _ in 0..20 {
@@ -157,7 +165,7 @@ fn main() {
             rows.push((method, FRAMES as f64 / t.elapsed().as_secs_f64()));
         }
         println!(
-            "{triangles} triangles: BVH built in {bvh_s:.2} s; 3D view: full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
+            "{triangles} triangles: BVH built in {bvh_s:.2} s; 3D view: UI pass alone {idle_ms:.1} ms, full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
             median(ui_ms),
             median(paint_ms),
             median(pick_us),

@@ -341,3 +341,281 @@ fn snapshots_of_the_3d_view_and_the_frame_view() {
     });
     harness.snapshot("frame_view");
 }
+
+fn zoom_onto_object(harness: &mut Harness<'static, KpaApp>) {
+    let annotation = annotation_of(harness);
+    let (lo, hi) = annotation.objects[0].keypoints.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), k| {
+            let p = DVec3::from_array(k.position_m);
+            (lo.min(p), hi.max(p))
+        },
+    );
+    let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
+    view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
+    harness.run_steps(2);
+}
+
+fn screen_position(harness: &Harness<'static, KpaApp>, point: DVec3) -> Pos2 {
+    harness
+        .state()
+        .session
+        .as_ref()
+        .unwrap()
+        .scene_view
+        .screen_position(point)
+        .unwrap()
+}
+
+#[test]
+fn a_selected_keypoint_dragged_along_the_surface_follows_the_cursor_in_one_undo_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let opened = open_for_labelling(
+        &sequence,
+        None,
+        &OpenOptions::default(),
+        PipelineParams::default(),
+    )
+    .unwrap();
+    let mut harness = harness(&sequence, dir.path(), false);
+    zoom_onto_object(&mut harness);
+    let camera = harness.state().session.as_ref().unwrap().scene_view.camera;
+    let size = scene_view_size(&harness);
+    let before = annotation_of(&harness);
+    // A keypoint the view sees, and a surface point (a triangle centroid) 1–3 cm away.
+    let mesh = &opened.scene.reconstruction;
+    let (index, start, target) = before.objects[0]
+        .keypoints
+        .iter()
+        .enumerate()
+        .find_map(|(i, k)| {
+            let p = DVec3::from_array(k.position_m);
+            let centroid = mesh
+                .triangles
+                .iter()
+                .map(|t| t.map(|i| mesh.positions_m[i as usize].as_dvec3()))
+                .map(|[a, b, c]| (a + b + c) / 3.0)
+                .filter(|c| (0.01..0.03).contains(&(*c - p).length()))
+                .find(|c| visible_from(&camera, size, &opened.scene, *c))?;
+            Some((i, p, centroid))
+        })
+        .unwrap();
+
+    // Select by clicking the marker, then drag it.
+    let from = screen_position(&harness, start);
+    click_at(&mut harness, from);
+    assert_eq!(
+        harness.state().session.as_ref().unwrap().selected,
+        Some((0, index))
+    );
+    let to = screen_position(&harness, target);
+    harness.event(Event::PointerButton {
+        pos: from,
+        button: PointerButton::Primary,
+        pressed: true,
+        modifiers: Modifiers::NONE,
+    });
+    harness.step();
+    for step in 1..=10 {
+        let t = step as f32 / 10.0;
+        harness.event(Event::PointerMoved(from + (to - from) * t));
+        harness.step();
+    }
+    harness.event(Event::PointerButton {
+        pos: to,
+        button: PointerButton::Primary,
+        pressed: false,
+        modifiers: Modifiers::NONE,
+    });
+    harness.run_steps(3);
+    let moved = DVec3::from_array(annotation_of(&harness).objects[0].keypoints[index].position_m);
+    assert!(
+        (moved - target).length() < 1e-3,
+        "{:.2} mm from the cursor's surface point",
+        (moved - target).length() * 1e3
+    );
+    let saved = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert_eq!(
+        DVec3::from_array(saved.objects[0].keypoints[index].position_m),
+        moved
+    );
+    // The camera did not orbit while the marker was dragged.
+    assert_eq!(
+        harness.state().session.as_ref().unwrap().scene_view.camera,
+        camera
+    );
+
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    harness.run_steps(2);
+    assert_eq!(annotation_of(&harness), before);
+}
+
+#[test]
+fn keypoints_are_renamed_and_deleted_from_the_list_and_new_classes_take_typed_names() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("[x] top_front_left").click();
+    harness.run_steps(2);
+    harness.get_by_label("name").focus();
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
+    harness.get_by_label("name").type_text("lid_corner");
+    harness.run_steps(1);
+    harness.get_by_label("Rename").click();
+    harness.run_steps(2);
+    let renamed = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert!(
+        renamed.objects[0]
+            .keypoints
+            .iter()
+            .any(|k| k.name == "lid_corner")
+    );
+    assert!(
+        renamed.objects[0]
+            .keypoints
+            .iter()
+            .all(|k| k.name != "top_front_left")
+    );
+    harness.get_by_label("Delete").click();
+    harness.run_steps(2);
+    let deleted = read_annotation(&sequence.join("annotation.json")).unwrap();
+    assert_eq!(deleted.objects[0].keypoints.len(), 11);
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    harness.run_steps(2);
+    assert_eq!(
+        read_annotation(&sequence.join("annotation.json"))
+            .unwrap()
+            .objects,
+        renamed.objects
+    );
+
+    harness.get_by_label("New class").click();
+    harness.run_steps(2);
+    for (field, text) in [
+        ("class name", "mug"),
+        ("keypoints, comma separated", "rim_front, rim_back, handle"),
+    ] {
+        harness
+            .get_by_role_and_label(egui::accesskit::Role::TextInput, field)
+            .focus();
+        harness.run_steps(1);
+        harness
+            .get_by_role_and_label(egui::accesskit::Role::TextInput, field)
+            .type_text(text);
+        harness.run_steps(1);
+    }
+    harness.get_by_label("Add object of new class").click();
+    harness.run_steps(2);
+    let annotation = read_annotation(&sequence.join("annotation.json")).unwrap();
+    let mug = annotation
+        .objects
+        .iter()
+        .find(|o| o.class == "mug")
+        .unwrap();
+    assert_eq!(mug.instance, "mug-1");
+    assert_eq!(
+        mug.extra["keypoint_names"],
+        serde_json::json!(["rim_front", "rim_back", "handle"])
+    );
+    harness.get_by_label("[>] rim_front");
+    harness.get_by_label("[ ] handle");
+}
+
+fn wait_for_export(harness: &mut Harness<'static, KpaApp>) -> String {
+    let start = Instant::now();
+    loop {
+        let session = harness.state().session.as_ref().unwrap();
+        if session.export.is_none()
+            && let Some(message) = &session.export_message
+        {
+            return message.clone();
+        }
+        assert!(start.elapsed() < Duration::from_mins(2), "timed out");
+        harness.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn export_runs_in_the_background_never_overwrites_and_cancel_leaves_the_old_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    assert!(harness.state().session.as_ref().unwrap().export.is_some());
+    let message = wait_for_export(&mut harness);
+    assert!(message.starts_with("labelled 50 of 50 frames"), "{message}");
+    let summary = sequence.join("labels/summary.json");
+    let first = std::fs::read(&summary).unwrap();
+
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    let message = wait_for_export(&mut harness);
+    assert!(message.contains("exists"), "{message}");
+
+    harness.get_by_label("replace").click();
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    harness.get_by_label("Cancel export").click();
+    let message = wait_for_export(&mut harness);
+    assert!(message.contains("cancelled"), "{message}");
+    assert_eq!(
+        std::fs::read(&summary).unwrap(),
+        first,
+        "the old labels stay"
+    );
+}
+
+#[test]
+fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), true);
+    harness.state_mut().show_timings = false;
+    harness.get_by_label("Review").click();
+    harness.run_steps(2);
+    harness.get_by_label("Run review").click();
+    wait_until(&mut harness, |app| {
+        app.session
+            .as_ref()
+            .is_some_and(|s| s.review_result.is_some())
+    });
+    let review = harness
+        .state()
+        .session
+        .as_ref()
+        .unwrap()
+        .review_result
+        .clone()
+        .unwrap();
+    let expected = kpa::review::review(
+        &sequence,
+        &sequence.join("synthetic/manual_labels.coco.json"),
+        PipelineParams::default(),
+    )
+    .unwrap();
+    assert_eq!(*review, expected);
+    let worst = &review.worst_frames[0];
+    harness
+        .get_by_label(&format!(
+            "frame {}: {:.1} px mean",
+            worst.frame, worst.mean_distance_px
+        ))
+        .click();
+    wait_until(&mut harness, |app| {
+        app.session
+            .as_ref()
+            .and_then(|s| s.prepared.as_ref())
+            .is_some_and(|p| p.frame == worst.frame)
+    });
+    let app = harness.state();
+    assert_eq!(app.tab, kpa::gui::app::Tab::Frame);
+    let session = app.session.as_ref().unwrap();
+    assert_eq!(
+        session.reference_overlay,
+        Some((worst.frame, worst.reference.clone()))
+    );
+    harness.snapshot("frame_view_with_reference");
+}
