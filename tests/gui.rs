@@ -619,3 +619,55 @@ fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
     );
     harness.snapshot("frame_view_with_reference");
 }
+
+/// A folder dropped on the window.
+#[derive(Debug)]
+struct DroppedFolder(PathBuf);
+
+impl egui::DroppedFile for DroppedFolder {
+    fn path(&self) -> &Path {
+        &self.0
+    }
+
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        Err("a folder".to_owned())
+    }
+}
+
+#[test]
+fn a_folder_that_is_no_sequence_is_explained_in_words_and_the_open_one_stays() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    let broken = dir.path().join("not-a-sequence");
+    std::fs::create_dir_all(&broken).unwrap();
+    std::fs::write(broken.join("notes.txt"), "no images here").unwrap();
+    harness
+        .input_mut()
+        .dropped_files
+        .push(std::sync::Arc::new(DroppedFolder(broken.clone())));
+    harness.run_steps(2);
+    let app = harness.state();
+    let error = app.open_error.clone().unwrap();
+    assert!(error.contains("not-a-sequence"), "{error}");
+    assert_eq!(
+        app.session.as_ref().unwrap().root,
+        sequence,
+        "the open sequence stays"
+    );
+    harness.get_by_label(&error);
+
+    // Dropping a sequence folder opens it and remembers it.
+    let other = dir.path().join("second");
+    std::fs::rename(&sequence, &other).unwrap();
+    harness
+        .input_mut()
+        .dropped_files
+        .push(std::sync::Arc::new(DroppedFolder(other.clone())));
+    harness.run_steps(2);
+    assert_eq!(harness.state().session.as_ref().unwrap().root, other);
+    assert_eq!(
+        harness.state().recent.paths[0],
+        std::path::absolute(&other).unwrap()
+    );
+}

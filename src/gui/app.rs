@@ -602,6 +602,17 @@ impl eframe::App for KpaApp {
                 self.welcome(ui);
                 return;
             }
+            // A failed open keeps the open sequence; say why.
+            let mut dismiss = false;
+            if let Some(error) = &self.open_error {
+                ui.horizontal(|ui| {
+                    ui.label(RichText::new(error).color(Color32::RED));
+                    dismiss = ui.button("Dismiss").clicked();
+                });
+            }
+            if dismiss {
+                self.open_error = None;
+            }
             match self.tab {
                 Tab::Scene => self.scene_tab(ui),
                 Tab::Frame => self.frame_tab(ui),

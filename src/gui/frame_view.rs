@@ -156,25 +156,50 @@ pub fn prepare(
         prepare_ms: 0.0,
     };
     let mut problems = Vec::new();
-    match sequence.load_rgb(request.frame) {
+    let k = scene.intrinsics;
+    let pose = sequence
+        .frames
+        .get(request.frame)
+        .and_then(|f| f.world_from_camera);
+    // Decoding is single-threaded: overlap the two images with each other and with the
+    // render of the side view.
+    let ((rgb, depth), side_view) = rayon::join(
+        || {
+            rayon::join(
+                || sequence.load_rgb(request.frame),
+                || sequence.load_depth(request.frame),
+            )
+        },
+        || {
+            pose.map(|world_from_camera| {
+                let view = renderer.render(
+                    &scene.reconstruction,
+                    &k,
+                    &world_from_camera.inverse(),
+                    PixelWindow::full(&k),
+                    RenderOutputs {
+                        normals: true,
+                        colors: true,
+                    },
+                );
+                shaded_rgb(&view)
+            })
+        },
+    );
+    match rgb {
         Ok(Some(image)) => {
             prepared.rgb = Some(color_image(image.width_px, image.height_px, &image.rgb));
         }
         Ok(None) => problems.push("no colour image".to_owned()),
         Err(e) => problems.push(e.to_string()),
     }
-    let measured = match sequence.load_depth(request.frame) {
+    let measured = match depth {
         Ok(depth) => Some(depth),
         Err(e) => {
             problems.push(e.to_string());
             None
         }
     };
-    let k = scene.intrinsics;
-    let pose = sequence
-        .frames
-        .get(request.frame)
-        .and_then(|f| f.world_from_camera);
     let far_m = sequence.median_depth_m.map_or(3.0, |d| (d * 2.0) as f32);
     if let Some(depth) = &measured {
         let rgb = depth_rgb(&depth.depth_m, 0.2, far_m);
@@ -184,20 +209,11 @@ pub fn prepare(
             rgb.as_flattened(),
         ));
     }
+    if let Some(rgb) = side_view {
+        prepared.rendered = Some(color_image(k.width_px, k.height_px, rgb.as_flattened()));
+    }
     match pose {
         Some(world_from_camera) => {
-            let view = renderer.render(
-                &scene.reconstruction,
-                &k,
-                &world_from_camera.inverse(),
-                PixelWindow::full(&k),
-                RenderOutputs {
-                    normals: true,
-                    colors: true,
-                },
-            );
-            let rgb = shaded_rgb(&view);
-            prepared.rendered = Some(color_image(k.width_px, k.height_px, rgb.as_flattened()));
             prepared.objects = label_frame(
                 scene,
                 renderer,
