@@ -142,6 +142,7 @@ fn main() {
         let sequence = session.sequence.clone();
         let scene = session.scene.clone();
         let annotation = std::sync::Arc::new(session.document.annotation().clone());
+        let colors = kpa::geometry::shading::face_colors(&scene.reconstruction);
         let mut rows = Vec::new();
         for method in [RefineMethod::None, RefineMethod::Icp] {
             let mut renderer = Renderer::new();
@@ -158,7 +159,13 @@ fn main() {
                         annotation: annotation.clone(),
                         revision: 0,
                     };
-                    let prepared = prepare(&sequence, &scene, &mut renderer, &request);
+                    let prepared = prepare(
+                        &sequence,
+                        &scene,
+                        colors.as_deref(),
+                        &mut renderer,
+                        &request,
+                    );
                     assert!(prepared.problem.is_none(), "{:?}", prepared.problem);
                 }
             });

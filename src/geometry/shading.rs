@@ -2,8 +2,10 @@
 //! reconstruction has none) lit by a light at the camera, and depth as a colour ramp.
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::geometry::render::{NO_FACE, RenderedView};
+use crate::model::{Reconstruction, ReconstructionKind};
 
 /// Background of pixels that see nothing.
 pub const BACKGROUND_RGB: [u8; 3] = [32, 34, 38];
@@ -25,6 +27,55 @@ pub fn shaded_rgb(view: &RenderedView) -> Vec<[u8; 3]> {
             let cosine = normals.map_or(1.0, |n| n[i].dot(Vec3::Z).abs());
             let light = 0.3 + 0.7 * cosine;
             let base = view.colors.as_ref().map_or(UNCOLOURED_RGB, |c| c[i]);
+            base.map(|v| (f32::from(v) * light).round().clamp(0.0, 255.0) as u8)
+        })
+        .collect()
+}
+
+/// One colour per face (the mean of a triangle's vertex colours; a surfel's own), so a
+/// view can be shaded flat with one lookup per pixel. `None` without colours.
+#[must_use]
+pub fn face_colors(reconstruction: &Reconstruction) -> Option<Vec<[u8; 3]>> {
+    let colors = reconstruction.colors_rgb.as_ref()?;
+    Some(match reconstruction.kind {
+        ReconstructionKind::Mesh => reconstruction
+            .triangles
+            .iter()
+            .map(|t| {
+                let sum = t.iter().fold([0u32; 3], |mut sum, &i| {
+                    for (s, c) in sum.iter_mut().zip(colors[i as usize]) {
+                        *s += u32::from(c);
+                    }
+                    sum
+                });
+                sum.map(|s| ((s + 1) / 3) as u8)
+            })
+            .collect(),
+        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => colors.clone(),
+    })
+}
+
+/// Like [`shaded_rgb`] for a view rendered with depth and faces only: each face lit by
+/// its own normal (`face_normals`, world frame) against the camera's viewing direction
+/// `forward_world`, with its colour from [`face_colors`]. Faceted, but three times
+/// cheaper than interpolating vertex normals and colours per pixel.
+#[must_use]
+pub fn flat_shaded_rgb(
+    view: &RenderedView,
+    face_normals: &[Vec3],
+    face_colors: Option<&[[u8; 3]]>,
+    forward_world: Vec3,
+) -> Vec<[u8; 3]> {
+    view.face_ids
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&face| {
+            if face == NO_FACE {
+                return BACKGROUND_RGB;
+            }
+            let cosine = face_normals[face as usize].dot(forward_world).abs();
+            let light = 0.3 + 0.7 * cosine;
+            let base = face_colors.map_or(UNCOLOURED_RGB, |c| c[face as usize]);
             base.map(|v| (f32::from(v) * light).round().clamp(0.0, 255.0) as u8)
         })
         .collect()
@@ -88,6 +139,26 @@ mod tests {
         assert_eq!(rgb[0], [100, 200, 50]);
         assert_eq!(rgb[1], [30, 60, 15]);
         assert_eq!(rgb[2], BACKGROUND_RGB);
+    }
+
+    #[test]
+    fn flat_shading_lights_each_face_by_its_normal() {
+        let view = RenderedView {
+            window: PixelWindow {
+                u0: 0,
+                v0: 0,
+                width: 3,
+                height: 1,
+            },
+            depth_m: vec![1.0, 1.0, 0.0],
+            face_ids: vec![0, 1, NO_FACE],
+            normals: None,
+            colors: None,
+        };
+        let normals = [Vec3::NEG_Z, Vec3::X];
+        let colors = [[100, 200, 50], [100, 200, 50]];
+        let rgb = flat_shaded_rgb(&view, &normals, Some(&colors), Vec3::Z);
+        assert_eq!(rgb, vec![[100, 200, 50], [30, 60, 15], BACKGROUND_RGB]);
     }
 
     #[test]

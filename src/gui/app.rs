@@ -370,9 +370,14 @@ impl KpaApp {
             .and_then(|f| f.world_from_camera);
         session.trajectory.current =
             current_pose.and_then(|p| session.trajectory.poses.iter().position(|q| *q == p));
+        let geometry = crate::gui::scene_view::SceneGeometry {
+            reconstruction: &session.scene.reconstruction,
+            face_normals: &session.scene.face_normals,
+            face_colors: session.face_colors.as_deref(),
+        };
         let response = session.scene_view.show(
             ui,
-            &session.scene.reconstruction,
+            geometry,
             0,
             session.picker.get(),
             &markers,

@@ -13,7 +13,7 @@ use std::time::Instant;
 use egui::{Color32, Pos2, Rect, Stroke, Vec2};
 
 use crate::geometry::render::{PixelWindow, RenderOutputs, Renderer};
-use crate::geometry::shading::{depth_rgb, shaded_rgb};
+use crate::geometry::shading::{depth_rgb, face_colors, flat_shaded_rgb};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::Sequence;
 use crate::model::annotation::Annotation;
@@ -77,9 +77,20 @@ impl FrameWorker {
         let (requests, receiver) = channel();
         let latest = Arc::new(Mutex::new(None));
         let output = Arc::clone(&latest);
+        let colors = face_colors(&scene.reconstruction);
         std::thread::Builder::new()
             .name("kpa-frames".to_owned())
-            .spawn(move || work(&sequence, scene, &library, &receiver, &output, &ctx))
+            .spawn(move || {
+                work(
+                    &sequence,
+                    scene,
+                    colors.as_deref(),
+                    &library,
+                    &receiver,
+                    &output,
+                    &ctx,
+                );
+            })
             .ok();
         Self {
             requests,
@@ -107,6 +118,7 @@ impl FrameWorker {
 fn work(
     sequence: &Sequence,
     mut scene: LabellingScene,
+    face_colors: Option<&[[u8; 3]]>,
     library: &ClassLibrary,
     receiver: &Receiver<FrameRequest>,
     output: &Mutex<Option<PreparedFrame>>,
@@ -123,7 +135,7 @@ fn work(
             scene.set_annotation(&request.annotation, library);
             scene_revision = Some(request.revision);
         }
-        let prepared = prepare(sequence, &scene, &mut renderer, &request);
+        let prepared = prepare(sequence, &scene, face_colors, &mut renderer, &request);
         if let Ok(mut slot) = output.lock() {
             *slot = Some(prepared);
         }
@@ -135,11 +147,13 @@ fn color_image(width: u32, height: u32, rgb: &[u8]) -> egui::ColorImage {
     egui::ColorImage::from_rgb([width as usize, height as usize], rgb)
 }
 
-/// Decodes, renders and labels one frame.
+/// Decodes, renders and labels one frame; `face_colors` (from
+/// [`crate::geometry::shading::face_colors`]) colour the side view.
 #[must_use]
 pub fn prepare(
     sequence: &Sequence,
     scene: &LabellingScene,
+    face_colors: Option<&[[u8; 3]]>,
     renderer: &mut Renderer,
     request: &FrameRequest,
 ) -> PreparedFrame {
@@ -177,12 +191,10 @@ pub fn prepare(
                     &k,
                     &world_from_camera.inverse(),
                     PixelWindow::full(&k),
-                    RenderOutputs {
-                        normals: true,
-                        colors: true,
-                    },
+                    RenderOutputs::default(),
                 );
-                shaded_rgb(&view)
+                let forward = (world_from_camera.matrix3 * glam::DVec3::Z).as_vec3();
+                flat_shaded_rgb(&view, &scene.face_normals, face_colors, forward)
             })
         },
     );

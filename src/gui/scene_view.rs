@@ -10,7 +10,7 @@ use egui::{Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use glam::{DAffine3, DVec2, DVec3};
 
 use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
-use crate::geometry::shading::shaded_rgb;
+use crate::geometry::shading::{flat_shaded_rgb, shaded_rgb};
 use crate::gui::orbit::OrbitCamera;
 use crate::gui::picking::{SurfaceHit, SurfacePicker};
 use crate::model::{Intrinsics, Reconstruction};
@@ -38,6 +38,18 @@ pub struct Marker {
     pub selected: bool,
 }
 
+/// What the view draws: the reconstruction with, for fast flat shading while the camera
+/// moves, its face normals (world frame) and face colours.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneGeometry<'a> {
+    /// The reconstruction.
+    pub reconstruction: &'a Reconstruction,
+    /// Unit normal of each face or surfel, world frame.
+    pub face_normals: &'a [glam::Vec3],
+    /// Colour of each face or surfel, if the reconstruction has colours.
+    pub face_colors: Option<&'a [[u8; 3]]>,
+}
+
 /// What the user did in the view this frame.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SceneResponse {
@@ -60,8 +72,9 @@ pub struct SceneView {
     renderer: Renderer,
     view: Option<RenderedView>,
     texture: Option<egui::TextureHandle>,
-    /// What the last image was rendered for: camera, size in pixels, scene revision.
-    rendered_for: Option<(OrbitCamera, [u32; 2], u64)>,
+    /// What the last image was rendered for: camera, size in pixels, scene revision,
+    /// smooth (still) or flat (moving) shading.
+    rendered_for: Option<(OrbitCamera, [u32; 2], u64, bool)>,
     /// Rendered pixels per point of the last image.
     pixels_per_point: f32,
     /// Screen rectangle of the view last frame.
@@ -148,7 +161,7 @@ impl SceneView {
     pub fn show(
         &mut self,
         ui: &mut egui::Ui,
-        reconstruction: &Reconstruction,
+        geometry: SceneGeometry<'_>,
         scene_revision: u64,
         picker: Option<&SurfacePicker>,
         markers: &[Marker],
@@ -213,17 +226,21 @@ impl SceneView {
             }
         }
 
-        // While the camera moves, slow renders drop to half resolution; the first frame
-        // it stands still renders at full resolution again.
+        // While the camera moves, the view is shaded flat, and slow renders drop to half
+        // resolution; the first frame it stands still renders smooth at full resolution.
         let camera_moved = self
             .rendered_for
-            .is_some_and(|(camera, _, _)| camera != self.camera);
-        let scale = if (moving || camera_moved) && self.last_render_ms > INTERACTIVE_BUDGET_MS {
+            .is_some_and(|(camera, ..)| camera != self.camera);
+        let in_motion = moving || camera_moved;
+        let scale = if in_motion && self.last_render_ms > INTERACTIVE_BUDGET_MS {
             0.5
         } else {
             ui.ctx().pixels_per_point()
         };
-        self.render_if_needed(ui.ctx(), reconstruction, scene_revision, rect, scale);
+        self.render_if_needed(ui.ctx(), geometry, scene_revision, rect, scale, !in_motion);
+        if in_motion {
+            ui.ctx().request_repaint();
+        }
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 0.0, Color32::from_rgb(32, 34, 38));
         if let Some(texture) = &self.texture {
@@ -254,16 +271,17 @@ impl SceneView {
     fn render_if_needed(
         &mut self,
         ctx: &egui::Context,
-        reconstruction: &Reconstruction,
+        geometry: SceneGeometry<'_>,
         scene_revision: u64,
         rect: Rect,
         pixels_per_point: f32,
+        smooth: bool,
     ) {
         let size = [
             ((rect.width() * pixels_per_point).round() as u32).max(1),
             ((rect.height() * pixels_per_point).round() as u32).max(1),
         ];
-        let key = (self.camera, size, scene_revision);
+        let key = (self.camera, size, scene_revision, smooth);
         if self.rendered_for == Some(key) {
             return;
         }
@@ -279,16 +297,21 @@ impl SceneView {
         });
         view.window = PixelWindow::full(&k);
         self.renderer.render_into(
-            reconstruction,
+            geometry.reconstruction,
             &k,
             &camera_from_world,
             RenderOutputs {
-                normals: true,
-                colors: true,
+                normals: smooth,
+                colors: smooth,
             },
             &mut view,
         );
-        let rgb = shaded_rgb(&view);
+        let rgb = if smooth {
+            shaded_rgb(&view)
+        } else {
+            let forward = (self.camera.world_from_camera().matrix3 * DVec3::Z).as_vec3();
+            flat_shaded_rgb(&view, geometry.face_normals, geometry.face_colors, forward)
+        };
         let image =
             egui::ColorImage::from_rgb([size[0] as usize, size[1] as usize], rgb.as_flattened());
         match &mut self.texture {

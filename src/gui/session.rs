@@ -44,6 +44,8 @@ pub struct Session {
     pub scene: LabellingScene,
     /// The annotation being edited.
     pub document: Document,
+    /// Colour of each face, for flat shading.
+    pub face_colors: Option<Vec<[u8; 3]>>,
     /// Ray casting on the reconstruction, once its BVH is built.
     pub picker: Arc<OnceLock<SurfacePicker>>,
     /// The 3D view.
@@ -173,11 +175,13 @@ impl Session {
         );
         let first_frame = sequence.labelable_frames().next().map_or(0, |(i, _)| i);
         let annotation = document.annotation().clone();
+        let face_colors = crate::geometry::shading::face_colors(&scene.reconstruction);
         let mut session = Self {
             root: root.to_owned(),
             sequence,
             scene,
             skip_reason_text: annotation.skip_reason.clone().unwrap_or_default(),
+            face_colors,
             document,
             picker,
             scene_view,
