@@ -409,6 +409,8 @@ fn a_selected_keypoint_dragged_along_the_surface_follows_the_cursor_in_one_undo_
         harness.state().session.as_ref().unwrap().selected,
         Some((0, index))
     );
+    // Where the marker is now (selecting it may have reflowed the side panel).
+    let from = screen_position(&harness, start);
     let to = screen_position(&harness, target);
     harness.event(Event::PointerButton {
         pos: from,

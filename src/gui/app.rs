@@ -784,7 +784,7 @@ fn objects_section(ui: &mut egui::Ui, session: &mut Session, library: &ClassLibr
                 ui.horizontal(|ui| {
                     let label = ui.label("name");
                     ui.add(
-                        egui::TextEdit::singleline(&mut session.rename_text).desired_width(120.0),
+                        egui::TextEdit::singleline(&mut session.rename_text).desired_width(90.0),
                     )
                     .labelled_by(label.id);
                     if ui.button("Rename").clicked() {

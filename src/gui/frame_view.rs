@@ -108,6 +108,12 @@ impl FrameWorker {
         }
     }
 
+    /// What was asked for last: frame, method and document revision.
+    #[must_use]
+    pub fn last_request(&self) -> Option<(usize, RefineMethod, u64)> {
+        self.last_request
+    }
+
     /// The newest prepared frame, taken.
     #[must_use]
     pub fn take(&self) -> Option<PreparedFrame> {

@@ -175,9 +175,13 @@ impl SceneView {
             .or(response.interact_pointer_pos())
             .and_then(|p| self.marker_near(markers, p));
 
-        // Dragging a selected marker moves it; any other drag moves the camera.
+        // Dragging a selected marker moves it; any other drag moves the camera. Where the
+        // button went down decides (the pointer may be past the marker by now).
+        let pressed_on_marker = ui
+            .input(|i| i.pointer.press_origin())
+            .and_then(|p| self.marker_near(markers, p));
         if response.drag_started_by(egui::PointerButton::Primary)
-            && let Some(m) = hovered_marker
+            && let Some(m) = pressed_on_marker
             && markers
                 .iter()
                 .any(|k| (k.object, k.keypoint) == m && k.selected)

@@ -226,6 +226,11 @@ impl Session {
 
     /// Asks the worker for the frame shown, if it is not what it has.
     pub fn request_frame(&mut self) {
+        if self.frame_worker.last_request()
+            == Some((self.frame, self.method, self.document.revision()))
+        {
+            return;
+        }
         self.frame_worker.request(FrameRequest {
             frame: self.frame,
             method: self.method,
