@@ -534,6 +534,8 @@ fn refine_keypoints(
     let mut rendered_cache = DescriptorCache::new(&rendered_surface, k, radius);
     let mut measured_cache = DescriptorCache::new(&measured_surface, k, radius);
     let mut unmatched = 0;
+    // Keypoints FPFH judged, with their image displacement (zero when it kept them).
+    let mut judged: Vec<(usize, DVec2)> = Vec::new();
     for (index, keypoint) in object.keypoints.iter().enumerate() {
         let (Some(keypoint), Some(label)) = (keypoint, result.projected.keypoints[index]) else {
             continue;
@@ -557,10 +559,17 @@ fn refine_keypoints(
                 &mut measured_cache,
                 &params.fpfh,
             ) {
-                FpfhMatch::Moved { pixel, point } => {
-                    Some(((pixel, point), KeypointRefinement::Fpfh))
+                FpfhMatch::Moved {
+                    pixel: moved_to,
+                    point,
+                } => {
+                    judged.push((index, moved_to - pixel));
+                    Some(((moved_to, point), KeypointRefinement::Fpfh))
                 }
-                FpfhMatch::Kept => continue,
+                FpfhMatch::Kept => {
+                    judged.push((index, DVec2::ZERO));
+                    continue;
+                }
                 FpfhMatch::NoCandidate => None,
             }
         } else {
@@ -582,5 +591,116 @@ fn refine_keypoints(
         result.flags.push(format!(
             "{unmatched} keypoints found no measured point within the search radius"
         ));
+    }
+    check_fpfh_moves(&judged, result);
+}
+
+/// Drift moves an object's keypoints in the image by about the same amount: FPFH moves
+/// that disagree with the median displacement of the keypoints it judged (kept ones
+/// count as zero) are undone; with fewer than three judged keypoints a move cannot be
+/// checked, and the object is flagged.
+fn check_fpfh_moves(judged: &[(usize, DVec2)], result: &mut ObjectResult) {
+    let moved = judged.iter().filter(|(_, d)| *d != DVec2::ZERO).count();
+    if moved == 0 {
+        return;
+    }
+    if judged.len() < 3 {
+        result.flags.push(format!(
+            "{moved} FPFH moves could not be checked against other keypoints"
+        ));
+        return;
+    }
+    let median = |mut values: Vec<f64>| {
+        values.sort_by(f64::total_cmp);
+        let n = values.len();
+        if n % 2 == 1 {
+            values[n / 2]
+        } else {
+            0.5 * (values[n / 2 - 1] + values[n / 2])
+        }
+    };
+    let consensus = DVec2::new(
+        median(judged.iter().map(|(_, d)| d.x).collect()),
+        median(judged.iter().map(|(_, d)| d.y).collect()),
+    );
+    let tolerance_px = (0.5 * consensus.length()).max(FPFH_CONSENSUS_PX);
+    for &(index, displacement) in judged {
+        if displacement != DVec2::ZERO && (displacement - consensus).length() > tolerance_px {
+            result.refined.keypoints[index] = result.projected.keypoints[index];
+            result.keypoint_refinements[index] = KeypointRefinement::Unchanged;
+        }
+    }
+}
+
+/// FPFH moves within this many pixels of the keypoints' median displacement agree.
+const FPFH_CONSENSUS_PX: f64 = 3.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result_with(pixels: &[[f64; 2]], moved: &[[f64; 2]]) -> ObjectResult {
+        let label = |p: &[f64; 2]| {
+            Some(KeypointLabel {
+                pixel: Some(*p),
+                depth_m: 1.0,
+                visibility: Visibility::Visible,
+            })
+        };
+        let projected = ObjectLabel {
+            instance: "a".to_owned(),
+            class: "crate".to_owned(),
+            keypoint_names: (0..pixels.len()).map(|i| i.to_string()).collect(),
+            keypoints: pixels.iter().map(label).collect(),
+            bbox_px: None,
+        };
+        let mut refined = projected.clone();
+        refined.keypoints = moved.iter().map(label).collect();
+        ObjectResult {
+            projected,
+            refined,
+            method: RefineMethod::Fpfh,
+            keypoint_refinements: vec![KeypointRefinement::Fpfh; pixels.len()],
+            icp: None,
+            corrected_world_from_camera: None,
+            flags: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn fpfh_moves_against_the_consensus_are_undone_and_lone_moves_flagged() {
+        let projected = [[10.0, 10.0], [50.0, 10.0], [10.0, 50.0], [50.0, 50.0]];
+        let moved = [[15.0, 10.0], [55.0, 11.0], [16.0, 50.0], [44.0, 54.0]];
+        let mut result = result_with(&projected, &moved);
+        let judged: Vec<(usize, DVec2)> = (0..4)
+            .map(|i| {
+                (
+                    i,
+                    DVec2::from_array(moved[i]) - DVec2::from_array(projected[i]),
+                )
+            })
+            .collect();
+        check_fpfh_moves(&judged, &mut result);
+        assert_eq!(result.refined.keypoints[0].unwrap().pixel, Some(moved[0]));
+        assert_eq!(result.refined.keypoints[2].unwrap().pixel, Some(moved[2]));
+        // (−6, 4) against a consensus of about (5, 0.5): undone.
+        assert_eq!(
+            result.refined.keypoints[3].unwrap().pixel,
+            Some(projected[3])
+        );
+        assert_eq!(
+            result.keypoint_refinements[3],
+            KeypointRefinement::Unchanged
+        );
+        assert!(result.flags.is_empty());
+
+        let mut lone = result_with(&projected[..2], &moved[..2]);
+        check_fpfh_moves(&[(0, DVec2::new(5.0, 0.0)), (1, DVec2::ZERO)], &mut lone);
+        assert_eq!(
+            lone.flags.len(),
+            1,
+            "two judged keypoints cannot check a move"
+        );
+        assert_eq!(lone.refined.keypoints[0].unwrap().pixel, Some(moved[0]));
     }
 }
