@@ -362,7 +362,7 @@ impl KpaApp {
                 ));
             }
         });
-        let markers = markers(session, library);
+        let markers = markers(session);
         let current_pose = session
             .sequence
             .frames
@@ -714,7 +714,7 @@ fn set_texture(
 }
 
 /// Markers of every placed keypoint.
-fn markers(session: &Session, _library: &ClassLibrary) -> Vec<Marker> {
+fn markers(session: &Session) -> Vec<Marker> {
     let mut out = Vec::new();
     for (o, object) in session.document.annotation().objects.iter().enumerate() {
         for (k, keypoint) in object.keypoints.iter().enumerate() {
