@@ -161,13 +161,7 @@ fn keypoints_clicked_on_the_reconstruction_land_where_the_cursor_ray_meets_it() 
     assert_eq!(annotation_of(&harness).objects.len(), 1);
 
     // Zoom onto the object, as a user would before clicking.
-    let (lo, hi) = truth.objects[0].keypoints.iter().fold(
-        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-        |(lo, hi), k| {
-            let p = DVec3::from_array(k.position_m);
-            (lo.min(p), hi.max(p))
-        },
-    );
+    let (lo, hi) = truth.keypoint_bounds_m().unwrap();
     {
         let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
         view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
@@ -343,14 +337,7 @@ fn snapshots_of_the_3d_view_and_the_frame_view() {
 }
 
 fn zoom_onto_object(harness: &mut Harness<'static, KpaApp>) {
-    let annotation = annotation_of(harness);
-    let (lo, hi) = annotation.objects[0].keypoints.iter().fold(
-        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-        |(lo, hi), k| {
-            let p = DVec3::from_array(k.position_m);
-            (lo.min(p), hi.max(p))
-        },
-    );
+    let (lo, hi) = annotation_of(harness).keypoint_bounds_m().unwrap();
     let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
     view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
     harness.run_steps(2);

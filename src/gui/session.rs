@@ -143,18 +143,7 @@ impl Session {
             .filter_map(|f| f.world_from_camera)
             .collect();
         let up = scene_up(&poses);
-        let keypoints: Vec<DVec3> = document
-            .annotation()
-            .objects
-            .iter()
-            .flat_map(|o| o.keypoints.iter().map(|k| DVec3::from_array(k.position_m)))
-            .collect();
-        let focus = (!keypoints.is_empty()).then(|| {
-            keypoints.iter().fold(
-                (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-                |(lo, hi), p| (lo.min(*p), hi.max(*p)),
-            )
-        });
+        let focus = document.annotation().keypoint_bounds_m();
         let scene_view = SceneView::new(&scene.reconstruction, focus, up);
         let trajectory = Trajectory {
             stride: (poses.len() / 40).max(1),

@@ -56,6 +56,19 @@ pub struct Annotation {
 }
 
 impl Annotation {
+    /// The box around every annotated keypoint, world frame, metres; `None` when there
+    /// are none.
+    #[must_use]
+    pub fn keypoint_bounds_m(&self) -> Option<(glam::DVec3, glam::DVec3)> {
+        let mut points = self.objects.iter().flat_map(|o| {
+            o.keypoints
+                .iter()
+                .map(|k| glam::DVec3::from_array(k.position_m))
+        });
+        let first = points.next()?;
+        Some(points.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
+    }
+
     /// Checks what JSON cannot: finite positions, unit-able normals, unique instance names
     /// and keypoint names within an object.
     pub fn validate(&self) -> Result<(), String> {
@@ -92,5 +105,39 @@ impl Annotation {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keypoint_bounds_span_every_object() {
+        let keypoint = |p: [f64; 3]| AnnotatedKeypoint {
+            name: format!("{p:?}"),
+            position_m: p,
+            normal: None,
+            extra: serde_json::Map::new(),
+        };
+        let object = |points: &[[f64; 3]]| AnnotatedObject {
+            class: "crate".to_owned(),
+            instance: format!("{points:?}"),
+            keypoints: points.iter().map(|p| keypoint(*p)).collect(),
+            extra: serde_json::Map::new(),
+        };
+        let mut annotation = Annotation::default();
+        assert_eq!(annotation.keypoint_bounds_m(), None);
+        annotation.objects.push(object(&[[1.0, -2.0, 0.5]]));
+        annotation
+            .objects
+            .push(object(&[[-1.0, 3.0, 0.0], [0.0, 0.0, 2.0]]));
+        assert_eq!(
+            annotation.keypoint_bounds_m(),
+            Some((
+                glam::DVec3::new(-1.0, -2.0, 0.0),
+                glam::DVec3::new(1.0, 3.0, 2.0)
+            ))
+        );
     }
 }
