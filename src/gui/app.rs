@@ -1144,17 +1144,9 @@ fn review_panel(ui: &mut egui::Ui, session: &mut Session) -> Option<usize> {
                 }
                 ui.end_row();
                 for row in crate::review::table_rows(&review) {
-                    ui.label(row.class);
-                    ui.label(row.method.name());
-                    ui.label(row.subset);
-                    ui.label(row.stats.count.to_string());
-                    ui.label(format!(
-                        "{:.2} ± {:.2}",
-                        row.stats.mean_px, row.stats.standard_error_px
-                    ));
-                    ui.label(format!("{:.2}", row.stats.median_px));
-                    ui.label(format!("{:.2}", row.stats.p95_px));
-                    ui.label(format!("{:.1}%", 100.0 * row.visibility_agreement));
+                    for cell in row.cells() {
+                        ui.label(cell);
+                    }
                     ui.end_row();
                 }
             });

@@ -383,6 +383,25 @@ pub struct TableRow<'a> {
     pub visibility_agreement: f64,
 }
 
+impl TableRow<'_> {
+    /// The row as the tables show it: class, method, subset, n, mean ± s.e., median, p95
+    /// (pixels, two decimals) and visibility agreement (percent, one decimal).
+    #[must_use]
+    pub fn cells(&self) -> [String; 8] {
+        let s = self.stats;
+        [
+            self.class.to_owned(),
+            self.method.name().to_owned(),
+            self.subset.to_owned(),
+            s.count.to_string(),
+            format!("{:.2} ± {:.2}", s.mean_px, s.standard_error_px),
+            format!("{:.2}", s.median_px),
+            format!("{:.2}", s.p95_px),
+            format!("{:.1}%", 100.0 * self.visibility_agreement),
+        ]
+    }
+}
+
 /// Every row of the tables: per class, method and subset.
 #[must_use]
 pub fn table_rows(review: &Review) -> Vec<TableRow<'_>> {
@@ -423,19 +442,11 @@ pub fn to_markdown(review: &Review) -> String {
             RefineMethod::Icp => "object level",
             RefineMethod::JumpEdge | RefineMethod::Fpfh => "keypoint level",
         };
-        let s = row.stats;
+        let [class, method, subset, rest @ ..] = row.cells();
         let _ = writeln!(
             out,
-            "| {} | {} | {level} | {} | {} | {:.2} ± {:.2} | {:.2} | {:.2} | {:.1}% |",
-            row.class,
-            row.method.name(),
-            row.subset,
-            s.count,
-            s.mean_px,
-            s.standard_error_px,
-            s.median_px,
-            s.p95_px,
-            100.0 * row.visibility_agreement
+            "| {class} | {method} | {level} | {subset} | {} |",
+            rest.join(" | ")
         );
     }
     if let (Some(minutes), Some(rate)) = (

@@ -142,20 +142,7 @@ pub fn write_report(review: &Review, out: &Path) -> Result<(), ReportError> {
     );
     html.push_str("<table><tr><th>class</th><th>method</th><th>subset</th><th>n</th><th>mean ± s.e. px</th><th>median px</th><th>p95 px</th><th>visibility agreement</th></tr>\n");
     for row in crate::review::table_rows(review) {
-        let s = row.stats;
-        let _ = writeln!(
-            html,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2} ± {:.2}</td><td>{:.2}</td><td>{:.2}</td><td>{:.1}%</td></tr>",
-            row.class,
-            row.method.name(),
-            row.subset,
-            s.count,
-            s.mean_px,
-            s.standard_error_px,
-            s.median_px,
-            s.p95_px,
-            100.0 * row.visibility_agreement
-        );
+        let _ = writeln!(html, "<tr><td>{}</td></tr>", row.cells().join("</td><td>"));
     }
     html.push_str("</table>\n");
     if let (Some(minutes), Some(rate)) = (
