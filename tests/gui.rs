@@ -236,16 +236,12 @@ fn keypoints_clicked_on_the_reconstruction_land_where_the_cursor_ray_meets_it() 
     drop(harness);
 
     // Reloading shows the saved work.
-    let mut again = harness_for_reload(&sequence, dir.path());
+    let mut again = crate::harness(&sequence, dir.path(), false);
     assert_eq!(annotation_of(&again).objects, placed.objects);
     again
         .get_by_label_contains(&format!("crate-1 (crate, {}/12 keypoints)", targets.len()))
         .click();
     again.run_steps(2);
-}
-
-fn harness_for_reload(sequence: &Path, settings: &Path) -> Harness<'static, KpaApp> {
-    harness(sequence, settings, false)
 }
 
 /// Size in pixels of the 3D view.

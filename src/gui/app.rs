@@ -378,7 +378,6 @@ impl KpaApp {
         let response = session.scene_view.show(
             ui,
             geometry,
-            0,
             session.picker.get(),
             &markers,
             &session.trajectory,

@@ -72,9 +72,9 @@ pub struct SceneView {
     renderer: Renderer,
     view: Option<RenderedView>,
     texture: Option<egui::TextureHandle>,
-    /// What the last image was rendered for: camera, size in pixels, scene revision,
-    /// smooth (still) or flat (moving) shading.
-    rendered_for: Option<(OrbitCamera, [u32; 2], u64, bool)>,
+    /// What the last image was rendered for: camera, size in pixels, smooth (still) or
+    /// flat (moving) shading. The reconstruction does not change while a sequence is open.
+    rendered_for: Option<(OrbitCamera, [u32; 2], bool)>,
     /// Rendered pixels per point of the last image.
     pixels_per_point: f32,
     /// Screen rectangle of the view last frame.
@@ -162,7 +162,6 @@ impl SceneView {
         &mut self,
         ui: &mut egui::Ui,
         geometry: SceneGeometry<'_>,
-        scene_revision: u64,
         picker: Option<&SurfacePicker>,
         markers: &[Marker],
         trajectory: &Trajectory,
@@ -241,7 +240,7 @@ impl SceneView {
         } else {
             ui.ctx().pixels_per_point()
         };
-        self.render_if_needed(ui.ctx(), geometry, scene_revision, rect, scale, !in_motion);
+        self.render_if_needed(ui.ctx(), geometry, rect, scale, !in_motion);
         if in_motion {
             ui.ctx().request_repaint();
         }
@@ -276,7 +275,6 @@ impl SceneView {
         &mut self,
         ctx: &egui::Context,
         geometry: SceneGeometry<'_>,
-        scene_revision: u64,
         rect: Rect,
         pixels_per_point: f32,
         smooth: bool,
@@ -285,7 +283,7 @@ impl SceneView {
             ((rect.width() * pixels_per_point).round() as u32).max(1),
             ((rect.height() * pixels_per_point).round() as u32).max(1),
         ];
-        let key = (self.camera, size, scene_revision, smooth);
+        let key = (self.camera, size, smooth);
         if self.rendered_for == Some(key) {
             return;
         }
