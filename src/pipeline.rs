@@ -47,6 +47,30 @@ pub struct LabellingScene {
     pub params: PipelineParams,
     /// Spatial clusters of the reconstruction, so object windows render fast.
     pub index: ClusterIndex,
+    /// Per object (same order as `objects`), the primitives reaching into its region
+    /// grown by ICP's crop margin: all that refinement compares with the measured depth,
+    /// so its renders skip the rest of the scene.
+    pub surroundings: Vec<ClusterIndex>,
+}
+
+/// The primitives of `reconstruction` near each object (see
+/// [`LabellingScene::surroundings`]).
+fn surroundings_of(
+    reconstruction: &Reconstruction,
+    objects: &[PreparedObject],
+    params: &PipelineParams,
+) -> Vec<ClusterIndex> {
+    let margin = DVec3::splat(params.icp.crop_margin_m);
+    objects
+        .iter()
+        .map(|o| {
+            ClusterIndex::within(
+                reconstruction,
+                (o.region_min_m - margin).as_vec3(),
+                (o.region_max_m + margin).as_vec3(),
+            )
+        })
+        .collect()
 }
 
 /// The objects of `annotation` prepared on `reconstruction`.
@@ -67,6 +91,7 @@ impl LabellingScene {
     /// Prepares the objects of an edited annotation again, keeping the reconstruction.
     pub fn set_annotation(&mut self, annotation: &Annotation, library: &ClassLibrary) {
         self.objects = prepare_objects(&self.reconstruction, annotation, library, &self.params);
+        self.surroundings = surroundings_of(&self.reconstruction, &self.objects, &self.params);
     }
 
     /// Prepares the objects of `annotation` on `reconstruction`.
@@ -94,6 +119,7 @@ impl LabellingScene {
             }
         };
         let index = ClusterIndex::new(&reconstruction);
+        let surroundings = surroundings_of(&reconstruction, &objects, &params);
         Self {
             reconstruction,
             face_normals,
@@ -101,6 +127,7 @@ impl LabellingScene {
             intrinsics,
             params,
             index,
+            surroundings,
         }
     }
 }
@@ -300,7 +327,18 @@ pub fn label_frame(
     scene
         .objects
         .iter()
-        .map(|object| label_one(scene, object, renderer, world_from_camera, measured, method))
+        .zip(&scene.surroundings)
+        .map(|(object, surroundings)| {
+            label_one(
+                scene,
+                object,
+                surroundings,
+                renderer,
+                world_from_camera,
+                measured,
+                method,
+            )
+        })
         .collect()
 }
 
@@ -318,28 +356,18 @@ fn grown(window: PixelWindow, margin: u32, k: &Intrinsics) -> PixelWindow {
     }
 }
 
-/// How much of the image around an object a render covers.
-#[derive(Debug, Clone, Copy)]
-enum RenderScope {
-    /// The pixels the visibility tests read: around the keypoints.
-    Keypoints,
-    /// The object's whole box grown by a margin (pixels): what refinement compares.
-    Object(u32),
-}
-
-fn render_window(
+/// The object's box grown by `margin_px` on every side, showing the object's
+/// `surroundings`: what refinement compares.
+fn render_object_window(
     scene: &LabellingScene,
     renderer: &mut Renderer,
     object: &PreparedObject,
+    surroundings: &ClusterIndex,
     camera_from_world: &DAffine3,
-    scope: RenderScope,
+    margin_px: u32,
 ) -> Option<RenderedView> {
     let k = &scene.intrinsics;
-    let (window, margin_px) = match scope {
-        RenderScope::Keypoints => (object.keypoint_window_px(k, camera_from_world)?, 0),
-        RenderScope::Object(margin) => (object.window_px(k, camera_from_world)?, margin),
-    };
-    let window = grown(window, margin_px, k);
+    let window = grown(object.window_px(k, camera_from_world)?, margin_px, k);
     let mut view = RenderedView {
         window,
         depth_m: Vec::new(),
@@ -349,7 +377,7 @@ fn render_window(
     };
     renderer.render_indexed_into(
         &scene.reconstruction,
-        &scene.index,
+        surroundings,
         k,
         camera_from_world,
         RenderOutputs::default(),
@@ -358,9 +386,37 @@ fn render_window(
     Some(view)
 }
 
+/// The object's labels at `camera_from_world`, rendering only the pixels the visibility
+/// tests read.
+fn label_at(
+    scene: &LabellingScene,
+    renderer: &mut Renderer,
+    object: &PreparedObject,
+    camera_from_world: &DAffine3,
+    measured: Option<&DepthImage>,
+) -> ObjectLabel {
+    let k = &scene.intrinsics;
+    let tiles = renderer.render_tiles_indexed(
+        &scene.reconstruction,
+        &scene.index,
+        k,
+        camera_from_world,
+        &object.keypoint_tiles_px(k, camera_from_world),
+    );
+    label_object(
+        object,
+        k,
+        camera_from_world,
+        &tiles,
+        measured,
+        &scene.params.visibility,
+    )
+}
+
 fn label_one(
     scene: &LabellingScene,
     object: &PreparedObject,
+    surroundings: &ClusterIndex,
     renderer: &mut Renderer,
     world_from_camera: &DAffine3,
     measured: Option<&DepthImage>,
@@ -369,38 +425,7 @@ fn label_one(
     let k = &scene.intrinsics;
     let params = &scene.params;
     let camera_from_world = world_from_camera.inverse();
-    let centre = (object.region_min_m + object.region_max_m) / 2.0;
-    let centre_depth = camera_from_world.transform_point3(centre).z.max(0.1);
-    let margin_px = (k.fx_px * params.icp.crop_margin_m / centre_depth).ceil() as u32;
-    let scope = match method {
-        RefineMethod::None | RefineMethod::JumpEdge => RenderScope::Keypoints,
-        // Refinement compares the surroundings too: the drift may have moved the object
-        // by up to the margin. (Rendering ICP's target without the margin is faster but
-        // let a barrier frame get worse unflagged.)
-        RefineMethod::Fpfh | RefineMethod::Icp => RenderScope::Object(margin_px),
-    };
-    let view = render_window(scene, renderer, object, &camera_from_world, scope);
-    let empty = || RenderedView {
-        window: PixelWindow {
-            u0: 0,
-            v0: 0,
-            width: 0,
-            height: 0,
-        },
-        depth_m: Vec::new(),
-        face_ids: Vec::new(),
-        normals: None,
-        colors: None,
-    };
-    let view = view.unwrap_or_else(empty);
-    let projected = label_object(
-        object,
-        k,
-        &camera_from_world,
-        &view,
-        measured,
-        &params.visibility,
-    );
+    let projected = label_at(scene, renderer, object, &camera_from_world, measured);
     let unchanged = vec![KeypointRefinement::Unchanged; projected.keypoints.len()];
     let mut result = ObjectResult {
         refined: projected.clone(),
@@ -420,26 +445,43 @@ fn label_one(
             .push("no measured depth: refinement skipped".to_owned());
         return result;
     };
-    if view.window.is_empty() {
+    let centre = (object.region_min_m + object.region_max_m) / 2.0;
+    let centre_depth = camera_from_world.transform_point3(centre).z.max(0.1);
+    let margin_px = (k.fx_px * params.icp.crop_margin_m / centre_depth).ceil() as u32;
+    // Refinement compares the surroundings too: the drift may have moved the object by up
+    // to the margin. (Rendering ICP's target without the margin is faster but let a
+    // barrier frame get worse unflagged.) Jump-edge reads only the measured depth.
+    let view = match method {
+        RefineMethod::None | RefineMethod::JumpEdge => None,
+        RefineMethod::Fpfh | RefineMethod::Icp => render_object_window(
+            scene,
+            renderer,
+            object,
+            surroundings,
+            &camera_from_world,
+            margin_px,
+        ),
+    };
+    let in_view = match &view {
+        Some(view) => !view.window.is_empty(),
+        None => object.window_px(k, &camera_from_world).is_some(),
+    };
+    if !in_view {
         result
             .flags
             .push("object not in view: refinement skipped".to_owned());
         return result;
     }
-    match method {
-        RefineMethod::None => {}
-        RefineMethod::JumpEdge | RefineMethod::Fpfh => {
-            refine_keypoints(
-                scene,
-                object,
-                &camera_from_world,
-                &view,
-                measured,
-                method,
-                &mut result,
-            );
-        }
-        RefineMethod::Icp => {
+    match (method, view) {
+        (RefineMethod::JumpEdge | RefineMethod::Fpfh, view) => refine_keypoints(
+            scene,
+            object,
+            &camera_from_world,
+            view.as_ref(),
+            measured,
+            &mut result,
+        ),
+        (RefineMethod::Icp, Some(view)) => {
             let rotation = camera_from_world.matrix3;
             let normals = &scene.face_normals;
             let face_normal = |face: u32| (rotation * normals[face as usize].as_dvec3()).as_vec3();
@@ -471,21 +513,12 @@ fn label_one(
                 Ok(icp) => {
                     let corrected = world_from_camera * icp.estimated_from_true;
                     let corrected_camera_from_world = corrected.inverse();
-                    let view = render_window(
+                    result.refined = label_at(
                         scene,
                         renderer,
                         object,
                         &corrected_camera_from_world,
-                        RenderScope::Keypoints,
-                    )
-                    .unwrap_or_else(empty);
-                    result.refined = label_object(
-                        object,
-                        k,
-                        &corrected_camera_from_world,
-                        &view,
                         Some(measured),
-                        &params.visibility,
                     );
                     result.keypoint_refinements =
                         vec![KeypointRefinement::Icp; result.refined.keypoints.len()];
@@ -498,6 +531,7 @@ fn label_one(
                     .push(format!("ICP failed: {}", describe(&failure))),
             }
         }
+        (RefineMethod::None | RefineMethod::Icp, _) => {}
     }
     result
 }
@@ -506,23 +540,24 @@ fn describe(failure: &IcpFailure) -> String {
     failure.to_string()
 }
 
+/// Jump-edge adjustment, and FPFH matching of the other visible keypoints when `view`
+/// (the rendered object window) is given.
 fn refine_keypoints(
     scene: &LabellingScene,
     object: &PreparedObject,
     camera_from_world: &DAffine3,
-    view: &RenderedView,
+    view: Option<&RenderedView>,
     measured: &DepthImage,
-    method: RefineMethod,
     result: &mut ObjectResult,
 ) {
     let k = scene.intrinsics;
     let params = &scene.params;
-    let rendered_surface = RenderedSurface {
+    let rendered_surface = view.map(|view| RenderedSurface {
         view,
         intrinsics: k,
         normals: &scene.face_normals,
         rotation: camera_from_world.matrix3,
-    };
+    });
     let measured_surface = MeasuredSurface {
         depth: measured,
         intrinsics: k,
@@ -531,8 +566,12 @@ fn refine_keypoints(
         .fpfh
         .feature_radius_m
         .unwrap_or_else(|| 0.1 * (object.region_max_m - object.region_min_m).length());
-    let mut rendered_cache = DescriptorCache::new(&rendered_surface, k, radius);
-    let mut measured_cache = DescriptorCache::new(&measured_surface, k, radius);
+    let mut fpfh_caches = rendered_surface.as_ref().map(|rendered| {
+        (
+            DescriptorCache::new(rendered, k, radius),
+            DescriptorCache::new(&measured_surface, k, radius),
+        )
+    });
     let mut unmatched = 0;
     // Keypoints FPFH judged, with their image displacement (zero when it kept them).
     let mut judged: Vec<(usize, DVec2)> = Vec::new();
@@ -550,13 +589,13 @@ fn refine_keypoints(
         let moved = if is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
             nearest_measured_point(in_camera, measured, &k, &params.jump_edge)
                 .map(|m| (m, KeypointRefinement::JumpEdge))
-        } else if method == RefineMethod::Fpfh {
+        } else if let Some((rendered_cache, measured_cache)) = fpfh_caches.as_mut() {
             let normal = camera_from_world.transform_vector3(keypoint.normal);
             match match_keypoint(
                 in_camera,
                 normal,
-                &mut rendered_cache,
-                &mut measured_cache,
+                rendered_cache,
+                measured_cache,
                 &params.fpfh,
             ) {
                 FpfhMatch::Moved {

@@ -396,3 +396,142 @@ fn the_cluster_index_renders_exactly_what_the_plain_renderer_does() {
         }
     }
 }
+
+/// A camera low over the ground sheet, so the sheet runs from behind it to far ahead:
+/// cluster boxes straddle the near plane.
+fn low_camera(rng: &mut ChaCha8Rng) -> DAffine3 {
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+    let eye = DVec3::new(0.5 * azimuth.cos(), 0.5 * azimuth.sin(), 0.05);
+    look_at(eye, DVec3::new(0.0, 0.0, 0.15))
+}
+
+#[test]
+fn small_tiles_render_the_pixels_of_the_full_image() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let scene = bumpy_scene(&mut rng);
+    let index = kpa::geometry::render::ClusterIndex::new(&scene);
+    let mut renderer = kpa::geometry::render::Renderer::new();
+    let (mut compared, mut same_face, mut seen) = (0, 0, 0);
+    for pose in 0..6 {
+        let world_from_camera = if pose % 2 == 0 {
+            random_camera(&mut rng)
+        } else {
+            low_camera(&mut rng)
+        };
+        let camera_from_world = world_from_camera.inverse();
+        let full = render(
+            &scene,
+            &CAMERA,
+            &camera_from_world,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        // 2×2 tiles as the visibility tests ask for, a few larger ones, and tiles at the
+        // image's last row and column.
+        let mut tiles: Vec<PixelWindow> = (0..70)
+            .map(|_| {
+                let (width, height) = if rng.random_bool(0.8) {
+                    (2, 2)
+                } else {
+                    (rng.random_range(1..6), rng.random_range(1..6))
+                };
+                PixelWindow {
+                    u0: rng.random_range(0..CAMERA.width_px - width),
+                    v0: rng.random_range(0..CAMERA.height_px - height),
+                    width,
+                    height,
+                }
+            })
+            .collect();
+        tiles.push(PixelWindow {
+            u0: CAMERA.width_px - 1,
+            v0: CAMERA.height_px - 1,
+            width: 1,
+            height: 1,
+        });
+        let rendered =
+            renderer.render_tiles_indexed(&scene, &index, &CAMERA, &camera_from_world, &tiles);
+        assert_eq!(rendered.tiles.len(), tiles.len());
+        for tile in &rendered.tiles {
+            for v in tile.window.v0..tile.window.v0 + tile.window.height {
+                for u in tile.window.u0..tile.window.u0 + tile.window.width {
+                    let i =
+                        ((v - tile.window.v0) * tile.window.width + u - tile.window.u0) as usize;
+                    let j = (v * CAMERA.width_px + u) as usize;
+                    let (a, b) = (tile.depth_m[i], full.depth_m[j]);
+                    // A window shifts the principal point: rounding differs in the last
+                    // bits, and a centre exactly on an edge may pick the other triangle.
+                    assert_eq!(a > 0.0, b > 0.0, "pixel ({u}, {v}), pose {pose}");
+                    assert!((a - b).abs() <= 1e-5 * b, "{a} vs {b}");
+                    compared += 1;
+                    seen += usize::from(b > 0.0);
+                    same_face += usize::from(tile.face_ids[i] == full.face_ids[j]);
+                    assert_eq!(
+                        kpa::geometry::render::RenderedDepth::depth_at(&rendered, u, v),
+                        (a > 0.0).then_some(a)
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        seen > compared / 2,
+        "the tiles see the scene: {seen} of {compared}"
+    );
+    assert!(
+        same_face as f64 >= 0.995 * compared as f64,
+        "{same_face} of {compared}"
+    );
+}
+
+#[test]
+fn an_index_of_the_surroundings_of_a_box_renders_what_the_full_scene_shows_in_it() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let scene = bumpy_scene(&mut rng);
+    let (lo, hi) = (Vec3::new(0.0, -0.2, 0.2), Vec3::new(0.35, 0.2, 0.6));
+    let near = kpa::geometry::render::ClusterIndex::within(&scene, lo, hi);
+    assert!(
+        near.len() < scene.triangles.len() / 2,
+        "{} kept",
+        near.len()
+    );
+    let mut renderer = kpa::geometry::render::Renderer::new();
+    let mut inside = 0;
+    for _ in 0..4 {
+        let world_from_camera = random_camera(&mut rng);
+        let camera_from_world = world_from_camera.inverse();
+        let full = render(
+            &scene,
+            &CAMERA,
+            &camera_from_world,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs::default(),
+        );
+        let mut cropped = full.clone();
+        renderer.render_indexed_into(
+            &scene,
+            &near,
+            &CAMERA,
+            &camera_from_world,
+            RenderOutputs::default(),
+            &mut cropped,
+        );
+        for (i, (&depth, &face)) in full.depth_m.iter().zip(&full.face_ids).enumerate() {
+            if face == NO_FACE {
+                continue;
+            }
+            let pixel = glam::DVec2::new((i % 320) as f64, (i / 320) as f64);
+            let point = world_from_camera
+                .transform_point3(CAMERA.unproject(pixel, f64::from(depth)))
+                .as_vec3();
+            // Where the scene shows a point of the box, the nearest surface is in the
+            // index, and so is everything in front of it that the index keeps.
+            if point.cmpge(lo).all() && point.cmple(hi).all() {
+                inside += 1;
+                assert_eq!(cropped.face_ids[i], face, "pixel {i}");
+                assert_eq!(cropped.depth_m[i], depth);
+            }
+        }
+    }
+    assert!(inside > 1000, "{inside} pixels see the box");
+}

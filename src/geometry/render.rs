@@ -283,28 +283,20 @@ impl Renderer {
         if let Some(index) = index {
             let to_camera = |p: Vec3| rotation * p + translation;
             let radii = reconstruction.radii_m.as_deref();
-            index.clusters.par_iter().for_each(|cluster| {
+            index.window_clusters().par_iter().for_each(|cluster| {
                 if !cluster.may_be_seen(rotation, translation, &projection) {
                     return;
                 }
-                for &primitive in &index.order[cluster.start as usize..cluster.end as usize] {
-                    if reconstruction.kind == ReconstructionKind::Mesh {
-                        let corners = reconstruction.triangles[primitive as usize]
-                            .map(|i| to_camera(reconstruction.positions_m[i as usize]));
-                        draw_triangle(&projection, &nearest, corners, primitive);
-                    } else {
-                        let i = primitive as usize;
-                        let radius = radii.map_or(POINT_RADIUS_M, |r| r[i]);
-                        let centre = to_camera(reconstruction.positions_m[i]);
-                        draw_disc(
-                            &projection,
-                            &nearest,
-                            centre,
-                            rotation * reconstruction.normals[i],
-                            radius,
-                            primitive,
-                        );
-                    }
+                for &primitive in index.members(cluster) {
+                    draw_primitive(
+                        reconstruction,
+                        radii,
+                        primitive,
+                        rotation,
+                        &to_camera,
+                        &projection,
+                        &nearest,
+                    );
                 }
             });
         } else {
@@ -348,14 +340,7 @@ impl Renderer {
         packed
             .par_iter()
             .with_min_len(8192)
-            .map(|p| {
-                let value = p.load(Ordering::Relaxed);
-                if value == EMPTY_PIXEL {
-                    (0.0, NO_FACE)
-                } else {
-                    (f32::from_bits((value >> 32) as u32), value as u32)
-                }
-            })
+            .map(|p| unpack(p.load(Ordering::Relaxed)))
             .unzip_into_vecs(&mut view.depth_m, &mut view.face_ids);
         view.normals = None;
         view.colors = None;
@@ -369,6 +354,195 @@ impl Renderer {
                 view,
             );
         }
+    }
+}
+
+/// Draws one triangle (meshes) or disc (surfels, points) of `reconstruction`.
+fn draw_primitive(
+    reconstruction: &Reconstruction,
+    radii: Option<&[f32]>,
+    primitive: u32,
+    rotation: glam::Mat3,
+    to_camera: &impl Fn(Vec3) -> Vec3,
+    projection: &Projection,
+    nearest: &NearestBuffer<'_>,
+) {
+    if reconstruction.kind == ReconstructionKind::Mesh {
+        let corners = reconstruction.triangles[primitive as usize]
+            .map(|i| to_camera(reconstruction.positions_m[i as usize]));
+        draw_triangle(projection, nearest, corners, primitive);
+    } else {
+        let i = primitive as usize;
+        let radius = radii.map_or(POINT_RADIUS_M, |r| r[i]);
+        let centre = to_camera(reconstruction.positions_m[i]);
+        draw_disc(
+            projection,
+            nearest,
+            centre,
+            rotation * reconstruction.normals[i],
+            radius,
+            primitive,
+        );
+    }
+}
+
+/// Depth rendered over some pixels of the image, looked up by image pixel.
+pub trait RenderedDepth {
+    /// Depth at image pixel (u, v), if rendered there and something is seen.
+    fn depth_at(&self, u: u32, v: u32) -> Option<f32>;
+}
+
+impl RenderedDepth for RenderedView {
+    fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
+        RenderedView::depth_at(self, u, v)
+    }
+}
+
+/// Small rendered windows, such as the 2×2 pixels around each keypoint
+/// ([`Renderer::render_tiles_indexed`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RenderedTiles {
+    /// The windows, depth and face ids only.
+    pub tiles: Vec<RenderedView>,
+}
+
+impl RenderedDepth for RenderedTiles {
+    fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
+        let w = |t: &RenderedView| t.window;
+        self.tiles
+            .iter()
+            .find(|t| {
+                u >= w(t).u0
+                    && v >= w(t).v0
+                    && u < w(t).u0 + w(t).width
+                    && v < w(t).v0 + w(t).height
+            })
+            .and_then(|t| t.depth_at(u, v))
+    }
+}
+
+impl Renderer {
+    /// Renders depth and face ids over each of `tiles` (small windows), with one pass
+    /// over `index`'s clusters: each pixel equals a render of the whole image there. This
+    /// is what the visibility tests need (2×2 pixels per keypoint) at a small fraction of
+    /// the cost of the window around all keypoints.
+    pub fn render_tiles_indexed(
+        &mut self,
+        reconstruction: &Reconstruction,
+        index: &ClusterIndex,
+        intrinsics: &Intrinsics,
+        camera_from_world: &DAffine3,
+        tiles: &[PixelWindow],
+    ) -> RenderedTiles {
+        let rotation = camera_from_world.matrix3.as_mat3();
+        let translation = camera_from_world.translation.as_vec3();
+        let to_camera = |p: Vec3| rotation * p + translation;
+        let radii = reconstruction.radii_m.as_deref();
+        let full = Projection::new(intrinsics, PixelWindow::full(intrinsics));
+        let projections: Vec<Projection> = tiles
+            .iter()
+            .map(|t| Projection::new(intrinsics, *t))
+            .collect();
+        let mut offsets = Vec::with_capacity(tiles.len() + 1);
+        offsets.push(0);
+        for t in tiles {
+            offsets.push(offsets.last().copied().unwrap_or(0) + t.len());
+        }
+        let total = offsets.last().copied().unwrap_or(0);
+        if self.packed.len() < total {
+            self.packed
+                .resize_with(total, || AtomicU64::new(EMPTY_PIXEL));
+        }
+        for p in &self.packed[..total] {
+            p.store(EMPTY_PIXEL, Ordering::Relaxed);
+        }
+        let Some(union) = tiles.iter().copied().reduce(|a, b| {
+            let (u0, v0) = (a.u0.min(b.u0), a.v0.min(b.v0));
+            let u1 = (a.u0 + a.width).max(b.u0 + b.width);
+            let v1 = (a.v0 + a.height).max(b.v0 + b.height);
+            PixelWindow {
+                u0,
+                v0,
+                width: u1 - u0,
+                height: v1 - v0,
+            }
+        }) else {
+            return RenderedTiles::default();
+        };
+        let touches =
+            |b: [f32; 4], w: &PixelWindow| overlaps(b, w.u0 as f32, w.v0 as f32, w.width, w.height);
+        // Descend the tree once for up to 64 tiles, carrying which tiles a box may touch.
+        let top = index.levels.len().saturating_sub(1);
+        let mut stack = Vec::new();
+        for (chunk, group) in tiles.chunks(64).enumerate() {
+            stack.push((top, 0_usize, u64::MAX >> (64 - group.len())));
+            while let Some((level, j, mask)) = stack.pop() {
+                let Some(cluster) = index.levels[level].get(j) else {
+                    continue;
+                };
+                let Some(bounds) = cluster.screen_bounds(rotation, translation, &full) else {
+                    continue;
+                };
+                if !touches(bounds, &union) {
+                    continue;
+                }
+                let touched = (0..group.len())
+                    .filter(|&t| mask & (1 << t) != 0 && touches(bounds, &group[t]))
+                    .fold(0_u64, |m, t| m | (1 << t));
+                if touched == 0 {
+                    continue;
+                }
+                if level > 0 {
+                    stack.push((level - 1, 2 * j, touched));
+                    stack.push((level - 1, 2 * j + 1, touched));
+                    continue;
+                }
+                for t in (0..group.len()).filter(|&t| touched & (1 << t) != 0) {
+                    let t = chunk * 64 + t;
+                    let nearest = NearestBuffer {
+                        packed: &self.packed[offsets[t]..offsets[t + 1]],
+                    };
+                    for &primitive in index.members(cluster) {
+                        draw_primitive(
+                            reconstruction,
+                            radii,
+                            primitive,
+                            rotation,
+                            &to_camera,
+                            &projections[t],
+                            &nearest,
+                        );
+                    }
+                }
+            }
+        }
+        let tiles = tiles
+            .iter()
+            .enumerate()
+            .map(|(t, &window)| {
+                let (depth_m, face_ids) = self.packed[offsets[t]..offsets[t + 1]]
+                    .iter()
+                    .map(|p| unpack(p.load(Ordering::Relaxed)))
+                    .unzip();
+                RenderedView {
+                    window,
+                    depth_m,
+                    face_ids,
+                    normals: None,
+                    colors: None,
+                }
+            })
+            .collect();
+        RenderedTiles { tiles }
+    }
+}
+
+/// A pixel of the nearest-surface buffer as (depth, face); (0, [`NO_FACE`]) when empty.
+fn unpack(value: u64) -> (f32, u32) {
+    if value == EMPTY_PIXEL {
+        (0.0, NO_FACE)
+    } else {
+        (f32::from_bits((value >> 32) as u32), value as u32)
     }
 }
 
@@ -390,17 +564,25 @@ pub fn render(
     )
 }
 
-/// Primitives per cluster of a [`ClusterIndex`].
-const CLUSTER_SIZE: usize = 256;
+/// Primitives per leaf of a [`ClusterIndex`].
+const LEAF_SIZE: usize = 8;
 
-/// A reconstruction's triangles (or surfels) sorted along a Morton curve and grouped into
-/// clusters of [`CLUSTER_SIZE`] with world bounding boxes, built once per
-/// reconstruction. Rendering a window then skips every cluster whose box projects
-/// outside it; the image is the same as without the index.
+/// The level of a [`ClusterIndex`] whose clusters window renders test (256 primitives
+/// each): coarse enough that the tests cost little beside the drawing.
+const WINDOW_LEVEL: usize = 5;
+
+/// A reconstruction's triangles (or surfels) sorted along a Morton curve into a tree of
+/// world bounding boxes, built once per reconstruction: runs of [`LEAF_SIZE`] primitives
+/// at the bottom, each level above bounding pairs of the one below, up to one box.
+/// Rendering a window skips every cluster of 256 primitives whose box projects outside
+/// it; rendering a few pixels descends the tree to the leaves that may touch them. The
+/// image is the same as without the index.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClusterIndex {
     order: Vec<u32>,
-    clusters: Vec<Cluster>,
+    /// `levels[0]` are the leaves; `levels[i + 1][j]` bounds `levels[i][2j]` and
+    /// `levels[i][2j + 1]`; the last level has one cluster (none when empty).
+    levels: Vec<Vec<Cluster>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -409,6 +591,17 @@ struct Cluster {
     max: Vec3,
     start: u32,
     end: u32,
+}
+
+impl Cluster {
+    fn union(&self, other: &Self) -> Self {
+        Self {
+            min: self.min.min(other.min),
+            max: self.max.max(other.max),
+            start: self.start.min(other.start),
+            end: self.end.max(other.end),
+        }
+    }
 }
 
 /// Spreads the low 10 bits of `v` to every third bit.
@@ -424,6 +617,31 @@ impl ClusterIndex {
     /// Builds the index of a reconstruction.
     #[must_use]
     pub fn new(reconstruction: &Reconstruction) -> Self {
+        Self::build(reconstruction, |_, _| true)
+    }
+
+    /// The index of the primitives whose bounding boxes meet the world box `min..max`:
+    /// renders with it show only what lies in (or reaches into) the box.
+    #[must_use]
+    pub fn within(reconstruction: &Reconstruction, min: Vec3, max: Vec3) -> Self {
+        Self::build(reconstruction, |lo, hi| {
+            lo.cmple(max).all() && hi.cmpge(min).all()
+        })
+    }
+
+    /// Primitives the index covers.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    /// Whether the index covers no primitive.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    fn build(reconstruction: &Reconstruction, keep: impl Fn(Vec3, Vec3) -> bool) -> Self {
         let radii = reconstruction.radii_m.as_deref();
         let bounds = |i: usize| -> (Vec3, Vec3) {
             if reconstruction.kind == ReconstructionKind::Mesh {
@@ -452,10 +670,15 @@ impl ClusterIndex {
                 .as_uvec3();
             spread_bits(cell.x) | (spread_bits(cell.y) << 1) | (spread_bits(cell.z) << 2)
         };
-        let mut order: Vec<u32> = (0..count as u32).collect();
+        let mut order: Vec<u32> = (0..count as u32)
+            .filter(|&i| {
+                let (a, b) = bounds(i as usize);
+                keep(a, b)
+            })
+            .collect();
         order.sort_by_key(|&i| (code(i as usize), i));
-        let clusters = order
-            .chunks(CLUSTER_SIZE)
+        let leaves: Vec<Cluster> = order
+            .chunks(LEAF_SIZE)
             .enumerate()
             .map(|(k, members)| {
                 let (min, max) = members.iter().fold(
@@ -465,7 +688,7 @@ impl ClusterIndex {
                         (lo.min(a), hi.max(b))
                     },
                 );
-                let start = (k * CLUSTER_SIZE) as u32;
+                let start = (k * LEAF_SIZE) as u32;
                 Cluster {
                     min,
                     max,
@@ -474,11 +697,83 @@ impl ClusterIndex {
                 }
             })
             .collect();
-        Self { order, clusters }
+        let mut levels = vec![leaves];
+        while levels.last().is_some_and(|l| l.len() > 1) {
+            let below = levels.last().map(Vec::as_slice).unwrap_or_default();
+            let above = below
+                .chunks(2)
+                .map(|pair| pair.iter().skip(1).fold(pair[0], |a, b| a.union(b)))
+                .collect();
+            levels.push(above);
+        }
+        Self { order, levels }
+    }
+
+    /// The clusters window renders test.
+    fn window_clusters(&self) -> &[Cluster] {
+        let level = WINDOW_LEVEL.min(self.levels.len().saturating_sub(1));
+        self.levels.get(level).map_or(&[], Vec::as_slice)
+    }
+
+    /// The primitives of `cluster`.
+    fn members(&self, cluster: &Cluster) -> &[u32] {
+        &self.order[cluster.start as usize..cluster.end as usize]
     }
 }
 
 impl Cluster {
+    /// The box's corner `c` (bit 0: x, bit 1: y, bit 2: z; set = max).
+    fn corner(&self, c: usize) -> Vec3 {
+        Vec3::new(
+            if c & 1 == 0 { self.min.x } else { self.max.x },
+            if c & 2 == 0 { self.min.y } else { self.max.y },
+            if c & 4 == 0 { self.min.z } else { self.max.z },
+        )
+    }
+
+    /// Where the box may land in `projection`'s coordinates, as `[x0, y0, x1, y1]`
+    /// (conservative): `None` when it is wholly behind the near plane. A box that
+    /// straddles the near plane is clipped by it: its bounds are those of its corners in
+    /// front and of the points where its edges cross the plane.
+    fn screen_bounds(
+        &self,
+        rotation: glam::Mat3,
+        translation: Vec3,
+        projection: &Projection,
+    ) -> Option<[f32; 4]> {
+        let corners: [Vec3; 8] = std::array::from_fn(|c| rotation * self.corner(c) + translation);
+        let (mut lo_x, mut hi_x, mut lo_y, mut hi_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+        let mut add = |q: Vec3| {
+            let (x, y) = projection.project(q);
+            lo_x = lo_x.min(x);
+            hi_x = hi_x.max(x);
+            lo_y = lo_y.min(y);
+            hi_y = hi_y.max(y);
+        };
+        let in_front = |q: &Vec3| q.z >= NEAR_PLANE_M;
+        let front = corners.iter().filter(|q| in_front(q)).count();
+        if front == 0 {
+            return None;
+        }
+        corners.iter().filter(|q| in_front(q)).for_each(|q| add(*q));
+        if front < 8 {
+            // Edges join corners that differ in one bit.
+            for a in 0..8 {
+                for bit in [1, 2, 4] {
+                    let b = a | bit;
+                    let (p, q) = (corners[a], corners[b]);
+                    if a != b && in_front(&p) != in_front(&q) {
+                        let t = (NEAR_PLANE_M - p.z) / (q.z - p.z);
+                        let mut crossing = p + t * (q - p);
+                        crossing.z = NEAR_PLANE_M;
+                        add(crossing);
+                    }
+                }
+            }
+        }
+        Some([lo_x, lo_y, hi_x, hi_y])
+    }
+
     /// Whether any part of the box may land in the window (conservative).
     fn may_be_seen(
         &self,
@@ -486,48 +781,15 @@ impl Cluster {
         translation: Vec3,
         projection: &Projection,
     ) -> bool {
-        let (mut lo_x, mut hi_x, mut lo_y, mut hi_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-        for corner in 0..8 {
-            let p = Vec3::new(
-                if corner & 1 == 0 {
-                    self.min.x
-                } else {
-                    self.max.x
-                },
-                if corner & 2 == 0 {
-                    self.min.y
-                } else {
-                    self.max.y
-                },
-                if corner & 4 == 0 {
-                    self.min.z
-                } else {
-                    self.max.z
-                },
-            );
-            let q = rotation * p + translation;
-            if q.z < NEAR_PLANE_M {
-                // Straddling or behind the camera: keep it unless wholly behind.
-                return (0..8).any(|c| {
-                    let p = Vec3::new(
-                        if c & 1 == 0 { self.min.x } else { self.max.x },
-                        if c & 2 == 0 { self.min.y } else { self.max.y },
-                        if c & 4 == 0 { self.min.z } else { self.max.z },
-                    );
-                    (rotation * p + translation).z >= NEAR_PLANE_M
-                });
-            }
-            let (x, y) = projection.project(q);
-            lo_x = lo_x.min(x);
-            hi_x = hi_x.max(x);
-            lo_y = lo_y.min(y);
-            hi_y = hi_y.max(y);
-        }
-        hi_x >= -1.0
-            && lo_x <= projection.width as f32
-            && hi_y >= -1.0
-            && lo_y <= projection.height as f32
+        self.screen_bounds(rotation, translation, projection)
+            .is_some_and(|b| overlaps(b, 0.0, 0.0, projection.width, projection.height))
     }
+}
+
+/// Whether screen bounds `[x0, y0, x1, y1]` may touch the pixels of a window whose first
+/// pixel is at (`u0`, `v0`) (a pixel's centre is its integer coordinate).
+fn overlaps(b: [f32; 4], u0: f32, v0: f32, width: u32, height: u32) -> bool {
+    b[2] >= u0 - 1.0 && b[0] <= u0 + width as f32 && b[3] >= v0 - 1.0 && b[1] <= v0 + height as f32
 }
 
 /// Disc radius given to the points of a bare point cloud, metres.
@@ -594,18 +856,10 @@ fn draw_clipped_triangle(
     [[ax, ay], [bx, by], [cx, cy]]: [[f32; 2]; 3],
     face: u32,
 ) {
-    let min_x = ax.min(bx).min(cx).ceil().max(0.0);
-    let max_x = ax
-        .max(bx)
-        .max(cx)
-        .floor()
-        .min(projection.width as f32 - 1.0);
-    let min_y = ay.min(by).min(cy).ceil().max(0.0);
-    let max_y = ay
-        .max(by)
-        .max(cy)
-        .floor()
-        .min(projection.height as f32 - 1.0);
+    let min_x = ceil(ax.min(bx).min(cx)).max(0.0);
+    let max_x = floor(ax.max(bx).max(cx)).min(projection.width as f32 - 1.0);
+    let min_y = ceil(ay.min(by).min(cy)).max(0.0);
+    let max_y = floor(ay.max(by).max(cy)).min(projection.height as f32 - 1.0);
     if !(min_x <= max_x && min_y <= max_y) {
         return;
     }
@@ -646,9 +900,11 @@ fn draw_clipped_triangle(
         for &(a, b, c) in &edges {
             let rest = b * yf + c;
             if a > 0.0 {
-                lo = lo.max((-rest / a).floor() as i64 - 1);
+                // Truncation is within one of floor and ceil; every pixel of the span
+                // is tested exactly below, so a span one wider is only slower.
+                lo = lo.max((-rest / a) as i64 - 2);
             } else if a < 0.0 {
-                hi = hi.min((-rest / a).ceil() as i64 + 1);
+                hi = hi.min((-rest / a) as i64 + 2);
             } else if rest < 0.0 {
                 hi = lo - 1;
             }
@@ -672,6 +928,19 @@ fn draw_clipped_triangle(
 }
 
 /// Draws an oriented disc (surfel) by intersecting each pixel ray with its plane.
+/// `x.floor()` without a call into libm (x86-64's baseline has no rounding instruction,
+/// and the rasteriser rounds a few times per triangle). Exact for finite `x`; values
+/// beyond the i64 range saturate, which the callers clamp to the image anyway.
+fn floor(x: f32) -> f32 {
+    let t = x as i64 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// `x.ceil()` as [`floor`] does it.
+fn ceil(x: f32) -> f32 {
+    -floor(-x)
+}
+
 fn draw_disc(
     projection: &Projection,
     buffers: &NearestBuffer<'_>,
@@ -699,10 +968,10 @@ fn draw_disc(
         min_y = min_y.min(y);
         max_y = max_y.max(y);
     }
-    let min_x = min_x.ceil().max(0.0);
-    let max_x = max_x.floor().min(projection.width as f32 - 1.0);
-    let min_y = min_y.ceil().max(0.0);
-    let max_y = max_y.floor().min(projection.height as f32 - 1.0);
+    let min_x = ceil(min_x).max(0.0);
+    let max_x = floor(max_x).min(projection.width as f32 - 1.0);
+    let min_y = ceil(min_y).max(0.0);
+    let max_y = floor(max_y).min(projection.height as f32 - 1.0);
     if !(min_x <= max_x && min_y <= max_y) {
         return;
     }

@@ -18,7 +18,7 @@
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::render::{PixelWindow, RenderedView};
+use crate::geometry::render::{PixelWindow, RenderedDepth};
 use crate::geometry::surface_normal::surface_normal_near;
 use crate::model::annotation::AnnotatedObject;
 use crate::model::class_schema::ClassSchema;
@@ -149,25 +149,35 @@ impl PreparedObject {
         clip_box(lo, hi, intrinsics)
     }
 
-    /// The smallest window holding the 2×2 pixels around every keypoint in the image:
-    /// all the visibility tests read. `None` when no keypoint is in the image.
+    /// The 2×2 pixels around each keypoint in the image (fewer at the image's edges): all
+    /// the visibility tests read, one window per keypoint.
     #[must_use]
-    pub fn keypoint_window_px(
+    pub fn keypoint_tiles_px(
         &self,
         intrinsics: &Intrinsics,
         camera_from_world: &DAffine3,
-    ) -> Option<PixelWindow> {
-        let [x0, y0, x1, y1] = self.keypoint_pixel_bounds(intrinsics, camera_from_world, None)?;
-        let u0 = x0.floor().max(0.0) as u32;
-        let v0 = y0.floor().max(0.0) as u32;
-        let u1 = ((x1.floor() + 1.0) as u32).min(intrinsics.width_px - 1);
-        let v1 = ((y1.floor() + 1.0) as u32).min(intrinsics.height_px - 1);
-        Some(PixelWindow {
-            u0,
-            v0,
-            width: u1 - u0 + 1,
-            height: v1 - v0 + 1,
-        })
+    ) -> Vec<PixelWindow> {
+        self.keypoints
+            .iter()
+            .flatten()
+            .filter_map(|k| {
+                let pixel = intrinsics.project(camera_from_world.transform_point3(k.position_m))?;
+                if !intrinsics.contains(pixel) {
+                    return None;
+                }
+                let (u, v) = (pixel.x.floor(), pixel.y.floor());
+                let u0 = u.max(0.0) as u32;
+                let v0 = v.max(0.0) as u32;
+                let u1 = ((u + 1.0) as u32).min(intrinsics.width_px - 1);
+                let v1 = ((v + 1.0) as u32).min(intrinsics.height_px - 1);
+                Some(PixelWindow {
+                    u0,
+                    v0,
+                    width: u1 - u0 + 1,
+                    height: v1 - v0 + 1,
+                })
+            })
+            .collect()
     }
 
     /// `start` grown to hold the pixel of every keypoint in the image.
@@ -248,13 +258,13 @@ fn pixels_around(pixel: DVec2, intrinsics: &Intrinsics) -> impl Iterator<Item = 
 }
 
 /// Labels one keypoint. `rendered` must cover the keypoint's pixels (see
-/// [`PreparedObject::window_px`]).
+/// [`PreparedObject::keypoint_tiles_px`]).
 #[must_use]
 pub fn label_keypoint(
     keypoint: &PreparedKeypoint,
     intrinsics: &Intrinsics,
     camera_from_world: &DAffine3,
-    rendered: &RenderedView,
+    rendered: &dyn RenderedDepth,
     measured: Option<&DepthImage>,
     params: &VisibilityParams,
 ) -> KeypointLabel {
@@ -312,7 +322,7 @@ pub fn label_object(
     object: &PreparedObject,
     intrinsics: &Intrinsics,
     camera_from_world: &DAffine3,
-    rendered: &RenderedView,
+    rendered: &dyn RenderedDepth,
     measured: Option<&DepthImage>,
     params: &VisibilityParams,
 ) -> ObjectLabel {
