@@ -573,7 +573,8 @@ fn refine_keypoints(
         )
     });
     let mut unmatched = 0;
-    // Keypoints FPFH judged, with their image displacement (zero when it kept them).
+    // Keypoints a method judged, with their image displacement (zero when FPFH kept
+    // them): jump-edge moves, and FPFH's moves and keeps.
     let mut judged: Vec<(usize, DVec2)> = Vec::new();
     for (index, keypoint) in object.keypoints.iter().enumerate() {
         let (Some(keypoint), Some(label)) = (keypoint, result.projected.keypoints[index]) else {
@@ -587,8 +588,11 @@ fn refine_keypoints(
         };
         let in_camera = camera_from_world.transform_point3(keypoint.position_m);
         let moved = if is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
-            nearest_measured_point(in_camera, measured, &k, &params.jump_edge)
-                .map(|m| (m, KeypointRefinement::JumpEdge))
+            let nearest = nearest_measured_point(in_camera, measured, &k, &params.jump_edge);
+            if let Some((moved_to, _)) = nearest {
+                judged.push((index, moved_to - pixel));
+            }
+            nearest.map(|m| (m, KeypointRefinement::JumpEdge))
         } else if let Some((rendered_cache, measured_cache)) = fpfh_caches.as_mut() {
             let normal = camera_from_world.transform_vector3(keypoint.normal);
             match match_keypoint(
@@ -631,21 +635,21 @@ fn refine_keypoints(
             "{unmatched} keypoints found no measured point within the search radius"
         ));
     }
-    check_fpfh_moves(&judged, result);
+    check_keypoint_moves(&judged, result);
 }
 
-/// Drift moves an object's keypoints in the image by about the same amount: FPFH moves
-/// that disagree with the median displacement of the keypoints it judged (kept ones
-/// count as zero) are undone; with fewer than three judged keypoints a move cannot be
-/// checked, and the object is flagged.
-fn check_fpfh_moves(judged: &[(usize, DVec2)], result: &mut ObjectResult) {
+/// Drift moves an object's keypoints in the image by about the same amount: jump-edge
+/// and FPFH moves that disagree with the median displacement of the keypoints the
+/// methods judged (those FPFH kept count as zero) are undone; with fewer than three
+/// judged keypoints a move cannot be checked, and the object is flagged.
+fn check_keypoint_moves(judged: &[(usize, DVec2)], result: &mut ObjectResult) {
     let moved = judged.iter().filter(|(_, d)| *d != DVec2::ZERO).count();
     if moved == 0 {
         return;
     }
     if judged.len() < 3 {
         result.flags.push(format!(
-            "{moved} FPFH moves could not be checked against other keypoints"
+            "{moved} keypoint moves could not be checked against other keypoints"
         ));
         return;
     }
@@ -662,7 +666,7 @@ fn check_fpfh_moves(judged: &[(usize, DVec2)], result: &mut ObjectResult) {
         median(judged.iter().map(|(_, d)| d.x).collect()),
         median(judged.iter().map(|(_, d)| d.y).collect()),
     );
-    let tolerance_px = (0.5 * consensus.length()).max(FPFH_CONSENSUS_PX);
+    let tolerance_px = (0.5 * consensus.length()).max(MOVE_CONSENSUS_PX);
     for &(index, displacement) in judged {
         if displacement != DVec2::ZERO && (displacement - consensus).length() > tolerance_px {
             result.refined.keypoints[index] = result.projected.keypoints[index];
@@ -672,7 +676,7 @@ fn check_fpfh_moves(judged: &[(usize, DVec2)], result: &mut ObjectResult) {
 }
 
 /// FPFH moves within this many pixels of the keypoints' median displacement agree.
-const FPFH_CONSENSUS_PX: f64 = 3.0;
+const MOVE_CONSENSUS_PX: f64 = 3.0;
 
 #[cfg(test)]
 mod tests {
@@ -707,7 +711,7 @@ mod tests {
     }
 
     #[test]
-    fn fpfh_moves_against_the_consensus_are_undone_and_lone_moves_flagged() {
+    fn moves_against_the_consensus_are_undone_and_lone_moves_flagged() {
         let projected = [[10.0, 10.0], [50.0, 10.0], [10.0, 50.0], [50.0, 50.0]];
         let moved = [[15.0, 10.0], [55.0, 11.0], [16.0, 50.0], [44.0, 54.0]];
         let mut result = result_with(&projected, &moved);
@@ -719,7 +723,7 @@ mod tests {
                 )
             })
             .collect();
-        check_fpfh_moves(&judged, &mut result);
+        check_keypoint_moves(&judged, &mut result);
         assert_eq!(result.refined.keypoints[0].unwrap().pixel, Some(moved[0]));
         assert_eq!(result.refined.keypoints[2].unwrap().pixel, Some(moved[2]));
         // (−6, 4) against a consensus of about (5, 0.5): undone.
@@ -734,7 +738,7 @@ mod tests {
         assert!(result.flags.is_empty());
 
         let mut lone = result_with(&projected[..2], &moved[..2]);
-        check_fpfh_moves(&[(0, DVec2::new(5.0, 0.0)), (1, DVec2::ZERO)], &mut lone);
+        check_keypoint_moves(&[(0, DVec2::new(5.0, 0.0)), (1, DVec2::ZERO)], &mut lone);
         assert_eq!(
             lone.flags.len(),
             1,
