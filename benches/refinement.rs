@@ -6,6 +6,8 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use kpa::geometry::render::Renderer;
 use kpa::io::annotation::read_annotation;
 use kpa::io::class_schema::ClassLibrary;
@@ -74,41 +76,56 @@ fn main() {
     let depths: Vec<_> = (0..sequence.frames.len())
         .map(|i| sequence.load_depth(i).expect("depth"))
         .collect();
+    let frames = sequence.frames.len();
     let decode_start = Instant::now();
-    for i in 0..sequence.frames.len() {
+    for i in 0..frames {
         let _ = sequence.load_depth(i).expect("depth");
     }
-    let decode_ms = decode_start.elapsed().as_secs_f64() * 1e3 / sequence.frames.len() as f64;
+    let decode_ms = decode_start.elapsed().as_secs_f64() * 1e3 / frames as f64;
+    let decode_start = Instant::now();
+    (0..frames).into_par_iter().for_each(|i| {
+        let _ = sequence.load_depth(i).expect("depth");
+    });
+    let decode_parallel_ms = decode_start.elapsed().as_secs_f64() * 1e3 / frames as f64;
     println!(
-        "\nPer-frame time at 640×480 (crate, 12 keypoints, {} frames, {} threads):\n",
-        sequence.frames.len(),
+        "\nPer-frame time at 640×480 (crate, 12 keypoints, {frames} frames, {} threads): one \
+         frame after another (what the window waits for), and frames in parallel with a \
+         renderer per thread (what the export gets from the machine):\n",
         rayon::current_num_threads()
     );
-    println!("| work | ms per frame |");
-    println!("|---|---:|");
-    println!("| decode one depth PNG (the floor) | {decode_ms:.2} |");
+    println!("| work | ms per frame, one at a time | ms per frame, frames in parallel |");
+    println!("|---|---:|---:|");
+    println!("| decode one depth PNG (the floor) | {decode_ms:.2} | {decode_parallel_ms:.2} |");
     let mut renderer = Renderer::new();
     for method in RefineMethod::ALL {
+        let label = |renderer: &mut Renderer, i: usize| {
+            let _ = label_frame(
+                &scene,
+                renderer,
+                &sequence.frames[i].world_from_camera.expect("pose"),
+                Some(&depths[i]),
+                method,
+            );
+        };
         let start = Instant::now();
         for _ in 0..3 {
-            for (i, frame) in sequence.frames.iter().enumerate() {
-                let _ = label_frame(
-                    &scene,
-                    &mut renderer,
-                    &frame.world_from_camera.expect("pose"),
-                    Some(&depths[i]),
-                    method,
-                );
+            for i in 0..frames {
+                label(&mut renderer, i);
             }
         }
-        let ms = start.elapsed().as_secs_f64() * 1e3 / (3 * sequence.frames.len()) as f64;
+        let ms = start.elapsed().as_secs_f64() * 1e3 / (3 * frames) as f64;
+        let start = Instant::now();
+        (0..3 * frames)
+            .into_par_iter()
+            .for_each_init(Renderer::new, |renderer, i| label(renderer, i % frames));
+        let parallel_ms = start.elapsed().as_secs_f64() * 1e3 / (3 * frames) as f64;
         let what = match method {
-            RefineMethod::None => "projection and visibility (window render)",
+            RefineMethod::None => "projection and visibility (2×2 pixels per keypoint)",
             RefineMethod::JumpEdge => "projection + jump-edge",
             RefineMethod::Fpfh => "projection + jump-edge/FPFH matching",
             RefineMethod::Icp => "projection + ICP + re-projection",
         };
-        println!("| {what} | {ms:.2} |");
+        println!("| {what} | {ms:.2} | {parallel_ms:.2} |");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,6 +4,7 @@
 //! chosen refinement against the frame's measured depth.
 
 use glam::{DAffine3, DVec2, DVec3, Vec3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::render::{ClusterIndex, PixelWindow, RenderOutputs, RenderedView, Renderer};
@@ -566,16 +567,12 @@ fn refine_keypoints(
         .fpfh
         .feature_radius_m
         .unwrap_or_else(|| 0.1 * (object.region_max_m - object.region_min_m).length());
-    let mut fpfh_caches = rendered_surface.as_ref().map(|rendered| {
-        (
-            DescriptorCache::new(rendered, k, radius),
-            DescriptorCache::new(&measured_surface, k, radius),
-        )
-    });
     let mut unmatched = 0;
     // Keypoints a method judged, with their image displacement (zero when FPFH kept
     // them): jump-edge moves, and FPFH's moves and keeps.
     let mut judged: Vec<(usize, DVec2)> = Vec::new();
+    // Visible keypoints that did not jump, for FPFH: (index, pixel, point, normal).
+    let mut for_fpfh: Vec<(usize, DVec2, DVec3, DVec3)> = Vec::new();
     for (index, keypoint) in object.keypoints.iter().enumerate() {
         let (Some(keypoint), Some(label)) = (keypoint, result.projected.keypoints[index]) else {
             continue;
@@ -587,47 +584,46 @@ fn refine_keypoints(
             continue;
         };
         let in_camera = camera_from_world.transform_point3(keypoint.position_m);
-        let moved = if is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
-            let nearest = nearest_measured_point(in_camera, measured, &k, &params.jump_edge);
-            if let Some((moved_to, _)) = nearest {
-                judged.push((index, moved_to - pixel));
-            }
-            nearest.map(|m| (m, KeypointRefinement::JumpEdge))
-        } else if let Some((rendered_cache, measured_cache)) = fpfh_caches.as_mut() {
+        if !is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
             let normal = camera_from_world.transform_vector3(keypoint.normal);
-            match match_keypoint(
-                in_camera,
-                normal,
-                rendered_cache,
-                measured_cache,
-                &params.fpfh,
-            ) {
+            for_fpfh.push((index, pixel, in_camera, normal));
+            continue;
+        }
+        match nearest_measured_point(in_camera, measured, &k, &params.jump_edge) {
+            Some((moved_to, point)) => {
+                judged.push((index, moved_to - pixel));
+                move_keypoint(result, index, moved_to, point, KeypointRefinement::JumpEdge);
+            }
+            None => unmatched += 1,
+        }
+    }
+    if let Some(rendered) = &rendered_surface {
+        // Keypoints are matched independently (each with its own descriptor caches), on
+        // rayon's threads; the results are the same as one after another.
+        let matches: Vec<FpfhMatch> = for_fpfh
+            .par_iter()
+            .map(|&(_, _, in_camera, normal)| {
+                match_keypoint(
+                    in_camera,
+                    normal,
+                    &mut DescriptorCache::new(rendered, k, radius),
+                    &mut DescriptorCache::new(&measured_surface, k, radius),
+                    &params.fpfh,
+                )
+            })
+            .collect();
+        for (&(index, pixel, ..), matched) in for_fpfh.iter().zip(matches) {
+            match matched {
                 FpfhMatch::Moved {
                     pixel: moved_to,
                     point,
                 } => {
                     judged.push((index, moved_to - pixel));
-                    Some(((moved_to, point), KeypointRefinement::Fpfh))
+                    move_keypoint(result, index, moved_to, point, KeypointRefinement::Fpfh);
                 }
-                FpfhMatch::Kept => {
-                    judged.push((index, DVec2::ZERO));
-                    continue;
-                }
-                FpfhMatch::NoCandidate => None,
+                FpfhMatch::Kept => judged.push((index, DVec2::ZERO)),
+                FpfhMatch::NoCandidate => unmatched += 1,
             }
-        } else {
-            continue;
-        };
-        match moved {
-            Some(((pixel, point), how)) => {
-                result.refined.keypoints[index] = Some(KeypointLabel {
-                    pixel: Some(pixel.to_array()),
-                    depth_m: point.z,
-                    visibility: Visibility::Visible,
-                });
-                result.keypoint_refinements[index] = how;
-            }
-            None => unmatched += 1,
         }
     }
     if unmatched > 0 {
@@ -636,6 +632,22 @@ fn refine_keypoints(
         ));
     }
     check_keypoint_moves(&judged, result);
+}
+
+/// Moves keypoint `index` of the refined labels to a measured point at `pixel`.
+fn move_keypoint(
+    result: &mut ObjectResult,
+    index: usize,
+    pixel: DVec2,
+    point: DVec3,
+    how: KeypointRefinement,
+) {
+    result.refined.keypoints[index] = Some(KeypointLabel {
+        pixel: Some(pixel.to_array()),
+        depth_m: point.z,
+        visibility: Visibility::Visible,
+    });
+    result.keypoint_refinements[index] = how;
 }
 
 /// Drift moves an object's keypoints in the image by about the same amount: jump-edge
