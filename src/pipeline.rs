@@ -1,7 +1,8 @@
 //! One frame in, labels out: the single path that the headless export, the GUI and the
-//! review all call. For each annotated object it renders the reconstruction over the
-//! object's window at the frame's pose, projects and tests the keypoints, and applies the
-//! chosen refinement against the frame's measured depth.
+//! review all call. For each annotated object it projects the keypoints at the frame's
+//! pose and tests them against the reconstruction rendered at the 2×2 pixels around each,
+//! and applies the chosen refinement against the frame's measured depth (FPFH and ICP
+//! compare it with the object's surroundings rendered over its window).
 
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use rayon::prelude::*;

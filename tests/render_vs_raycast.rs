@@ -529,7 +529,7 @@ fn an_index_of_the_surroundings_of_a_box_renders_what_the_full_scene_shows_in_it
             if point.cmpge(lo).all() && point.cmple(hi).all() {
                 inside += 1;
                 assert_eq!(cropped.face_ids[i], face, "pixel {i}");
-                assert_eq!(cropped.depth_m[i], depth);
+                assert_eq!(cropped.depth_m[i].to_bits(), depth.to_bits());
             }
         }
     }

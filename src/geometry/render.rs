@@ -60,6 +60,12 @@ impl PixelWindow {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// Whether image pixel (u, v) lies in the window.
+    #[must_use]
+    pub fn contains(&self, u: u32, v: u32) -> bool {
+        u >= self.u0 && v >= self.v0 && u < self.u0 + self.width && v < self.v0 + self.height
+    }
 }
 
 /// Which optional outputs to produce besides depth.
@@ -91,7 +97,7 @@ impl RenderedView {
     #[must_use]
     pub fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
         let w = self.window;
-        if u < w.u0 || v < w.v0 || u >= w.u0 + w.width || v >= w.v0 + w.height {
+        if !w.contains(u, v) {
             return None;
         }
         let depth = self.depth_m[((v - w.v0) * w.width + (u - w.u0)) as usize];
@@ -408,24 +414,18 @@ pub struct RenderedTiles {
 
 impl RenderedDepth for RenderedTiles {
     fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
-        let w = |t: &RenderedView| t.window;
         self.tiles
             .iter()
-            .find(|t| {
-                u >= w(t).u0
-                    && v >= w(t).v0
-                    && u < w(t).u0 + w(t).width
-                    && v < w(t).v0 + w(t).height
-            })
+            .find(|t| t.window.contains(u, v))
             .and_then(|t| t.depth_at(u, v))
     }
 }
 
 impl Renderer {
-    /// Renders depth and face ids over each of `tiles` (small windows), with one pass
-    /// over `index`'s clusters: each pixel equals a render of the whole image there. This
-    /// is what the visibility tests need (2×2 pixels per keypoint) at a small fraction of
-    /// the cost of the window around all keypoints.
+    /// Renders depth and face ids over each of `tiles` (small windows), descending
+    /// `index`'s tree to the leaves whose boxes may touch them: each pixel equals a render
+    /// of the whole image there. This is what the visibility tests need (2×2 pixels per
+    /// keypoint) at a small fraction of the cost of the window around all keypoints.
     pub fn render_tiles_indexed(
         &mut self,
         reconstruction: &Reconstruction,
@@ -593,17 +593,6 @@ struct Cluster {
     end: u32,
 }
 
-impl Cluster {
-    fn union(&self, other: &Self) -> Self {
-        Self {
-            min: self.min.min(other.min),
-            max: self.max.max(other.max),
-            start: self.start.min(other.start),
-            end: self.end.max(other.end),
-        }
-    }
-}
-
 /// Spreads the low 10 bits of `v` to every third bit.
 fn spread_bits(v: u32) -> u32 {
     let mut x = v & 0x3ff;
@@ -722,6 +711,16 @@ impl ClusterIndex {
 }
 
 impl Cluster {
+    /// The box and primitives of two neighbouring clusters together.
+    fn union(&self, other: &Self) -> Self {
+        Self {
+            min: self.min.min(other.min),
+            max: self.max.max(other.max),
+            start: self.start.min(other.start),
+            end: self.end.max(other.end),
+        }
+    }
+
     /// The box's corner `c` (bit 0: x, bit 1: y, bit 2: z; set = max).
     fn corner(&self, c: usize) -> Vec3 {
         Vec3::new(
