@@ -98,15 +98,20 @@ fn main() {
     let decode_s = start.elapsed().as_secs_f64();
 
     let mut rows = Vec::new();
-    for refine in [
-        kpa::refine::RefineMethod::Icp,
-        kpa::refine::RefineMethod::None,
+    let icp = kpa::refine::RefineMethod::Icp;
+    for (what, refine, target_pixel_step) in [
+        ("--refine icp", icp, 1),
+        ("--refine icp --icp-target-step 2", icp, 2),
+        ("--refine none", kpa::refine::RefineMethod::None, 1),
     ] {
-        let out = dir.join(format!("labels-{}", refine.name()));
+        let out = dir.join(format!("labels-{}-{target_pixel_step}", refine.name()));
+        let mut params = kpa::pipeline::PipelineParams::default();
+        params.icp.target_pixel_step = target_pixel_step;
         let export = ExportOptions {
             out: Some(out),
             quiet: true,
             refine,
+            params,
             ..ExportOptions::default()
         };
         reset_peak_rss();
@@ -115,7 +120,7 @@ fn main() {
             .remove(0)
             .expect("export");
         let seconds = start.elapsed().as_secs_f64();
-        rows.push((refine, summary.labelled, seconds, peak_rss_mib()));
+        rows.push((what, summary.labelled, seconds, peak_rss_mib()));
     }
     println!("\n| run | frames | seconds | frames/s | × decode-only | peak RSS MiB |");
     println!("|---|---:|---:|---:|---:|---:|");
@@ -123,10 +128,9 @@ fn main() {
         "| decode every depth PNG (the floor) | {FRAMES} | {decode_s:.2} | {:.0} | 1.0 | |",
         FRAMES as f64 / decode_s
     );
-    for (refine, frames, seconds, rss) in &rows {
+    for (what, frames, seconds, rss) in &rows {
         println!(
-            "| export, --refine {}, all formats | {frames} | {seconds:.2} | {:.0} | {:.1} | {rss:.0} |",
-            refine.name(),
+            "| export, {what}, all formats | {frames} | {seconds:.2} | {:.0} | {:.1} | {rss:.0} |",
             *frames as f64 / seconds,
             seconds / decode_s
         );

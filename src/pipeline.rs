@@ -358,8 +358,19 @@ fn grown(window: PixelWindow, margin: u32, k: &Intrinsics) -> PixelWindow {
     }
 }
 
+/// An object's surroundings rendered over its window.
+struct ObjectWindow {
+    /// The window, image pixels.
+    image_window: PixelWindow,
+    /// The camera the view was rendered with (the image's, or a coarser one).
+    intrinsics: Intrinsics,
+    /// The render, in `intrinsics`' pixels.
+    view: RenderedView,
+}
+
 /// The object's box grown by `margin_px` on every side, showing the object's
-/// `surroundings`: what refinement compares.
+/// `surroundings` (what refinement compares), rendered with one pixel per
+/// `pixel_step`² image pixels.
 fn render_object_window(
     scene: &LabellingScene,
     renderer: &mut Renderer,
@@ -367,11 +378,26 @@ fn render_object_window(
     surroundings: &ClusterIndex,
     camera_from_world: &DAffine3,
     margin_px: u32,
-) -> Option<RenderedView> {
+    pixel_step: u32,
+) -> Option<ObjectWindow> {
     let k = &scene.intrinsics;
-    let window = grown(object.window_px(k, camera_from_world)?, margin_px, k);
+    let image_window = grown(object.window_px(k, camera_from_world)?, margin_px, k);
+    let step = pixel_step.max(1);
+    let intrinsics = k.coarser(step);
+    let (u0, v0) = (image_window.u0 / step, image_window.v0 / step);
+    let u1 = (image_window.u0 + image_window.width)
+        .div_ceil(step)
+        .min(intrinsics.width_px);
+    let v1 = (image_window.v0 + image_window.height)
+        .div_ceil(step)
+        .min(intrinsics.height_px);
     let mut view = RenderedView {
-        window,
+        window: PixelWindow {
+            u0,
+            v0,
+            width: u1.saturating_sub(u0),
+            height: v1.saturating_sub(v0),
+        },
         depth_m: Vec::new(),
         face_ids: Vec::new(),
         normals: None,
@@ -380,12 +406,16 @@ fn render_object_window(
     renderer.render_indexed_into(
         &scene.reconstruction,
         surroundings,
-        k,
+        &intrinsics,
         camera_from_world,
         RenderOutputs::default(),
         &mut view,
     );
-    Some(view)
+    Some(ObjectWindow {
+        image_window,
+        intrinsics,
+        view,
+    })
 }
 
 /// The object's labels at `camera_from_world`, rendering only the pixels the visibility
@@ -453,8 +483,10 @@ fn label_one(
     // Refinement compares the surroundings too: the drift may have moved the object by up
     // to the margin. (Rendering ICP's target without the margin is faster but let a
     // barrier frame get worse unflagged.) Jump-edge reads only the measured depth.
-    let view = match method {
+    let window = match method {
         RefineMethod::None | RefineMethod::JumpEdge => None,
+        // FPFH's descriptors see the surface at the image's resolution; ICP's partners
+        // only need to lie on it.
         RefineMethod::Fpfh | RefineMethod::Icp => render_object_window(
             scene,
             renderer,
@@ -462,10 +494,15 @@ fn label_one(
             surroundings,
             &camera_from_world,
             margin_px,
+            if method == RefineMethod::Icp {
+                params.icp.target_pixel_step
+            } else {
+                1
+            },
         ),
     };
-    let in_view = match &view {
-        Some(view) => !view.window.is_empty(),
+    let in_view = match &window {
+        Some(window) => !window.view.window.is_empty(),
         None => object.window_px(k, &camera_from_world).is_some(),
     };
     if !in_view {
@@ -474,16 +511,16 @@ fn label_one(
             .push("object not in view: refinement skipped".to_owned());
         return result;
     }
-    match (method, view) {
-        (RefineMethod::JumpEdge | RefineMethod::Fpfh, view) => refine_keypoints(
+    match (method, window) {
+        (RefineMethod::JumpEdge | RefineMethod::Fpfh, window) => refine_keypoints(
             scene,
             object,
             &camera_from_world,
-            view.as_ref(),
+            window.as_ref().map(|w| &w.view),
             measured,
             &mut result,
         ),
-        (RefineMethod::Icp, Some(view)) => {
+        (RefineMethod::Icp, Some(window)) => {
             let rotation = camera_from_world.matrix3;
             let normals = &scene.face_normals;
             let face_normal = |face: u32| (rotation * normals[face as usize].as_dvec3()).as_vec3();
@@ -499,7 +536,7 @@ fn label_one(
                 w.cmpge(lo - margin).all() && w.cmple(hi + margin).all()
             };
             let target = IcpTarget {
-                view: &view,
+                view: &window.view,
                 face_normals_in_camera: &face_normal,
                 in_region: &in_region,
                 in_dilated_region: &in_dilated,
@@ -508,10 +545,10 @@ fn label_one(
                 measured,
                 k,
                 &target,
-                view.window,
+                window.image_window,
                 params.icp.max_source_points,
             );
-            match align(&source, k, &target, &params.icp) {
+            match align(&source, &window.intrinsics, &target, &params.icp) {
                 Ok(icp) => {
                     let corrected = world_from_camera * icp.estimated_from_true;
                     let corrected_camera_from_world = corrected.inverse();

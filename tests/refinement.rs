@@ -236,25 +236,28 @@ fn icp_meets_the_accuracy_targets_on_a_drifting_synthetic_sequence() {
             ..SynthOptions::default()
         };
         write_synthetic_sequence(&folder, &options, false).unwrap();
-        let results = evaluate_synthetic(
-            &folder,
-            &[RefineMethod::None, RefineMethod::Icp],
-            PipelineParams::default(),
-        )
-        .unwrap();
-        let (naive, icp) = (&results[0], &results[1]);
-        println!(
-            "{class}: naive median {:.2} px, ICP {:.2} px, {} flagged",
-            naive.all.median_px, icp.all.median_px, icp.flagged_frames
-        );
-        assert!(icp.all.median_px < 1.0, "{class}: {}", icp.all.median_px);
-        assert!(
-            icp.all.median_px * 3.0 < naive.all.median_px,
-            "{class}: {} vs {}",
-            icp.all.median_px,
-            naive.all.median_px
-        );
-        assert_eq!(icp.worse_unflagged_frames, 0, "{class}");
+        // Every target pixel rendered (the default), and one per 2×2 (the fast option).
+        for target_pixel_step in [1, 2] {
+            let mut params = PipelineParams::default();
+            params.icp.target_pixel_step = target_pixel_step;
+            let results =
+                evaluate_synthetic(&folder, &[RefineMethod::None, RefineMethod::Icp], params)
+                    .unwrap();
+            let (naive, icp) = (&results[0], &results[1]);
+            println!(
+                "{class}, target step {target_pixel_step}: naive median {:.2} px, ICP {:.2} px, \
+                 {} flagged",
+                naive.all.median_px, icp.all.median_px, icp.flagged_frames
+            );
+            assert!(icp.all.median_px < 1.0, "{class}: {}", icp.all.median_px);
+            assert!(
+                icp.all.median_px * 3.0 < naive.all.median_px,
+                "{class}: {} vs {}",
+                icp.all.median_px,
+                naive.all.median_px
+            );
+            assert_eq!(icp.worse_unflagged_frames, 0, "{class}");
+        }
     }
 }
 

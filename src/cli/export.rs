@@ -28,6 +28,10 @@ pub struct ExportArgs {
     /// Comma-separated formats: coco, yolo, hourglass, bop, frames, shape-model, or all.
     #[arg(long, default_value = "all", value_parser = Formats::parse, value_name = "LIST")]
     pub formats: Formats,
+    /// Render ICP's target with one pixel per N×N image pixels: 2 labels dense meshes
+    /// about 30% faster, a little less accurately (README, drift refinement).
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub icp_target_step: u32,
     /// Replace existing output folders.
     #[arg(long)]
     pub force: bool,
@@ -60,6 +64,13 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
         formats: args.formats,
         force: args.force,
         quiet: args.quiet,
+        params: crate::pipeline::PipelineParams {
+            icp: crate::refine::icp::IcpParams {
+                target_pixel_step: args.icp_target_step,
+                ..crate::refine::icp::IcpParams::default()
+            },
+            ..crate::pipeline::PipelineParams::default()
+        },
         ..ExportOptions::default()
     };
     let results = export_sequences(sequences, &options);

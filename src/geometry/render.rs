@@ -630,7 +630,7 @@ impl ClusterIndex {
         self.order.is_empty()
     }
 
-    fn build(reconstruction: &Reconstruction, keep: impl Fn(Vec3, Vec3) -> bool) -> Self {
+    fn build(reconstruction: &Reconstruction, keep: impl Fn(Vec3, Vec3) -> bool + Sync) -> Self {
         let radii = reconstruction.radii_m.as_deref();
         let bounds = |i: usize| -> (Vec3, Vec3) {
             if reconstruction.kind == ReconstructionKind::Mesh {
@@ -659,13 +659,18 @@ impl ClusterIndex {
                 .as_uvec3();
             spread_bits(cell.x) | (spread_bits(cell.y) << 1) | (spread_bits(cell.z) << 2)
         };
-        let mut order: Vec<u32> = (0..count as u32)
+        // Each key computed once (a sort would compute it per comparison).
+        let mut keyed: Vec<(u32, u32)> = (0..count as u32)
+            .into_par_iter()
+            .with_min_len(8192)
             .filter(|&i| {
                 let (a, b) = bounds(i as usize);
                 keep(a, b)
             })
+            .map(|i| (code(i as usize), i))
             .collect();
-        order.sort_by_key(|&i| (code(i as usize), i));
+        keyed.par_sort_unstable();
+        let order: Vec<u32> = keyed.into_iter().map(|(_, i)| i).collect();
         let leaves: Vec<Cluster> = order
             .chunks(LEAF_SIZE)
             .enumerate()

@@ -67,6 +67,22 @@ impl Intrinsics {
         )
     }
 
+    /// The camera with one pixel per `step`×`step` block of this one's pixels, each
+    /// centred on its block (pixel centres at integer coordinates): image position x
+    /// becomes (x + ½)/step − ½. The image keeps its whole blocks.
+    #[must_use]
+    pub fn coarser(&self, step: u32) -> Self {
+        let s = f64::from(step.max(1));
+        Self {
+            fx_px: self.fx_px / s,
+            fy_px: self.fy_px / s,
+            cx_px: (self.cx_px + 0.5) / s - 0.5,
+            cy_px: (self.cy_px + 0.5) / s - 0.5,
+            width_px: self.width_px / step.max(1),
+            height_px: self.height_px / step.max(1),
+        }
+    }
+
     /// Whether a pixel position lies on the image (within half a pixel of the outer pixel
     /// centres).
     #[must_use]
@@ -93,5 +109,27 @@ impl Intrinsics {
             return Err("image size is zero".to_owned());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_coarser_camera_sees_each_point_in_the_block_of_its_pixel() {
+        let fine = Intrinsics::ELASTIC_FUSION_DEFAULT;
+        let coarse = fine.coarser(2);
+        assert_eq!((coarse.width_px, coarse.height_px), (320, 240));
+        let point = DVec3::new(0.13, -0.07, 0.9);
+        let (x, c) = (
+            fine.project(point).unwrap_or_default(),
+            coarse.project(point).unwrap_or_default(),
+        );
+        assert!((c - ((x + 0.5) / 2.0 - 0.5)).length() < 1e-12);
+        // Fine pixels 4 and 5 make coarse pixel 2, centred between them.
+        let centre = coarse.unproject(DVec2::new(2.0, 2.0), 1.0);
+        let between = fine.unproject(DVec2::new(4.5, 4.5), 1.0);
+        assert!((centre - between).length() < 1e-12);
     }
 }

@@ -55,6 +55,11 @@ pub struct IcpParams {
     /// A least-constrained direction weaker than this (see [`IcpResult::conditioning`]):
     /// failure, since that part of the drift cannot be measured.
     pub min_conditioning: f64,
+    /// The target is rendered with one pixel per `target_pixel_step`² image pixels
+    /// ([`crate::model::Intrinsics::coarser`]): 2 draws a quarter of the pixels, and a
+    /// point-to-plane residual hardly changes when its partner moves along the surface
+    /// (slightly less accurate all the same; 1, the default, renders every pixel).
+    pub target_pixel_step: u32,
 }
 
 impl Default for IcpParams {
@@ -73,6 +78,7 @@ impl Default for IcpParams {
             max_correction_deg: 10.0,
             max_rmse_m: 0.012,
             min_conditioning: 1e-6,
+            target_pixel_step: 1,
         }
     }
 }
@@ -269,7 +275,8 @@ fn exp_se3(xi: [f64; 6]) -> DAffine3 {
     DAffine3::from_mat3_translation(rotation, DVec3::new(xi[3], xi[4], xi[5]))
 }
 
-/// Aligns `source` (measured, true camera frame) to the rendered target.
+/// Aligns `source` (measured, true camera frame) to the rendered target; `intrinsics`
+/// is the camera the target was rendered with (the image's or a coarser one).
 pub fn align(
     source: &[DVec3],
     intrinsics: &Intrinsics,
