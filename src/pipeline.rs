@@ -241,22 +241,27 @@ pub struct ObjectResult {
 
 /// Rendered surface with face normals, as FPFH reads it.
 struct RenderedSurface<'a> {
-    view: &'a RenderedView,
-    intrinsics: Intrinsics,
+    /// The render, one pixel per `pixel_step`² image pixels.
+    window: &'a ObjectWindow,
     normals: &'a [Vec3],
     rotation: glam::DMat3,
 }
 
 impl OrientedImage for RenderedSurface<'_> {
+    /// The surface seen by the render's pixel holding image pixel (u, v), at that
+    /// pixel's centre.
     fn oriented_point(&self, u: i64, v: i64) -> Option<(DVec3, DVec3)> {
-        let w = self.view.window;
-        if u < i64::from(w.u0) || v < i64::from(w.v0) {
+        if u < 0 || v < 0 {
             return None;
         }
-        let (u, v) = (u as u32, v as u32);
-        let depth = self.view.depth_at(u, v)?;
-        let face = self.view.face_ids[((v - w.v0) * w.width + (u - w.u0)) as usize];
+        let step = i64::from(self.window.pixel_step);
+        let (u, v) = ((u / step) as u32, (v / step) as u32);
+        let view = &self.window.view;
+        let w = view.window;
+        let depth = view.depth_at(u, v)?;
+        let face = view.face_ids[((v - w.v0) * w.width + (u - w.u0)) as usize];
         let point = self
+            .window
             .intrinsics
             .unproject(DVec2::new(f64::from(u), f64::from(v)), f64::from(depth));
         let normal = self.rotation * self.normals[face as usize].as_dvec3();
@@ -364,6 +369,8 @@ struct ObjectWindow {
     image_window: PixelWindow,
     /// The camera the view was rendered with (the image's, or a coarser one).
     intrinsics: Intrinsics,
+    /// Image pixels per render pixel along each axis.
+    pixel_step: u32,
     /// The render, in `intrinsics`' pixels.
     view: RenderedView,
 }
@@ -414,6 +421,7 @@ fn render_object_window(
     Some(ObjectWindow {
         image_window,
         intrinsics,
+        pixel_step: step,
         view,
     })
 }
@@ -497,7 +505,7 @@ fn label_one(
             if method == RefineMethod::Icp {
                 params.icp.target_pixel_step
             } else {
-                1
+                params.fpfh.rendered_pixel_step
             },
         ),
     };
@@ -516,7 +524,7 @@ fn label_one(
             scene,
             object,
             &camera_from_world,
-            window.as_ref().map(|w| &w.view),
+            window.as_ref(),
             measured,
             &mut result,
         ),
@@ -585,15 +593,14 @@ fn refine_keypoints(
     scene: &LabellingScene,
     object: &PreparedObject,
     camera_from_world: &DAffine3,
-    view: Option<&RenderedView>,
+    window: Option<&ObjectWindow>,
     measured: &DepthImage,
     result: &mut ObjectResult,
 ) {
     let k = scene.intrinsics;
     let params = &scene.params;
-    let rendered_surface = view.map(|view| RenderedSurface {
-        view,
-        intrinsics: k,
+    let rendered_surface = window.map(|window| RenderedSurface {
+        window,
         normals: &scene.face_normals,
         rotation: camera_from_world.matrix3,
     });

@@ -44,6 +44,9 @@ pub struct FpfhParams {
     pub candidate_stride_px: u32,
     /// A move is taken only when its score is below this fraction of staying put's.
     pub move_ratio: f64,
+    /// The reconstruction's side is rendered with one pixel per `rendered_pixel_step`²
+    /// image pixels: its descriptors sample the surface on a grid several pixels apart.
+    pub rendered_pixel_step: u32,
 }
 
 impl Default for FpfhParams {
@@ -55,6 +58,7 @@ impl Default for FpfhParams {
             feature_weight: 0.3,
             candidate_stride_px: 3,
             move_ratio: 0.8,
+            rendered_pixel_step: 2,
         }
     }
 }
