@@ -281,45 +281,9 @@ struct MeasuredSurface<'a> {
     intrinsics: Intrinsics,
 }
 
-impl MeasuredSurface<'_> {
-    fn point(&self, u: i64, v: i64) -> Option<DVec3> {
-        if u < 0 || v < 0 {
-            return None;
-        }
-        let d = self.depth.at(u as u32, v as u32)?;
-        Some(
-            self.intrinsics
-                .unproject(DVec2::new(u as f64, v as f64), f64::from(d)),
-        )
-    }
-
-    fn neighbour(&self, u: i64, v: i64, du: i64, dv: i64, centre: DVec3) -> Option<DVec3> {
-        (1..=3).find_map(|k| {
-            self.point(u + k * du, v + k * dv)
-                .filter(|p| (p.z - centre.z).abs() < 0.03 * k as f64)
-        })
-    }
-}
-
 impl OrientedImage for MeasuredSurface<'_> {
     fn oriented_point(&self, u: i64, v: i64) -> Option<(DVec3, DVec3)> {
-        let centre = self.point(u, v)?;
-        let right = self.neighbour(u, v, 1, 0, centre).unwrap_or(centre);
-        let left = self.neighbour(u, v, -1, 0, centre).unwrap_or(centre);
-        let down = self.neighbour(u, v, 0, 1, centre).unwrap_or(centre);
-        let up = self.neighbour(u, v, 0, -1, centre).unwrap_or(centre);
-        let normal = (right - left).cross(down - up).normalize_or_zero();
-        if normal == DVec3::ZERO {
-            return None;
-        }
-        Some((
-            centre,
-            if normal.dot(centre) > 0.0 {
-                -normal
-            } else {
-                normal
-            },
-        ))
+        self.depth.oriented_point(&self.intrinsics, u, v)
     }
 }
 
@@ -629,12 +593,12 @@ fn refine_keypoints(
             continue;
         };
         let in_camera = camera_from_world.transform_point3(keypoint.position_m);
+        let normal = camera_from_world.transform_vector3(keypoint.normal);
         if !is_jump_edge(in_camera, pixel, measured, &params.jump_edge) {
-            let normal = camera_from_world.transform_vector3(keypoint.normal);
             for_fpfh.push((index, pixel, in_camera, normal));
             continue;
         }
-        match nearest_measured_point(in_camera, measured, &k, &params.jump_edge) {
+        match nearest_measured_point(in_camera, normal, measured, &k, &params.jump_edge) {
             Some((moved_to, point)) => {
                 judged.push((index, moved_to - pixel));
                 move_keypoint(result, index, moved_to, point, KeypointRefinement::JumpEdge);
