@@ -457,8 +457,8 @@ fn label_one(
     // barrier frame get worse unflagged.) Jump-edge reads only the measured depth.
     let window = match method {
         RefineMethod::None | RefineMethod::JumpEdge => None,
-        // FPFH's descriptors see the surface at the image's resolution; ICP's partners
-        // only need to lie on it.
+        // Each at its own pixel step: FPFH's descriptors sample the surface on a grid
+        // several pixels apart, and ICP's partners only need to lie on it.
         RefineMethod::Fpfh | RefineMethod::Icp => render_object_window(
             scene,
             renderer,
