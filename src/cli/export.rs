@@ -28,8 +28,8 @@ pub struct ExportArgs {
     /// Comma-separated formats: coco, yolo, hourglass, bop, frames, shape-model, or all.
     #[arg(long, default_value = "all", value_parser = Formats::parse, value_name = "LIST")]
     pub formats: Formats,
-    /// Render ICP's target with one pixel per N×N image pixels: 2 labels dense meshes
-    /// about 30% faster, a little less accurately (README, drift refinement).
+    /// Render ICP's target with one pixel per N×N image pixels: 2 labels a dense mesh
+    /// about 1.5× as fast, a little less accurately (README, the labelling run).
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8))]
     pub icp_target_step: u32,
     /// Replace existing output folders.
