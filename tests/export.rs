@@ -607,3 +607,61 @@ fn a_missing_sequence_folder_is_an_error_and_is_not_created() {
     );
     assert!(!missing.exists());
 }
+
+#[test]
+fn a_coarser_icp_target_labels_close_to_the_default_and_a_zero_step_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = sample(dir.path(), "crate-mesh");
+    let seq = sequence.to_str().unwrap();
+    let (fine, coarse) = (dir.path().join("fine"), dir.path().join("coarse"));
+    for (out, step) in [(&fine, "1"), (&coarse, "2")] {
+        let output = kpa(
+            &[
+                "--export",
+                seq,
+                "--quiet",
+                "--formats",
+                "coco",
+                "--out",
+                out.to_str().unwrap(),
+                "--icp-target-step",
+                step,
+            ],
+            "2",
+        );
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    }
+    let read = |out: &Path| read_coco(&out.join("crate-mesh/coco.json")).unwrap();
+    let (a, b) = (read(&fine), read(&coarse));
+    assert_eq!(a.annotations.len(), b.annotations.len());
+    let mut moved: Vec<f64> = a
+        .annotations
+        .iter()
+        .zip(&b.annotations)
+        .flat_map(|(a, b)| {
+            a.keypoints
+                .chunks(3)
+                .zip(b.keypoints.chunks(3))
+                .filter(|(p, q)| p[2] > 0.0 && q[2] > 0.0)
+                .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    moved.sort_by(f64::total_cmp);
+    assert!(!moved.is_empty());
+    assert!(
+        moved.iter().any(|d| *d > 0.0),
+        "the option changes something"
+    );
+    let median = moved[moved.len() / 2];
+    assert!(median < 0.5, "median difference {median} px");
+
+    let refused = kpa(&["--export", seq, "--icp-target-step", "0"], "2");
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("icp-target-step"), "{stderr}");
+}
