@@ -82,13 +82,21 @@ fn main() {
     };
     write_synthetic_sequence(&short, &options, false).expect("synthetic sequence");
     let sequence = Sequence::open(&short, &OpenOptions::default()).expect("open");
-    let (mesh, _) = sequence.load_reconstruction().expect("mesh").expect("read");
+    let opened = kpa::pipeline::open_for_labelling(
+        &short,
+        None,
+        &OpenOptions::default(),
+        kpa::pipeline::PipelineParams::default(),
+    )
+    .expect("open for labelling");
     println!(
-        "sequence: {FRAMES} frames, 640×480, reconstruction {} triangles; {} threads",
-        mesh.triangles.len(),
+        "sequence: {FRAMES} frames, 640×480, reconstruction {} triangles, {} of them near \
+         the object (what refinement renders); {} threads",
+        opened.scene.reconstruction.triangles.len(),
+        opened.scene.surroundings[0].len(),
         rayon::current_num_threads()
     );
-    drop(mesh);
+    drop(opened);
 
     // The floor: decode every depth PNG, in parallel as the export does.
     let start = Instant::now();

@@ -297,49 +297,59 @@ fn icp_brings_drifted_real_poses_back_to_the_recorded_ones() {
         }],
         ..Annotation::default()
     };
-    let scene = LabellingScene::new(
-        mesh,
-        &annotation,
-        &ClassLibrary::built_in(),
-        sequence.intrinsics.value,
-        PipelineParams::default(),
-    );
     let drifts = kpa::synth::drift::drift(
         sequence.frames.len(),
         &mut kpa::synth::random::stream(99, 3),
     );
-    let mut renderer = Renderer::new();
-    let (mut translations, mut rotations, mut before) = (Vec::new(), Vec::new(), Vec::new());
-    for (i, frame) in sequence.frames.iter().enumerate().skip(1) {
-        let recorded = frame.world_from_camera.unwrap();
-        let measured = sequence.load_depth(i).unwrap();
-        let result = &label_frame(
-            &scene,
-            &mut renderer,
-            &(recorded * drifts[i]),
-            Some(&measured),
-            RefineMethod::Icp,
-        )[0];
-        let Some(corrected) = result.corrected_world_from_camera else {
-            continue;
-        };
-        let (t, r) = pose_error(&recorded, &pose_from_rows(corrected));
-        translations.push(t);
-        rotations.push(r);
-        before.push(pose_error(&recorded, &(recorded * drifts[i])).0);
+    let mesh = std::sync::Arc::new(mesh);
+    // The default renders ICP's target at every pixel; `--icp-target-step 2` at one per
+    // 2×2, a little less accurately (the README quotes both lines).
+    for target_pixel_step in [1, 2] {
+        let mut params = PipelineParams::default();
+        params.icp.target_pixel_step = target_pixel_step;
+        let scene = LabellingScene::new(
+            std::sync::Arc::clone(&mesh),
+            &annotation,
+            &ClassLibrary::built_in(),
+            sequence.intrinsics.value,
+            params,
+        );
+        let mut renderer = Renderer::new();
+        let (mut translations, mut rotations, mut before) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, frame) in sequence.frames.iter().enumerate().skip(1) {
+            let recorded = frame.world_from_camera.unwrap();
+            let measured = sequence.load_depth(i).unwrap();
+            let result = &label_frame(
+                &scene,
+                &mut renderer,
+                &(recorded * drifts[i]),
+                Some(&measured),
+                RefineMethod::Icp,
+            )[0];
+            let Some(corrected) = result.corrected_world_from_camera else {
+                continue;
+            };
+            let (t, r) = pose_error(&recorded, &pose_from_rows(corrected));
+            translations.push(t);
+            rotations.push(r);
+            before.push(pose_error(&recorded, &(recorded * drifts[i])).0);
+        }
+        let (t, r) = (common::median(&translations), common::median(&rotations));
+        println!(
+            "real recording, target step {target_pixel_step}: {} of {} frames refined; drift \
+             median {:.1} mm → {:.2} mm, {r:.3}°",
+            translations.len(),
+            sequence.frames.len() - 1,
+            common::median(&before) * 1e3,
+            t * 1e3
+        );
+        assert!(
+            translations.len() >= 40,
+            "{} frames refined",
+            translations.len()
+        );
+        // The issue's targets hold for the default; the coarse target stays near them.
+        let max_rotation_deg = if target_pixel_step == 1 { 0.3 } else { 0.35 };
+        assert!(t < 3e-3 && r < max_rotation_deg, "{t} m, {r}°");
     }
-    let (t, r) = (common::median(&translations), common::median(&rotations));
-    println!(
-        "real recording: {} of {} frames refined; drift median {:.1} mm → {:.2} mm, {r:.3}°",
-        translations.len(),
-        sequence.frames.len() - 1,
-        common::median(&before) * 1e3,
-        t * 1e3
-    );
-    assert!(
-        translations.len() >= 40,
-        "{} frames refined",
-        translations.len()
-    );
-    assert!(t < 3e-3 && r < 0.3, "{t} m, {r}°");
 }
