@@ -494,6 +494,41 @@ print(total)
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "50");
+
+    // One frame: the valid split is empty, and libhdf5 reads its empty arrays.
+    let one = dir.path().join("one");
+    assert!(
+        kpa(
+            &[
+                "--export",
+                sequence.to_str().unwrap(),
+                "--quiet",
+                "--formats",
+                "hourglass",
+                "--every",
+                "50",
+                "--out",
+                one.to_str().unwrap()
+            ],
+            "2"
+        )
+        .status
+        .success()
+    );
+    let output = Command::new(python)
+        .args([
+            "-c",
+            script,
+            one.join("crate-mesh/hourglass").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "1");
 }
 
 #[test]

@@ -6,4 +6,5 @@ pub mod layout;
 pub mod progress;
 pub mod run;
 pub mod staging;
+pub mod streamed;
 pub mod writers;

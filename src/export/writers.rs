@@ -3,17 +3,16 @@
 //! per-frame JSON Lines record and the keypoint shape models.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use glam::{DAffine3, DVec3};
 use serde::Serialize;
 
-use crate::export::coco::{
-    CocoAnnotation, CocoCategory, CocoDataset, CocoImage, coco_box, write_coco,
-};
+use crate::export::coco::{CocoAnnotation, CocoCategory, CocoImage, coco_box};
+use crate::export::hdf5::{Dataset, Element, Hdf5Error, write_hdf5};
 use crate::export::layout::ClassLayout;
 use crate::export::staging::link_file;
+use crate::export::streamed::{JsonElements, JsonObjectFile, StreamedFile};
 use crate::geometry::visibility::PreparedObject;
 use crate::io::FileError;
 use crate::model::Intrinsics;
@@ -144,17 +143,9 @@ pub enum WriteError {
     /// A file.
     #[error(transparent)]
     File(#[from] FileError),
-    /// COCO.
-    #[error(transparent)]
-    Coco(#[from] crate::export::coco::CocoError),
     /// HDF5.
-    #[error("{}: cannot write HDF5: {message}", path.display())]
-    Hdf5 {
-        /// The file.
-        path: PathBuf,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Hdf5(#[from] Hdf5Error),
 }
 
 /// Where a frame's image is, for the links of the YOLO and hourglass folders.
@@ -187,6 +178,108 @@ struct HourglassRow {
     valid: bool,
 }
 
+/// Where the hourglass annotation of one split goes while frames arrive: the image list
+/// in place, each array's bytes in a file of the staging folder's `.parts/`, turned into
+/// `{split}.h5` at the end.
+struct HourglassSplit {
+    name: &'static str,
+    images: StreamedFile,
+    part: StreamedFile,
+    visible: StreamedFile,
+    center: StreamedFile,
+    scale: StreamedFile,
+    rows: u64,
+}
+
+impl HourglassSplit {
+    fn create(annot: &Path, parts: &Path, name: &'static str) -> Result<Self, FileError> {
+        let part_file = |array: &str| StreamedFile::create(&parts.join(format!("{name}.{array}")));
+        Ok(Self {
+            name,
+            images: StreamedFile::create(&annot.join(format!("{name}_images.txt")))?,
+            part: part_file("part")?,
+            visible: part_file("visible")?,
+            center: part_file("center")?,
+            scale: part_file("scale")?,
+            rows: 0,
+        })
+    }
+
+    fn push(&mut self, row: &HourglassRow) -> Result<(), FileError> {
+        self.images.write(row.name.as_bytes())?;
+        self.images.write(b"\n")?;
+        let part: Vec<f64> = row.part.iter().flatten().copied().collect();
+        self.part.write_f64(&part)?;
+        self.visible.write(&row.visible)?;
+        self.center.write_f64(&row.center)?;
+        self.scale.write_f64(&[row.scale])?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Writes `{split}.h5` beside the image list and removes the array files.
+    fn finish(self, annot: &Path, channels: usize) -> Result<(), WriteError> {
+        let (n, k) = (self.rows, channels as u64);
+        self.images.finish()?;
+        let datasets = [
+            ("part", Element::F64, vec![n, k, 2], self.part.finish()?),
+            ("visible", Element::U8, vec![n, k], self.visible.finish()?),
+            ("center", Element::F64, vec![n, 2], self.center.finish()?),
+            ("scale", Element::F64, vec![n], self.scale.finish()?),
+        ]
+        .map(|(name, element, shape, data)| Dataset {
+            name: name.to_owned(),
+            element,
+            shape,
+            data,
+        });
+        write_hdf5(&annot.join(format!("{}.h5", self.name)), &datasets)?;
+        for dataset in &datasets {
+            std::fs::remove_file(&dataset.data).map_err(|source| FileError {
+                path: dataset.data.clone(),
+                source,
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// COCO's images and annotations as they arrive, spliced into `coco.json` at the end.
+struct CocoStream {
+    images: JsonElements,
+    annotations: JsonElements,
+    categories: Vec<CocoCategory>,
+}
+
+impl CocoStream {
+    /// Writes `path`: the same bytes as serialising the whole dataset at once.
+    fn finish(self, path: &Path) -> Result<(), FileError> {
+        let images = self.images.finish()?;
+        let annotations = self.annotations.finish()?;
+        let categories = serde_json::to_vec(&self.categories).map_err(|e| FileError {
+            path: path.to_owned(),
+            source: std::io::Error::other(e),
+        })?;
+        let mut out = StreamedFile::create(path)?;
+        out.write(b"{\"images\":[")?;
+        out.append_file(&images)?;
+        out.write(b"],\"annotations\":[")?;
+        out.append_file(&annotations)?;
+        out.write(b"],\"categories\":")?;
+        out.write(&categories)?;
+        out.write(b"}")?;
+        out.finish()?;
+        for part in [images, annotations] {
+            std::fs::remove_file(&part).map_err(|source| FileError { path: part, source })?;
+        }
+        Ok(())
+    }
+}
+
+/// The staging folder's subfolder for records that are assembled into their files at
+/// the end; removed then.
+const PARTS: &str = ".parts";
+
 /// Where an export writes.
 #[derive(Debug, Clone, Copy)]
 pub struct OutputPaths<'a> {
@@ -207,14 +300,15 @@ pub struct Writers<'a> {
     layout: &'a ClassLayout,
     intrinsics: Intrinsics,
     depth_units_per_m: f64,
-    coco: CocoDataset,
+    /// Every record goes to a file as its frame arrives, so memory does not grow with the
+    /// sequence; the single-file formats are assembled from those files at the end.
+    coco: Option<CocoStream>,
     next_annotation_id: u64,
-    frames_jsonl: Option<std::io::BufWriter<std::fs::File>>,
-    hourglass: Vec<HourglassRow>,
-    /// `scene_camera.json` and `scene_gt.json` entries, serialised as they come so that
-    /// long sequences keep a string per frame, not a JSON tree.
-    scene_camera: Vec<(usize, String)>,
-    scene_gt: Vec<(usize, String)>,
+    frames_jsonl: Option<StreamedFile>,
+    /// Train and valid.
+    hourglass: Option<[HourglassSplit; 2]>,
+    scene_camera: Option<JsonObjectFile>,
+    scene_gt: Option<JsonObjectFile>,
     objects_world_from_object: Vec<(String, String, DAffine3)>,
 }
 
@@ -234,30 +328,52 @@ impl<'a> Writers<'a> {
             sequence_root,
         } = paths;
         let frames_jsonl = if formats.frames {
-            let path = staging.join("frames.jsonl");
-            let file = std::fs::File::create(&path).map_err(|source| FileError { path, source })?;
-            Some(std::io::BufWriter::new(file))
+            Some(StreamedFile::create(&staging.join("frames.jsonl"))?)
         } else {
             None
         };
+        let parts = staging.join(PARTS);
+        if formats.coco || formats.hourglass {
+            create_dir(&parts)?;
+        }
         if formats.yolo {
             create_dir(&staging.join("yolo/images"))?;
             create_dir(&staging.join("yolo/labels"))?;
         }
-        if formats.hourglass {
-            create_dir(&staging.join("hourglass/annot"))?;
+        let hourglass = if formats.hourglass {
+            let annot = staging.join("hourglass/annot");
+            create_dir(&annot)?;
             create_dir(&staging.join("hourglass/images"))?;
-        }
-        if formats.bop {
+            Some([
+                HourglassSplit::create(&annot, &parts, "train")?,
+                HourglassSplit::create(&annot, &parts, "valid")?,
+            ])
+        } else {
+            None
+        };
+        let (scene_camera, scene_gt) = if formats.bop {
             create_dir(&staging.join("bop"))?;
-        }
-        let coco = CocoDataset {
-            categories: layout
-                .classes
-                .iter()
-                .map(|c| CocoCategory::from_schema(c.id, &c.schema))
-                .collect(),
-            ..CocoDataset::default()
+            (
+                Some(JsonObjectFile::create(
+                    &staging.join("bop/scene_camera.json"),
+                )?),
+                Some(JsonObjectFile::create(&staging.join("bop/scene_gt.json"))?),
+            )
+        } else {
+            (None, None)
+        };
+        let coco = if formats.coco {
+            Some(CocoStream {
+                images: JsonElements::create(&parts.join("coco.images"))?,
+                annotations: JsonElements::create(&parts.join("coco.annotations"))?,
+                categories: layout
+                    .classes
+                    .iter()
+                    .map(|c| CocoCategory::from_schema(c.id, &c.schema))
+                    .collect(),
+            })
+        } else {
+            None
         };
         let objects_world_from_object = objects
             .iter()
@@ -282,9 +398,9 @@ impl<'a> Writers<'a> {
             coco,
             next_annotation_id: 1,
             frames_jsonl,
-            hourglass: Vec::new(),
-            scene_camera: Vec::new(),
-            scene_gt: Vec::new(),
+            hourglass,
+            scene_camera,
+            scene_gt,
             objects_world_from_object,
         })
     }
@@ -293,11 +409,9 @@ impl<'a> Writers<'a> {
     pub fn add(&mut self, frame: &LabelledFrame) -> Result<(), WriteError> {
         let k = self.intrinsics;
         if let Some(out) = &mut self.frames_jsonl {
-            let line = serde_json::to_string(frame).unwrap_or_default();
-            writeln!(out, "{line}").map_err(|source| FileError {
-                path: self.staging.join("frames.jsonl"),
-                source,
-            })?;
+            let mut line = serde_json::to_vec(frame).unwrap_or_default();
+            line.push(b'\n');
+            out.write(&line)?;
         }
         let image = CocoImage {
             id: frame.image_id,
@@ -326,18 +440,19 @@ impl<'a> Writers<'a> {
                         &k,
                     ));
                 }
-                if self.formats.hourglass {
-                    self.hourglass.push(hourglass_row(
+                if let Some(splits) = &mut self.hourglass {
+                    let row = hourglass_row(
                         &name,
                         class.channel_offset,
                         self.layout.channels,
                         label,
                         &annotation,
                         frame.frame,
-                    ));
+                    );
+                    splits[usize::from(row.valid)].push(&row)?;
                 }
-                if self.formats.coco {
-                    self.coco.annotations.push(annotation);
+                if let Some(coco) = &mut self.coco {
+                    coco.annotations.push(&annotation)?;
                 }
             }
         }
@@ -357,8 +472,8 @@ impl<'a> Writers<'a> {
             ImageLink::Sequence(self.sequence_root.join(&frame.rgb))
         };
         if any {
-            if self.formats.coco {
-                self.coco.images.push(image);
+            if let Some(coco) = &mut self.coco {
+                coco.images.push(&image)?;
             }
             if self.formats.yolo {
                 let stem = Path::new(&name)
@@ -375,12 +490,12 @@ impl<'a> Writers<'a> {
             }
         }
         if self.formats.bop {
-            self.add_bop(frame);
+            self.add_bop(frame)?;
         }
         Ok(())
     }
 
-    fn add_bop(&mut self, frame: &LabelledFrame) {
+    fn add_bop(&mut self, frame: &LabelledFrame) -> Result<(), FileError> {
         let k = self.intrinsics;
         let trajectory_pose = from_rows(&frame.world_from_camera);
         // The corrected pose when refinement corrected the frame (the first object's).
@@ -390,15 +505,17 @@ impl<'a> Writers<'a> {
             .find_map(|o| o.corrected_world_from_camera.as_ref())
             .map_or(trajectory_pose, from_rows);
         let camera_from_world = world_from_camera.inverse();
-        self.scene_camera.push((
-            frame.frame,
-            compact(&serde_json::json!({
-                "cam_K": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
-                "depth_scale": 1000.0 / self.depth_units_per_m,
-                "cam_R_w2c": rotation_rows(&camera_from_world),
-                "cam_t_w2c": (camera_from_world.translation * 1000.0).to_array(),
-            })),
-        ));
+        if let Some(scene_camera) = &mut self.scene_camera {
+            scene_camera.push(
+                &frame.frame.to_string(),
+                &compact(&serde_json::json!({
+                    "cam_K": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
+                    "depth_scale": 1000.0 / self.depth_units_per_m,
+                    "cam_R_w2c": rotation_rows(&camera_from_world),
+                    "cam_t_w2c": (camera_from_world.translation * 1000.0).to_array(),
+                })),
+            )?;
+        }
         let gt: Vec<serde_json::Value> = frame
             .objects
             .iter()
@@ -420,36 +537,41 @@ impl<'a> Writers<'a> {
                 }))
             })
             .collect();
-        self.scene_gt
-            .push((frame.frame, compact(&serde_json::Value::Array(gt))));
+        if let Some(scene_gt) = &mut self.scene_gt {
+            scene_gt.push(
+                &frame.frame.to_string(),
+                &compact(&serde_json::Value::Array(gt)),
+            )?;
+        }
+        Ok(())
     }
 
     /// Writes the files that need every frame.
     pub fn finish(mut self, shape_models: &[PreparedObject]) -> Result<(), WriteError> {
-        if let Some(mut out) = self.frames_jsonl.take() {
-            out.flush().map_err(|source| FileError {
-                path: self.staging.join("frames.jsonl"),
-                source,
-            })?;
+        if let Some(out) = self.frames_jsonl.take() {
+            out.finish()?;
         }
-        if self.formats.coco {
-            write_coco(&self.staging.join("coco.json"), &self.coco)?;
+        if let Some(coco) = self.coco.take() {
+            coco.finish(&self.staging.join("coco.json"))?;
         }
         if self.formats.yolo {
             write_text(&self.staging.join("yolo/dataset.yaml"), &self.yolo_yaml())?;
         }
-        if self.formats.hourglass {
-            self.write_hourglass()?;
+        if let Some(splits) = self.hourglass.take() {
+            let annot = self.staging.join("hourglass/annot");
+            for split in splits {
+                split.finish(&annot, self.layout.channels)?;
+            }
+            write_text(
+                &annot.join("classes.json"),
+                &(serde_json::to_string_pretty(self.layout).unwrap_or_default() + "\n"),
+            )?;
         }
-        if self.formats.bop {
-            write_text(
-                &self.staging.join("bop/scene_camera.json"),
-                &json_object(&self.scene_camera),
-            )?;
-            write_text(
-                &self.staging.join("bop/scene_gt.json"),
-                &json_object(&self.scene_gt),
-            )?;
+        if let (Some(scene_camera), Some(scene_gt)) =
+            (self.scene_camera.take(), self.scene_gt.take())
+        {
+            scene_camera.finish()?;
+            scene_gt.finish()?;
             let objects: Vec<serde_json::Value> = self
                 .objects_world_from_object
                 .iter()
@@ -470,6 +592,13 @@ impl<'a> Writers<'a> {
                     object,
                 )?;
             }
+        }
+        let parts = self.staging.join(PARTS);
+        if parts.exists() {
+            std::fs::remove_dir(&parts).map_err(|source| FileError {
+                path: parts.clone(),
+                source,
+            })?;
         }
         Ok(())
     }
@@ -498,76 +627,10 @@ impl<'a> Writers<'a> {
         }
         yaml
     }
-
-    fn write_hourglass(&self) -> Result<(), WriteError> {
-        let annot = self.staging.join("hourglass/annot");
-        for (split, valid) in [("train", false), ("valid", true)] {
-            let rows: Vec<&HourglassRow> =
-                self.hourglass.iter().filter(|r| r.valid == valid).collect();
-            let channels = self.layout.channels;
-            let part: Vec<f64> = rows
-                .iter()
-                .flat_map(|r| r.part.iter().flatten().copied())
-                .collect();
-            let visible: Vec<u8> = rows
-                .iter()
-                .flat_map(|r| r.visible.iter().copied())
-                .collect();
-            let center: Vec<f64> = rows.iter().flat_map(|r| r.center).collect();
-            let scale: Vec<f64> = rows.iter().map(|r| r.scale).collect();
-            let n = rows.len() as u64;
-            let mut builder = hdf5_pure::FileBuilder::new();
-            builder
-                .create_dataset("part")
-                .with_f64_data(&part)
-                .with_shape(&[n, channels as u64, 2]);
-            builder
-                .create_dataset("visible")
-                .with_u8_data(&visible)
-                .with_shape(&[n, channels as u64]);
-            builder
-                .create_dataset("center")
-                .with_f64_data(&center)
-                .with_shape(&[n, 2]);
-            builder
-                .create_dataset("scale")
-                .with_f64_data(&scale)
-                .with_shape(&[n]);
-            let path = annot.join(format!("{split}.h5"));
-            let bytes = builder.finish().map_err(|e| WriteError::Hdf5 {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
-            std::fs::write(&path, bytes).map_err(|source| FileError {
-                path: path.clone(),
-                source,
-            })?;
-            let names = rows.iter().fold(String::new(), |mut text, r| {
-                text.push_str(&r.name);
-                text.push('\n');
-                text
-            });
-            write_text(&annot.join(format!("{split}_images.txt")), &names)?;
-        }
-        write_text(
-            &annot.join("classes.json"),
-            &(serde_json::to_string_pretty(self.layout).unwrap_or_default() + "\n"),
-        )?;
-        Ok(())
-    }
 }
 
 fn compact(value: &serde_json::Value) -> String {
     serde_json::to_string(value).unwrap_or_default()
-}
-
-/// A JSON object from entries already serialised, one per line, keyed by image id.
-fn json_object(entries: &[(usize, String)]) -> String {
-    let body: Vec<String> = entries
-        .iter()
-        .map(|(id, value)| format!("  \"{id}\": {value}"))
-        .collect();
-    format!("{{\n{}\n}}\n", body.join(",\n"))
 }
 
 /// One YOLO-pose row: class, box centre and size, then `x y v` per keypoint, all
