@@ -1,15 +1,16 @@
 //! End-to-end labelling speed and memory: a 640×480 `kpa synth` crate sequence whose
-//! reconstruction is subdivided to 371k triangles, exported with ICP and every format,
-//! beside the decode-only floor (decoding every depth PNG on the same threads) measured
-//! in the same run; then peak memory for 300 and 3000 frames (the long sequence lists the
-//! same 300 image files ten times over with advancing timestamps, so the work per frame is
-//! the same and only the length differs). `cargo bench --bench export` (a few minutes).
+//! reconstruction is subdivided to 375k triangles, exported with ICP and every format by
+//! the `kpa` binary (one process per run, timed from start to exit, its peak resident
+//! memory from `wait4`), beside the decode-only floor (decoding every depth PNG on the
+//! same threads) measured in the same run; then the same for 3000 frames (the long
+//! sequence lists the same 300 image files ten times over with advancing timestamps, so
+//! the work per frame is the same and only the length differs).
+//! `cargo bench --bench export` (a few minutes).
 
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
-use kpa::export::run::{ExportOptions, export_sequences};
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
 use rayon::prelude::*;
@@ -17,19 +18,57 @@ use rayon::prelude::*;
 const FRAMES: usize = 300;
 const REPEATS: usize = 10;
 
-fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|kb| kb.parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
+/// The peak resident memory of process `pid` so far, MiB (Linux's `VmHWM`).
+fn peak_rss_mib(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
-fn reset_peak_rss() {
-    // Linux: writing 5 resets the peak resident set size to the current one.
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
+/// Runs `kpa --export` on `sequence` into `out` with `extra` options, as a user would:
+/// frames labelled, wall-clock seconds and the process's peak resident memory in MiB
+/// (read every 5 ms until it exits; the peak only grows, so only the last few
+/// milliseconds go unseen).
+fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
+    let start = Instant::now();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_kpa"))
+        .arg("--export")
+        .arg(sequence)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet")
+        .args(extra)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start kpa");
+    let mut peak = f64::NAN;
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            break status;
+        }
+        if let Some(now) = peak_rss_mib(child.id()) {
+            peak = now;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    let mut errors = String::new();
+    if let Some(mut stderr) = child.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut stderr, &mut errors);
+    }
+    assert!(status.success(), "kpa --export failed: {status}\n{errors}");
+    let name = sequence.file_name().expect("sequence name");
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join(name).join("summary.json")).expect("summary"),
+    )
+    .expect("summary json");
+    (
+        summary["labelled"].as_u64().expect("labelled"),
+        seconds,
+        peak,
+    )
 }
 
 /// A sequence of `REPEATS × FRAMES` frames that lists the files of `short` again and again.
@@ -106,29 +145,17 @@ fn main() {
     let decode_s = start.elapsed().as_secs_f64();
 
     let mut rows = Vec::new();
-    let icp = kpa::refine::RefineMethod::Icp;
-    for (what, refine, target_pixel_step) in [
-        ("--refine icp", icp, 1),
-        ("--refine icp --icp-target-step 2", icp, 2),
-        ("--refine none", kpa::refine::RefineMethod::None, 1),
+    for (what, extra) in [
+        ("--refine icp", &[][..]),
+        (
+            "--refine icp --icp-target-step 2",
+            &["--icp-target-step", "2"][..],
+        ),
+        ("--refine none", &["--refine", "none"][..]),
     ] {
-        let out = dir.join(format!("labels-{}-{target_pixel_step}", refine.name()));
-        let mut params = kpa::pipeline::PipelineParams::default();
-        params.icp.target_pixel_step = target_pixel_step;
-        let export = ExportOptions {
-            out: Some(out),
-            quiet: true,
-            refine,
-            params,
-            ..ExportOptions::default()
-        };
-        reset_peak_rss();
-        let start = Instant::now();
-        let summary = export_sequences(std::slice::from_ref(&short), &export)
-            .remove(0)
-            .expect("export");
-        let seconds = start.elapsed().as_secs_f64();
-        rows.push((what, summary.labelled, seconds, peak_rss_mib()));
+        let out = dir.join(format!("labels-{}", rows.len()));
+        let (frames, seconds, rss) = export(&short, &out, extra);
+        rows.push((what, frames, seconds, rss));
     }
     println!("\n| run | frames | seconds | frames/s | × decode-only | peak RSS MiB |");
     println!("|---|---:|---:|---:|---:|---:|");
@@ -146,23 +173,11 @@ fn main() {
 
     let long = dir.join("long");
     long_sequence(&short, &long);
-    let export = ExportOptions {
-        out: Some(dir.join("labels-long")),
-        quiet: true,
-        ..ExportOptions::default()
-    };
-    reset_peak_rss();
-    let start = Instant::now();
-    let summary = export_sequences(&[long], &export)
-        .remove(0)
-        .expect("export long");
-    let seconds = start.elapsed().as_secs_f64();
+    let (frames, seconds, rss) = export(&long, &dir.join("labels-long"), &[]);
     println!(
-        "| export of the {}-frame sequence, --refine icp | {} | {seconds:.2} | {:.0} | | {:.0} |",
+        "| export of the {}-frame sequence, --refine icp | {frames} | {seconds:.2} | {:.0} | | {rss:.0} |",
         FRAMES * REPEATS,
-        summary.labelled,
-        summary.labelled as f64 / seconds,
-        peak_rss_mib()
+        frames as f64 / seconds,
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
