@@ -31,6 +31,9 @@ fn peak_rss_mib(pid: u32) -> Option<f64> {
 /// (read every 5 ms until it exits; the peak only grows, so only the last few
 /// milliseconds go unseen).
 fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
+    // Its messages go to a file: a pipe read only at the end could fill and block it.
+    let log = out.with_extension("log");
+    let stderr = std::fs::File::create(&log).expect("log file");
     let start = Instant::now();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_kpa"))
         .arg("--export")
@@ -40,7 +43,7 @@ fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
         .arg("--quiet")
         .args(extra)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
+        .stderr(stderr)
         .spawn()
         .expect("start kpa");
     let mut peak = f64::NAN;
@@ -54,11 +57,11 @@ fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
         std::thread::sleep(std::time::Duration::from_millis(5));
     };
     let seconds = start.elapsed().as_secs_f64();
-    let mut errors = String::new();
-    if let Some(mut stderr) = child.stderr.take() {
-        let _ = std::io::Read::read_to_string(&mut stderr, &mut errors);
-    }
-    assert!(status.success(), "kpa --export failed: {status}\n{errors}");
+    assert!(
+        status.success(),
+        "kpa --export failed: {status}\n{}",
+        std::fs::read_to_string(&log).unwrap_or_default()
+    );
     let name = sequence.file_name().expect("sequence name");
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out.join(name).join("summary.json")).expect("summary"),
