@@ -93,6 +93,13 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
 
     // COCO: fields, flags, and accuracy against the truth.
     let coco = read_coco(&labels.join("coco.json")).unwrap();
+    // Spliced from its streamed arrays, the file is exactly the dataset serialised whole.
+    assert_eq!(
+        std::fs::read_to_string(labels.join("coco.json")).unwrap(),
+        serde_json::to_string(&coco).unwrap()
+    );
+    // Nothing of the streaming is left behind.
+    assert!(!labels.join(".parts").exists());
     let truth = read_coco(&sequence.join("synthetic/true_labels.coco.json")).unwrap();
     assert_eq!(coco.images.len(), 50);
     assert_eq!(coco.categories.len(), 1);
