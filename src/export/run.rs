@@ -281,12 +281,8 @@ fn export_sequence(
             .fetch_add(selected.len(), std::sync::atomic::Ordering::Relaxed);
     }
     let (mut fitness_sum, mut fitness_count) = (0.0, 0usize);
-    for chunk in selected.chunks(CHUNK_FRAMES) {
-        if observer.is_some_and(ExportObserver::cancelled) {
-            // Dropping the staging folder removes what was written so far.
-            return Err(ExportError::Cancelled(root.to_owned()));
-        }
-        let results: Vec<Result<LabelledFrame, String>> = chunk
+    let label_chunk = |chunk: &[usize]| -> Vec<Result<LabelledFrame, String>> {
+        chunk
             .par_iter()
             .map_init(Renderer::new, |renderer, &index| {
                 let frame = &sequence.frames[index];
@@ -323,7 +319,10 @@ fn export_sequence(
                     extracted,
                 })
             })
-            .collect();
+            .collect()
+    };
+    let mut record = |results: Vec<Result<LabelledFrame, String>>| -> Result<(), ExportError> {
+        let frames = results.len();
         for result in results {
             match result {
                 Ok(frame) => {
@@ -348,12 +347,32 @@ fn export_sequence(
                 }
             }
         }
-        progress.advance(chunk.len());
+        progress.advance(frames);
         if let Some(observer) = observer {
             observer
                 .done_frames
-                .fetch_add(chunk.len(), std::sync::atomic::Ordering::Relaxed);
+                .fetch_add(frames, std::sync::atomic::Ordering::Relaxed);
         }
+        Ok(())
+    };
+    // Each chunk is labelled while the one before it is written: the writers run in
+    // frame order, beside the labelling instead of between chunks.
+    let mut unwritten: Option<Vec<Result<LabelledFrame, String>>> = None;
+    for chunk in selected.chunks(CHUNK_FRAMES) {
+        if observer.is_some_and(ExportObserver::cancelled) {
+            // Dropping the staging folder removes what was written so far.
+            return Err(ExportError::Cancelled(root.to_owned()));
+        }
+        let previous = unwritten.take();
+        let (results, recorded) = rayon::join(
+            || label_chunk(chunk),
+            || previous.map_or(Ok(()), &mut record),
+        );
+        recorded?;
+        unwritten = Some(results);
+    }
+    if let Some(results) = unwritten {
+        record(results)?;
     }
     progress.finish();
     summary.frames_per_second = progress.rate();
