@@ -355,8 +355,10 @@ fn export_sequence(
         }
         Ok(())
     };
-    // Each chunk is labelled while the one before it is written: the writers run in
-    // frame order, beside the labelling instead of between chunks.
+    // Each chunk is labelled (on the worker pool, started from a scoped thread) while
+    // this thread writes the one before it, in frame order: the writes no longer leave
+    // the workers idle between chunks. (Writing on a pool worker instead, through
+    // rayon::join, made resident memory creep up by 5 MiB over 9000 frames.)
     let mut unwritten: Option<Vec<Result<LabelledFrame, String>>> = None;
     for chunk in selected.chunks(CHUNK_FRAMES) {
         if observer.is_some_and(ExportObserver::cancelled) {
@@ -364,10 +366,14 @@ fn export_sequence(
             return Err(ExportError::Cancelled(root.to_owned()));
         }
         let previous = unwritten.take();
-        let (results, recorded) = rayon::join(
-            || label_chunk(chunk),
-            || previous.map_or(Ok(()), &mut record),
-        );
+        let (results, recorded) = std::thread::scope(|scope| {
+            let labelling = scope.spawn(|| label_chunk(chunk));
+            let recorded = previous.map_or(Ok(()), &mut record);
+            let results = labelling
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            (results, recorded)
+        });
         recorded?;
         unwritten = Some(results);
     }
