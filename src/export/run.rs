@@ -366,6 +366,13 @@ fn export_sequence(
             return Err(ExportError::Cancelled(root.to_owned()));
         }
         let previous = unwritten.take();
+        if rayon::current_thread_index().is_some() {
+            // Called from a pool worker, which must not block waiting for the pool (a
+            // one-thread pool would never get to the labelling): one after the other.
+            previous.map_or(Ok(()), &mut record)?;
+            unwritten = Some(label_chunk(chunk));
+            continue;
+        }
         let (results, recorded) = std::thread::scope(|scope| {
             let labelling = scope.spawn(|| label_chunk(chunk));
             let recorded = previous.map_or(Ok(()), &mut record);
