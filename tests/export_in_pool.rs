@@ -33,7 +33,7 @@ fn an_export_called_on_the_only_worker_of_the_pool_finishes() {
         );
     });
     let labelled = receiver
-        .recv_timeout(Duration::from_secs(120))
+        .recv_timeout(Duration::from_mins(2))
         .expect("the export did not finish: it waits on its own worker");
     assert_eq!(labelled.len(), 1);
     assert_eq!(*labelled[0].as_ref().expect("export"), 5);
