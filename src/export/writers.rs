@@ -291,7 +291,9 @@ pub struct OutputPaths<'a> {
     pub sequence_root: &'a Path,
 }
 
-/// Every writer of one sequence's export.
+/// Every writer of one sequence's export. Every record goes to a file as its frame
+/// arrives, so memory does not grow with the sequence; the single-file formats are
+/// assembled from those files at the end.
 pub struct Writers<'a> {
     staging: &'a Path,
     destination: PathBuf,
@@ -300,8 +302,6 @@ pub struct Writers<'a> {
     layout: &'a ClassLayout,
     intrinsics: Intrinsics,
     depth_units_per_m: f64,
-    /// Every record goes to a file as its frame arrives, so memory does not grow with the
-    /// sequence; the single-file formats are assembled from those files at the end.
     coco: Option<CocoStream>,
     next_annotation_id: u64,
     frames_jsonl: Option<StreamedFile>,
