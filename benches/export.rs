@@ -1,11 +1,13 @@
 //! End-to-end labelling speed and memory: a 640×480 `kpa synth` crate sequence whose
 //! reconstruction is subdivided to 375k triangles, exported with ICP and every format by
 //! the `kpa` binary (one process per run, timed from start to exit, its peak resident
-//! memory from `wait4`), beside the decode-only floor (decoding every depth PNG on the
+//! memory read from /proc), beside the decode-only floor (decoding every depth PNG on the
 //! same threads) measured in the same run; then the same for 3000 frames (the long
 //! sequence lists the same 300 image files ten times over with advancing timestamps, so
 //! the work per frame is the same and only the length differs).
-//! `cargo bench --bench export` (a few minutes).
+//! A one-frame export gives the part of each run that does not depend on its length
+//! (starting, opening the sequence, finishing). `cargo bench --bench export` (a few
+//! minutes).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -155,6 +157,11 @@ fn main() {
             &["--icp-target-step", "2"][..],
         ),
         ("--refine none", &["--refine", "none"][..]),
+        // What does not depend on the number of frames: start, open, finish.
+        (
+            "--refine icp --every 300 (one frame)",
+            &["--every", "300"][..],
+        ),
     ] {
         let out = dir.join(format!("labels-{}", rows.len()));
         let (frames, seconds, rss) = export(&short, &out, extra);
@@ -167,6 +174,11 @@ fn main() {
         FRAMES as f64 / decode_s
     );
     for (what, frames, seconds, rss) in &rows {
+        if *frames == 1 {
+            // A rate of one frame says nothing: only its time, the fixed part of the others.
+            println!("| export, {what}, all formats | 1 | {seconds:.2} | | | {rss:.0} |");
+            continue;
+        }
         println!(
             "| export, {what}, all formats | {frames} | {seconds:.2} | {:.0} | {:.1} | {rss:.0} |",
             *frames as f64 / seconds,
