@@ -455,22 +455,6 @@ fn h5py_reads_the_hourglass_annotation_as_the_trainer_does() {
         );
         return;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let sequence = sample(dir.path(), "crate-mesh");
-    assert!(
-        kpa(
-            &[
-                "--export",
-                sequence.to_str().unwrap(),
-                "--quiet",
-                "--formats",
-                "hourglass"
-            ],
-            "2"
-        )
-        .status
-        .success()
-    );
     // What keypoint-detection's dataset.py reads: part, center, scale, and the image list.
     let script = r#"
 import h5py, sys
@@ -487,25 +471,11 @@ for split in ("train", "valid"):
         total += n
 print(total)
 "#;
-    let output = Command::new(python)
-        .args([
-            "-c",
-            script,
-            sequence.join("labels/hourglass").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "50");
-
-    // One frame: the valid split is empty, and libhdf5 reads its empty arrays.
-    let one = dir.path().join("one");
-    assert!(
-        kpa(
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = sample(dir.path(), "crate-mesh");
+    // Exports the hourglass layout into `out` every `every` frames; the rows h5py read.
+    let rows_read = |out: &Path, every: &str| -> String {
+        let exported = kpa(
             &[
                 "--export",
                 sequence.to_str().unwrap(),
@@ -513,29 +483,31 @@ print(total)
                 "--formats",
                 "hourglass",
                 "--every",
-                "50",
+                every,
                 "--out",
-                one.to_str().unwrap()
+                out.to_str().unwrap(),
             ],
-            "2"
-        )
-        .status
-        .success()
-    );
-    let output = Command::new(python)
-        .args([
-            "-c",
-            script,
-            one.join("crate-mesh/hourglass").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(String::from_utf8_lossy(&output.stdout).trim(), "1");
+            "2",
+        );
+        assert!(exported.status.success());
+        let output = Command::new(python)
+            .args([
+                "-c",
+                script,
+                out.join("crate-mesh/hourglass").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8_lossy(&output.stdout).trim().to_owned()
+    };
+    assert_eq!(rows_read(&dir.path().join("all"), "1"), "50");
+    // One frame: the valid split is empty, and libhdf5 reads its empty arrays.
+    assert_eq!(rows_read(&dir.path().join("one"), "50"), "1");
 }
 
 #[test]
