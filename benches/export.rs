@@ -20,19 +20,27 @@ use rayon::prelude::*;
 const FRAMES: usize = 300;
 const REPEATS: usize = 10;
 
-/// The peak resident memory of process `pid` so far, MiB (Linux's `VmHWM`).
-fn peak_rss_mib(pid: u32) -> Option<f64> {
+/// A memory figure of process `pid`, MiB: `VmHWM` (the peak so far) or `VmRSS` (now).
+fn memory_mib(pid: u32, field: &str) -> Option<f64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
 }
 
-/// Runs `kpa --export` on `sequence` into `out` with `extra` options, as a user would:
-/// frames labelled, wall-clock seconds and the process's peak resident memory in MiB
-/// (read every 5 ms until it exits; the peak only grows, so only the last few
-/// milliseconds go unseen).
-fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
+/// One `kpa --export` run: frames labelled, wall-clock seconds, peak resident memory
+/// (MiB), and the resident memory at 10%, 50% and 90% of the run's time (MiB).
+struct Run {
+    frames: u64,
+    seconds: f64,
+    peak_mib: f64,
+    resident_mib: [f64; 3],
+}
+
+/// Runs `kpa --export` on `sequence` into `out` with `extra` options, as a user would,
+/// reading its memory every 5 ms until it exits (the peak only grows, so only the last
+/// few milliseconds go unseen).
+fn export(sequence: &Path, out: &Path, extra: &[&str]) -> Run {
     // Its messages go to a file: a pipe read only at the end could fill and block it.
     let log = out.with_extension("log");
     let stderr = std::fs::File::create(&log).expect("log file");
@@ -49,12 +57,16 @@ fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
         .spawn()
         .expect("start kpa");
     let mut peak = f64::NAN;
+    let mut resident: Vec<(f64, f64)> = Vec::new();
     let status = loop {
         if let Some(status) = child.try_wait().expect("wait") {
             break status;
         }
-        if let Some(now) = peak_rss_mib(child.id()) {
+        if let Some(now) = memory_mib(child.id(), "VmHWM:") {
             peak = now;
+        }
+        if let Some(now) = memory_mib(child.id(), "VmRSS:") {
+            resident.push((start.elapsed().as_secs_f64(), now));
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     };
@@ -64,16 +76,23 @@ fn export(sequence: &Path, out: &Path, extra: &[&str]) -> (u64, f64, f64) {
         "kpa --export failed: {status}\n{}",
         std::fs::read_to_string(&log).unwrap_or_default()
     );
+    let at = |fraction: f64| {
+        resident
+            .iter()
+            .find(|(t, _)| *t >= fraction * seconds)
+            .map_or(f64::NAN, |(_, mib)| *mib)
+    };
     let name = sequence.file_name().expect("sequence name");
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out.join(name).join("summary.json")).expect("summary"),
     )
     .expect("summary json");
-    (
-        summary["labelled"].as_u64().expect("labelled"),
+    Run {
+        frames: summary["labelled"].as_u64().expect("labelled"),
         seconds,
-        peak,
-    )
+        peak_mib: peak,
+        resident_mib: [at(0.1), at(0.5), at(0.9)],
+    }
 }
 
 /// A sequence of `REPEATS × FRAMES` frames that lists the files of `short` again and again.
@@ -164,8 +183,8 @@ fn main() {
         ),
     ] {
         let out = dir.join(format!("labels-{}", rows.len()));
-        let (frames, seconds, rss) = export(&short, &out, extra);
-        rows.push((what, frames, seconds, rss));
+        let run = export(&short, &out, extra);
+        rows.push((what, run.frames, run.seconds, run.peak_mib));
     }
     println!("\n| run | frames | seconds | frames/s | × decode-only | peak RSS MiB |");
     println!("|---|---:|---:|---:|---:|---:|");
@@ -188,11 +207,20 @@ fn main() {
 
     let long = dir.join("long");
     long_sequence(&short, &long);
-    let (frames, seconds, rss) = export(&long, &dir.join("labels-long"), &[]);
+    let run = export(&long, &dir.join("labels-long"), &[]);
     println!(
-        "| export of the {}-frame sequence, --refine icp | {frames} | {seconds:.2} | {:.0} | | {rss:.0} |",
+        "| export of the {}-frame sequence, --refine icp | {} | {:.2} | {:.0} | | {:.0} |",
         FRAMES * REPEATS,
-        frames as f64 / seconds,
+        run.frames,
+        run.seconds,
+        run.frames as f64 / run.seconds,
+        run.peak_mib
+    );
+    let [early, middle, late] = run.resident_mib;
+    println!(
+        "\nResident memory through the {}-frame run, at 10%, 50% and 90% of its time: \
+         {early:.0}, {middle:.0} and {late:.0} MiB.",
+        FRAMES * REPEATS
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

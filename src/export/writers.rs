@@ -208,8 +208,9 @@ impl HourglassSplit {
     fn push(&mut self, row: &HourglassRow) -> Result<(), FileError> {
         self.images.write(row.name.as_bytes())?;
         self.images.write(b"\n")?;
-        let part: Vec<f64> = row.part.iter().flatten().copied().collect();
-        self.part.write_f64(&part)?;
+        for point in &row.part {
+            self.part.write_f64(point)?;
+        }
         self.visible.write(&row.visible)?;
         self.center.write_f64(&row.center)?;
         self.scale.write_f64(&[row.scale])?;
