@@ -22,6 +22,7 @@ fn median(mut values: Vec<f64>) -> f64 {
     values[values.len() / 2]
 }
 
+#[allow(clippy::too_many_lines)] // The bench's rows, measured in turn on one window.
 fn main() {
     let dir = std::env::temp_dir().join(format!("kpa-gui-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -7,9 +7,9 @@
 
 use std::time::Instant;
 
-use kpa::export::coco::read_coco;
+use kpa::export::format::Formats;
 use kpa::export::run::{ExportOptions, export_sequences};
-use kpa::export::writers::Formats;
+use kpa::io::coco::read_coco;
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::pose::weak_perspective::FitParams;
 use kpa::pose::{ShapeModel, fit_full_perspective, rotation_error_rad};
@@ -79,8 +79,8 @@ fn main() {
             let [bx, by, bw, bh] = annotation.bbox;
             let mut pixels = Vec::new();
             let (mut confident, mut uniform) = (Vec::new(), Vec::new());
-            for kp in annotation.keypoints.chunks(3) {
-                if kp[2] == 0.0 {
+            for kp in &annotation.keypoints {
+                if !kp.visibility.labelled() {
                     pixels.push(Vector2::zeros());
                     confident.push(0.0);
                     uniform.push(0.0);
@@ -93,8 +93,8 @@ fn main() {
                     uniform.push(1.0);
                 } else {
                     pixels.push(Vector2::new(
-                        kp[0] + 2.0 * normal(&mut rng),
-                        kp[1] + 2.0 * normal(&mut rng),
+                        kp.x_px + 2.0 * normal(&mut rng),
+                        kp.y_px + 2.0 * normal(&mut rng),
                     ));
                     confident.push(0.9);
                     uniform.push(1.0);

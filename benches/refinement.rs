@@ -14,7 +14,7 @@ use kpa::io::class_schema::ClassLibrary;
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::pipeline::{LabellingScene, PipelineParams, label_frame};
 use kpa::refine::RefineMethod;
-use kpa::refine::accuracy::evaluate_synthetic;
+use kpa::review::accuracy::evaluate_synthetic;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
 
 const FRAMES: usize = 60;

@@ -12,34 +12,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use kpa::export::coco::read_coco;
 use kpa::export::run::{ExportOptions, export_sequences};
+use kpa::io::coco::read_coco;
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let path = entry.unwrap().path();
-        let target = to.join(path.file_name().unwrap());
-        if path.is_dir() {
-            if path.file_name().unwrap() != "labels" {
-                copy_dir(&path, &target);
-            }
-        } else {
-            std::fs::copy(&path, &target).unwrap();
-        }
-    }
-}
-
-fn sample(dir: &Path, name: &str) -> PathBuf {
-    let target = dir.join(name);
-    copy_dir(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("sample_sequences")
-            .join(name),
-        &target,
-    );
-    target
-}
+use common::{copy_dir, sample};
 
 fn kpa(args: &[&str], threads: &str) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_kpa"))
@@ -78,6 +54,7 @@ fn tree(folder: &Path) -> BTreeMap<String, Vec<u8>> {
 }
 
 #[test]
+#[allow(clippy::too_many_lines)] // One export, every format checked in turn against its spec.
 fn every_format_matches_its_spec_and_the_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
     let sequence = sample(dir.path(), "crate-mesh");
@@ -125,15 +102,21 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
             "{}",
             image.file_name
         );
-        assert_eq!(annotation.keypoints.len(), 36);
-        let flags: Vec<f64> = annotation.keypoints.chunks(3).map(|k| k[2]).collect();
-        assert!(flags.iter().all(|v| [0.0, 1.0, 2.0].contains(v)));
+        assert_eq!(annotation.keypoints.len(), 12);
         assert_eq!(
             annotation.num_keypoints,
-            flags.iter().filter(|v| **v > 0.0).count()
+            annotation
+                .keypoints
+                .iter()
+                .filter(|k| k.visibility.labelled())
+                .count()
         );
-        for k in annotation.keypoints.chunks(3).filter(|k| k[2] == 0.0) {
-            assert_eq!((k[0], k[1]), (0.0, 0.0));
+        for k in annotation
+            .keypoints
+            .iter()
+            .filter(|k| !k.visibility.labelled())
+        {
+            assert_eq!((k.x_px, k.y_px), (0.0, 0.0));
         }
         let [x, y, w, h] = annotation.bbox;
         assert!(
@@ -149,12 +132,8 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
             .iter()
             .find(|a| a.image_id == annotation.image_id)
             .unwrap();
-        for (k, t) in annotation
-            .keypoints
-            .chunks(3)
-            .zip(expected.keypoints.chunks(3))
-        {
-            if k[2] > 0.0 && t[2] > 0.0 {
+        for (k, t) in annotation.keypoints.iter().zip(&expected.keypoints) {
+            if let (Some(k), Some(t)) = (k.labelled_pixel(), t.labelled_pixel()) {
                 errors.push((k[0] - t[0]).hypot(k[1] - t[1]));
             }
         }
@@ -267,8 +246,7 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
                 })
                 .collect();
             let (u, v) = (k[0] * c[0] / c[2] + k[2], k[4] * c[1] / c[2] + k[5]);
-            let kp = &annotation.keypoints[3 * j..3 * j + 3];
-            if kp[2] > 0.0 {
+            if let Some(kp) = annotation.keypoints[j].labelled_pixel() {
                 assert!(
                     (u - kp[0]).hypot(v - kp[1]) < 0.01,
                     "frame {frame} keypoint {j}: ({u}, {v}) vs {kp:?}"
@@ -658,9 +636,9 @@ fn a_coarser_icp_target_labels_close_to_the_default_and_a_zero_step_is_refused()
         .zip(&b.annotations)
         .flat_map(|(a, b)| {
             a.keypoints
-                .chunks(3)
-                .zip(b.keypoints.chunks(3))
-                .filter(|(p, q)| p[2] > 0.0 && q[2] > 0.0)
+                .iter()
+                .zip(&b.keypoints)
+                .filter_map(|(p, q)| Some((p.labelled_pixel()?, q.labelled_pixel()?)))
                 .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
                 .collect::<Vec<_>>()
         })

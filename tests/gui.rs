@@ -295,12 +295,7 @@ fn the_frame_view_shows_the_pipelines_labels_and_skip_is_one_click() {
         harness.get_by_label_contains(&format!("frame {frame}: {}", counts.describe()));
     }
 
-    harness
-        .state_mut()
-        .session
-        .as_mut()
-        .unwrap()
-        .skip_reason_text = "reconstruction torn".to_owned();
+    harness.state_mut().widgets.skip_reason_text = "reconstruction torn".to_owned();
     harness.get_by_label("Skip this reconstruction").click();
     harness.run_steps(2);
     let saved = read_annotation(&sequence.join("annotation.json")).unwrap();

@@ -14,7 +14,7 @@ use kpa::model::labels::Visibility;
 use kpa::model::{DepthImage, Intrinsics};
 use kpa::pipeline::{KeypointRefinement, LabellingScene, PipelineParams, label_frame};
 use kpa::refine::RefineMethod;
-use kpa::refine::accuracy::evaluate_synthetic;
+use kpa::review::accuracy::evaluate_synthetic;
 use kpa::synth::box_scene::look_at;
 use kpa::synth::scene::SyntheticScene;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};

@@ -5,10 +5,11 @@
 
 use std::process::Command;
 
-use kpa::export::coco::{read_coco, write_coco};
+use kpa::io::coco::{read_coco, write_coco};
 use kpa::synth::random::{normal, stream};
 
 #[test]
+#[allow(clippy::too_many_lines)] // One review, every statistic recomputed in turn.
 fn review_statistics_match_an_independent_computation_on_known_noise() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("labels");
@@ -39,11 +40,11 @@ fn review_statistics_match_an_independent_computation_on_known_noise() {
     let sigma = 2.0;
     let mut distances = Vec::new();
     for annotation in &mut reference.annotations {
-        for k in annotation.keypoints.chunks_mut(3) {
-            if k[2] > 0.0 {
+        for k in &mut annotation.keypoints {
+            if k.visibility.labelled() {
                 let (dx, dy) = (sigma * normal(&mut rng), sigma * normal(&mut rng));
-                k[0] += dx;
-                k[1] += dy;
+                k.x_px += dx;
+                k.y_px += dy;
                 distances.push(dx.hypot(dy));
             }
         }

@@ -10,11 +10,11 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use kpa::export::coco::read_coco;
 use kpa::geometry::render::{PixelWindow, RenderOutputs, render};
 use kpa::geometry::visibility::{PreparedObject, VisibilityParams, label_object};
 use kpa::io::annotation::read_annotation;
 use kpa::io::class_schema::ClassLibrary;
+use kpa::io::coco::{CocoVisibility, read_coco};
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::model::ReconstructionKind;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
@@ -118,15 +118,15 @@ fn true_keypoints_projected_with_the_true_trajectory_reproduce_the_ground_truth(
         };
         for (j, keypoint) in label.keypoints.iter().enumerate() {
             let keypoint = keypoint.unwrap();
-            let v = expected.keypoints[3 * j + 2];
-            if v > 0.0 {
+            let expected = expected.keypoints[j];
+            if let Some([x, y]) = expected.labelled_pixel() {
                 let [u, w] = keypoint.pixel.unwrap();
-                let error =
-                    (u - expected.keypoints[3 * j]).hypot(w - expected.keypoints[3 * j + 1]);
+                let error = (u - x).hypot(w - y);
                 worst_px = worst_px.max(error);
                 compared += 1;
             }
-            flags_agree += usize::from(f64::from(keypoint.visibility.coco_flag()) == v);
+            flags_agree +=
+                usize::from(keypoint.visibility.coco_flag() == expected.visibility.flag());
         }
     }
     println!("{compared} keypoints compared, worst {worst_px:.2e} px");
@@ -237,10 +237,11 @@ fn manual_labels_are_noisy_clicks_on_every_fifth_frame() {
             .find(|a| a.image_id == clicked.image_id)
             .unwrap();
         for j in 0..12 {
-            assert_eq!(clicked.keypoints[3 * j + 2], true_one.keypoints[3 * j + 2]);
-            if true_one.keypoints[3 * j + 2] == 2.0 {
-                let dx = clicked.keypoints[3 * j] - true_one.keypoints[3 * j];
-                let dy = clicked.keypoints[3 * j + 1] - true_one.keypoints[3 * j + 1];
+            let (clicked, true_one) = (clicked.keypoints[j], true_one.keypoints[j]);
+            assert_eq!(clicked.visibility, true_one.visibility);
+            if true_one.visibility == CocoVisibility::Visible {
+                let dx = clicked.x_px - true_one.x_px;
+                let dy = clicked.y_px - true_one.y_px;
                 visible.push(dx.hypot(dy));
             }
         }
@@ -270,7 +271,12 @@ fn every_class_generates_and_a_surfel_map_renders_like_the_mesh() {
         let visible: usize = truth
             .annotations
             .iter()
-            .map(|a| a.keypoints.chunks(3).filter(|k| k[2] == 2.0).count())
+            .map(|a| {
+                a.keypoints
+                    .iter()
+                    .filter(|k| k.visibility == CocoVisibility::Visible)
+                    .count()
+            })
             .sum();
         assert!(visible > 0, "{class}: no keypoint visible in any frame");
     }

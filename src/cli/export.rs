@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
+use crate::export::format::{FormatChoice, Formats};
 use crate::export::run::{ExportError, ExportOptions, SequenceSummary, export_sequences};
-use crate::export::writers::Formats;
 use crate::refine::RefineMethod;
 
 /// Options of a labelling run (shared by `--export` and `export`).
@@ -26,8 +26,14 @@ pub struct ExportArgs {
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub every: usize,
     /// Comma-separated formats: coco, yolo, hourglass, bop, frames, shape-model, or all.
-    #[arg(long, default_value = "all", value_parser = Formats::parse, value_name = "LIST")]
-    pub formats: Formats,
+    #[arg(
+        long,
+        default_value = "all",
+        value_delimiter = ',',
+        value_parser = FormatChoice::parse,
+        value_name = "LIST"
+    )]
+    pub formats: Vec<FormatChoice>,
     /// Render ICP's target with one pixel per N×N image pixels: 2 labels a dense mesh
     /// about 1.5× as fast, a little less accurately (README, the labelling run).
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8))]
@@ -61,7 +67,7 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
         trajectory: args.trajectory.clone(),
         refine: args.refine,
         every: args.every,
-        formats: args.formats,
+        formats: Formats::of(&args.formats),
         force: args.force,
         quiet: args.quiet,
         params: crate::pipeline::PipelineParams {

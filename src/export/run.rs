@@ -3,23 +3,29 @@
 //! frame order, so memory stays flat and the files are the same whatever the number of
 //! threads. Each sequence's output appears whole or not at all.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::export::format::Formats;
+use crate::export::frame::{
+    FrameRecords, ImageLink, LabelledFrame, OutputPaths, extracted_image_name,
+};
 use crate::export::layout::ClassLayout;
 use crate::export::progress::Progress;
+use crate::export::skip::{FrameSkip, SkipCounts, SkipReason, serialize_counts};
 use crate::export::staging::{Staging, StagingError};
-use crate::export::writers::{Formats, LabelledFrame, OutputPaths, WriteError, Writers};
+use crate::export::writer::{
+    LabelWriter, WriteError, WriterSetup, create_dir, finish_writers, open_writers,
+};
 use crate::geometry::render::Renderer;
 use crate::io::annotation::{ANNOTATION_FILE, read_annotation};
 use crate::io::class_schema::ClassLibrary;
-use crate::io::sequence::{ImageSource, OpenOptions};
+use crate::io::sequence::{FrameUnusable, ImageSource, OpenOptions, Sequence};
 use crate::model::annotation::Annotation;
 use crate::pipeline::{
-    OpenError, OpenedSequence, PipelineParams, label_frame, prepare_for_labelling,
+    LabellingScene, OpenError, OpenedSequence, PipelineParams, label_frame, prepare_for_labelling,
 };
 use crate::refine::RefineMethod;
 
@@ -62,6 +68,18 @@ pub struct ExportObserver {
 }
 
 impl ExportObserver {
+    /// Counts `frames` more to label.
+    pub fn add_total(&self, frames: usize) {
+        self.total_frames
+            .fetch_add(frames, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Counts `frames` more labelled.
+    pub fn add_done(&self, frames: usize) {
+        self.done_frames
+            .fetch_add(frames, std::sync::atomic::Ordering::Relaxed);
+    }
+
     /// Whether a cancel was asked for.
     #[must_use]
     pub fn cancelled(&self) -> bool {
@@ -102,7 +120,8 @@ pub struct SequenceSummary {
     /// Frames labelled.
     pub labelled: usize,
     /// Frames not labelled, by reason.
-    pub skipped: BTreeMap<String, usize>,
+    #[serde(serialize_with = "serialize_counts")]
+    pub skipped: SkipCounts,
     /// Object-frames whose refinement was flagged (left as projected).
     pub flagged: usize,
     /// Mean ICP fitness of the refined object-frames.
@@ -111,6 +130,24 @@ pub struct SequenceSummary {
     /// depend on the machine).
     #[serde(skip)]
     pub frames_per_second: f64,
+}
+
+impl SequenceSummary {
+    /// The summary of `sequence` before anything is labelled.
+    #[must_use]
+    pub fn empty(sequence: &Path) -> Self {
+        Self {
+            sequence: sequence.to_owned(),
+            output: None,
+            skipped_because: None,
+            frames: 0,
+            labelled: 0,
+            skipped: SkipCounts::new(),
+            flagged: 0,
+            mean_fitness: None,
+            frames_per_second: 0.0,
+        }
+    }
 }
 
 /// A sequence could not be exported.
@@ -131,12 +168,6 @@ pub enum ExportError {
     /// The run was cancelled; nothing was written.
     #[error("{0}: export cancelled, nothing written")]
     Cancelled(PathBuf),
-}
-
-/// The file name an extracted frame image gets.
-#[must_use]
-pub fn extracted_image_name(frame: usize) -> String {
-    format!("{frame:06}.png")
 }
 
 /// Frames decoded and labelled together before their results are written.
@@ -182,17 +213,7 @@ fn export_sequence(
     layout: &ClassLayout,
 ) -> Result<SequenceSummary, ExportError> {
     let annotation = read_annotation(&annotation_path(root, options))?;
-    let mut summary = SequenceSummary {
-        sequence: root.to_owned(),
-        output: None,
-        skipped_because: None,
-        frames: 0,
-        labelled: 0,
-        skipped: BTreeMap::new(),
-        flagged: 0,
-        mean_fitness: None,
-        frames_per_second: 0.0,
-    };
+    let mut summary = SequenceSummary::empty(root);
     if annotation.skip {
         summary.skipped_because = Some(format!(
             "the annotation marks it skipped{}",
@@ -230,98 +251,42 @@ fn export_sequence(
         destination: &absolute_destination,
         sequence_root: root,
     };
-    let mut writers = Writers::new(
+    let setup = WriterSetup {
         paths,
-        options.formats,
         layout,
-        sequence.intrinsics.value,
-        sequence.depth_units_per_m.value,
-        &scene.objects,
-    )?;
-    let every = options.every.max(1);
-    let mut selected = Vec::new();
-    for (index, frame) in sequence.frames.iter().enumerate() {
-        if index % every != 0 {
-            continue;
-        }
-        let reason = if frame.unusable.is_some() {
-            Some("missing image")
-        } else if frame.world_from_camera.is_none() {
-            Some("no pose")
-        } else if frame.rgb.is_none() {
-            Some("no colour image")
-        } else {
-            None
-        };
-        match reason {
-            Some(reason) => *summary.skipped.entry(reason.to_owned()).or_default() += 1,
-            None => selected.push(index),
-        }
-    }
-    // Where extracted images appear, as a path relative to the sequence folder when the
-    // output lies inside it (the default), absolute otherwise.
-    let extracted_prefix = match absolute_destination
-        .strip_prefix(std::path::absolute(root).unwrap_or_else(|_| root.to_owned()))
-    {
-        Ok(relative) => relative.join("images").to_string_lossy().into_owned(),
-        Err(_) => absolute_destination
-            .join("images")
-            .to_string_lossy()
-            .into_owned(),
+        intrinsics: sequence.intrinsics.value,
+        depth_units_per_m: sequence.depth_units_per_m.value,
+        objects: &scene.objects,
     };
+    let mut writers = open_writers(options.formats, &setup)?;
+    let mut next_annotation_id = 1;
+    let every = options.every.max(1);
+    let selected = select_frames(&sequence, every, &mut summary.skipped);
+    let extracted_prefix = extracted_prefix(root, &absolute_destination);
     let label = root.file_name().map_or_else(
         || root.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     );
     let mut progress = Progress::new(&label, selected.len(), options.quiet);
     let observer = options.observer.as_deref();
-    if let Some(observer) = observer {
-        observer
-            .total_frames
-            .fetch_add(selected.len(), std::sync::atomic::Ordering::Relaxed);
-    }
+    observer.inspect(|o| o.add_total(selected.len()));
     let (mut fitness_sum, mut fitness_count) = (0.0, 0usize);
-    let label_chunk = |chunk: &[usize]| -> Vec<Result<LabelledFrame, String>> {
+    let label_chunk = |chunk: &[usize]| -> Vec<Result<LabelledFrame, FrameSkip>> {
         chunk
             .par_iter()
             .map_init(Renderer::new, |renderer, &index| {
-                let frame = &sequence.frames[index];
-                let measured = sequence.load_depth(index).map_err(|e| e.to_string())?;
-                let world_from_camera = frame.world_from_camera.ok_or("no pose")?;
-                let objects = label_frame(
+                label_sequence_frame(
+                    &sequence,
                     &scene,
                     renderer,
-                    &world_from_camera,
-                    Some(&measured),
+                    index,
                     options.refine,
-                );
-                // Frames of a .klg log have no image file: the export writes one, as
-                // `images/<frame>.png` in the output folder.
-                let (rgb, extracted) = match &frame.rgb {
-                    Some(ImageSource::File(path)) => (path.to_string_lossy().into_owned(), None),
-                    Some(ImageSource::Klg(_)) => {
-                        let image = sequence
-                            .load_rgb(index)
-                            .map_err(|e| e.to_string())?
-                            .ok_or("no colour image")?;
-                        let name = format!("{}/{}", extracted_prefix, extracted_image_name(index));
-                        (name, Some(image))
-                    }
-                    None => (String::new(), None),
-                };
-                Ok(LabelledFrame {
-                    frame: index,
-                    image_id: index as u64 + 1,
-                    rgb,
-                    depth_timestamp_s: frame.depth_timestamp_s,
-                    world_from_camera: crate::model::pose::pose_to_rows(&world_from_camera),
-                    objects,
-                    extracted,
-                })
+                    &extracted_prefix,
+                )
             })
             .collect()
     };
-    let mut record = |results: Vec<Result<LabelledFrame, String>>| -> Result<(), ExportError> {
+    let mut record = |results: Vec<Result<LabelledFrame, FrameSkip>>| -> Result<(), ExportError> {
         let frames = results.len();
         for result in results {
             match result {
@@ -333,33 +298,26 @@ fn export_sequence(
                             fitness_count += 1;
                         }
                     }
-                    writers.add(&frame)?;
+                    add_frame(&frame, &setup, &mut writers, &mut next_annotation_id)?;
                     summary.labelled += 1;
                 }
-                Err(reason) => {
+                Err(skipped) => {
                     if !options.quiet {
-                        eprintln!("{label}: frame skipped: {reason}");
+                        eprintln!("{label}: frame skipped: {}", skipped.detail);
                     }
-                    *summary
-                        .skipped
-                        .entry("unreadable depth image".to_owned())
-                        .or_default() += 1;
+                    *summary.skipped.entry(skipped.reason).or_default() += 1;
                 }
             }
         }
         progress.advance(frames);
-        if let Some(observer) = observer {
-            observer
-                .done_frames
-                .fetch_add(frames, std::sync::atomic::Ordering::Relaxed);
-        }
+        observer.inspect(|o| o.add_done(frames));
         Ok(())
     };
     // Each chunk is labelled (on the worker pool, started from a scoped thread) while
     // this thread writes the one before it, in frame order: the writes no longer leave
     // the workers idle between chunks. (Writing on a pool worker instead, through
     // rayon::join, made resident memory creep up by 5 MiB over 9000 frames.)
-    let mut unwritten: Option<Vec<Result<LabelledFrame, String>>> = None;
+    let mut unwritten: Option<Vec<Result<LabelledFrame, FrameSkip>>> = None;
     for chunk in selected.chunks(CHUNK_FRAMES) {
         if observer.is_some_and(ExportObserver::cancelled) {
             // Dropping the staging folder removes what was written so far.
@@ -390,11 +348,136 @@ fn export_sequence(
     progress.finish();
     summary.frames_per_second = progress.rate();
     summary.mean_fitness = (fitness_count > 0).then(|| fitness_sum / fitness_count as f64);
-    writers.finish(&scene.objects)?;
+    finish_writers(writers, &staging.path)?;
     summary.output = Some(absolute_destination.clone());
     let summary_json = serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n";
     crate::io::write_atomically(&staging.path.join("summary.json"), summary_json.as_bytes())
         .map_err(WriteError::from)?;
     staging.commit()?;
     Ok(summary)
+}
+
+/// Writes the image of a frame without an image file (a `.klg` log) to `images/`, then
+/// hands the frame's records to every writer.
+fn add_frame(
+    frame: &LabelledFrame,
+    setup: &WriterSetup<'_>,
+    writers: &mut [Box<dyn LabelWriter + '_>],
+    next_annotation_id: &mut u64,
+) -> Result<(), WriteError> {
+    let source = if let Some(pixels) = &frame.extracted {
+        let folder = setup.paths.staging.join("images");
+        create_dir(&folder)?;
+        let name = extracted_image_name(frame.frame);
+        crate::io::depth_png::write_rgb(&folder.join(&name), pixels).map_err(|e| {
+            crate::io::FileError {
+                path: folder.join(&name),
+                source: std::io::Error::other(e.to_string()),
+            }
+        })?;
+        ImageLink::Extracted(name)
+    } else {
+        ImageLink::Sequence(setup.paths.sequence_root.join(&frame.rgb))
+    };
+    let records = FrameRecords::new(
+        frame,
+        setup.layout,
+        &setup.intrinsics,
+        source,
+        next_annotation_id,
+    );
+    for writer in writers {
+        writer.add(&records)?;
+    }
+    Ok(())
+}
+
+/// The frames to label (every `every`-th); those that cannot be are counted in `skipped`.
+fn select_frames(sequence: &Sequence, every: usize, skipped: &mut SkipCounts) -> Vec<usize> {
+    let mut selected = Vec::new();
+    for (index, frame) in sequence.frames.iter().enumerate() {
+        if index % every != 0 {
+            continue;
+        }
+        let reason = if let Some(unusable) = &frame.unusable {
+            Some(match unusable {
+                FrameUnusable::MissingFile(_) => SkipReason::MissingImage,
+                FrameUnusable::UnreadableDepth(_) => SkipReason::UnreadableDepth,
+            })
+        } else if frame.world_from_camera.is_none() {
+            Some(SkipReason::NoPose)
+        } else if frame.rgb.is_none() {
+            Some(SkipReason::NoColourImage)
+        } else {
+            None
+        };
+        match reason {
+            Some(reason) => *skipped.entry(reason).or_default() += 1,
+            None => selected.push(index),
+        }
+    }
+    selected
+}
+
+/// Where extracted images appear, as a path relative to the sequence folder when the
+/// output lies inside it (the default), absolute otherwise.
+fn extracted_prefix(root: &Path, absolute_destination: &Path) -> String {
+    match absolute_destination
+        .strip_prefix(std::path::absolute(root).unwrap_or_else(|_| root.to_owned()))
+    {
+        Ok(relative) => relative.join("images").to_string_lossy().into_owned(),
+        Err(_) => absolute_destination
+            .join("images")
+            .to_string_lossy()
+            .into_owned(),
+    }
+}
+
+/// Decodes and labels frame `index`; frames of a `.klg` log have no image file, so their
+/// colour image comes along to be written as `images/<frame>.png` in the output.
+fn label_sequence_frame(
+    sequence: &Sequence,
+    scene: &LabellingScene,
+    renderer: &mut Renderer,
+    index: usize,
+    refine: RefineMethod,
+    extracted_prefix: &str,
+) -> Result<LabelledFrame, FrameSkip> {
+    let skip = |reason: SkipReason, detail: String| FrameSkip { reason, detail };
+    let frame = &sequence.frames[index];
+    let measured = sequence
+        .load_depth(index)
+        .map_err(|e| skip(SkipReason::UnreadableDepth, e.to_string()))?;
+    let world_from_camera = frame
+        .world_from_camera
+        .ok_or_else(|| skip(SkipReason::NoPose, format!("frame {index}: no pose")))?;
+    let objects = label_frame(scene, renderer, &world_from_camera, Some(&measured), refine);
+    // Frames of a .klg log have no image file: the export writes one, as
+    // `images/<frame>.png` in the output folder.
+    let (rgb, extracted) = match &frame.rgb {
+        Some(ImageSource::File(path)) => (path.to_string_lossy().into_owned(), None),
+        Some(ImageSource::Klg(_)) => {
+            let image = sequence
+                .load_rgb(index)
+                .map_err(|e| skip(SkipReason::UnreadableColour, e.to_string()))?
+                .ok_or_else(|| {
+                    skip(
+                        SkipReason::NoColourImage,
+                        format!("frame {index}: no colour image"),
+                    )
+                })?;
+            let name = format!("{}/{}", extracted_prefix, extracted_image_name(index));
+            (name, Some(image))
+        }
+        None => (String::new(), None),
+    };
+    Ok(LabelledFrame {
+        frame: index,
+        image_id: index as u64 + 1,
+        rgb,
+        depth_timestamp_s: frame.depth_timestamp_s,
+        world_from_camera: crate::model::pose::pose_to_rows(&world_from_camera),
+        objects,
+        extracted,
+    })
 }

@@ -4,14 +4,21 @@
 //! headless run.
 
 pub mod app;
+pub mod command;
 pub mod document;
+pub mod frame_tab;
 pub mod frame_view;
 pub mod jobs;
+pub mod menu_bar;
 pub mod orbit;
 pub mod picking;
 pub mod recent;
+pub mod review_tab;
+pub mod scene_tab;
 pub mod scene_view;
 pub mod session;
+pub mod side_panel;
+pub mod widgets;
 
 use std::path::Path;
 

@@ -1,5 +1,6 @@
-//! One sequence open in the window: the recording, the annotation document, the views'
-//! state and the background jobs working on it.
+//! One sequence open in the window: the recording, the annotation document, the
+//! selection, the views' state and the background jobs working on it. (The panels' text
+//! fields live apart, in [`crate::gui::widgets::WidgetState`].)
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
@@ -16,6 +17,7 @@ use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::{OpenOptions, Sequence};
 use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
 use crate::pipeline::{LabellingScene, PipelineParams};
+use crate::pipeline::{OpenedSequence, prepare_for_labelling};
 use crate::refine::RefineMethod;
 use crate::review::Review;
 
@@ -72,24 +74,10 @@ pub struct Session {
     pub selected: Option<(usize, usize)>,
     /// The keypoint to place next when the user picked one out of order.
     pub armed: Option<String>,
-    /// Text of the rename field.
-    pub rename_text: String,
-    /// Class chosen for a new object.
-    pub new_object_class: String,
-    /// Name of a class typed in.
-    pub custom_class_name: String,
-    /// Its keypoint names, comma separated.
-    pub custom_class_keypoints: String,
-    /// Text of the skip reason field.
-    pub skip_reason_text: String,
     /// Export in progress.
     pub export: Option<ExportJob>,
     /// What the last export did, in words.
     pub export_message: Option<String>,
-    /// Replace an existing export.
-    pub export_force: bool,
-    /// Refinement of the export.
-    pub export_method: RefineMethod,
     /// Drift analysis in progress or done.
     pub drift: Option<DriftJob>,
     /// Its result.
@@ -100,10 +88,6 @@ pub struct Session {
     pub review_result: Option<Arc<Review>>,
     /// Why it failed.
     pub review_error: Option<String>,
-    /// Reference file text field.
-    pub review_reference_text: String,
-    /// Class whose histogram is shown.
-    pub review_class: Option<String>,
     /// Reference keypoints to draw on a frame opened from the review: (frame, pixels).
     pub reference_overlay: Option<(usize, Vec<Option<[f64; 2]>>)>,
     /// Problems found while opening, in words.
@@ -111,20 +95,18 @@ pub struct Session {
 }
 
 impl Session {
-    /// Opens the sequence in `root` with its `annotation.json`.
+    /// Opens the sequence in `root` with its `annotation.json`, as the export opens it.
     pub fn open(root: &Path, library: &ClassLibrary, ctx: &egui::Context) -> anyhow::Result<Self> {
-        let sequence = Sequence::open(root, &OpenOptions::default())?;
-        let (reconstruction, _) = sequence
-            .load_reconstruction()
-            .ok_or_else(|| anyhow::anyhow!("{}: no reconstruction found", root.display()))??;
         let document = Document::open(&root.join(ANNOTATION_FILE))?;
-        let scene = LabellingScene::new(
-            reconstruction,
-            document.annotation(),
+        let OpenedSequence {
+            sequence, scene, ..
+        } = prepare_for_labelling(
+            root,
+            document.annotation().clone(),
+            &OpenOptions::default(),
             library,
-            sequence.intrinsics.value,
             PipelineParams::default(),
-        );
+        )?;
         let picker = Arc::new(OnceLock::new());
         {
             let picker = Arc::clone(&picker);
@@ -165,11 +147,10 @@ impl Session {
         let first_frame = sequence.labelable_frames().next().map_or(0, |(i, _)| i);
         let annotation = document.annotation().clone();
         let face_colors = crate::geometry::shading::face_colors(&scene.reconstruction);
-        let mut session = Self {
+        Ok(Self {
             root: root.to_owned(),
             sequence,
             scene,
-            skip_reason_text: annotation.skip_reason.clone().unwrap_or_default(),
             face_colors,
             document,
             picker,
@@ -185,32 +166,16 @@ impl Session {
             active_object: (!annotation.objects.is_empty()).then_some(0),
             selected: None,
             armed: None,
-            rename_text: String::new(),
-            new_object_class: library
-                .iter()
-                .next()
-                .map(|c| c.name.clone())
-                .unwrap_or_default(),
-            custom_class_name: String::new(),
-            custom_class_keypoints: String::new(),
             export: None,
             export_message: None,
-            export_force: false,
-            export_method: RefineMethod::Icp,
             drift: None,
             drift_samples: None,
             review: None,
             review_result: None,
             review_error: None,
-            review_reference_text: String::new(),
-            review_class: None,
             reference_overlay: None,
             problems,
-        };
-        session.review_reference_text = default_reference(root)
-            .map(|p| p.display().to_string())
-            .unwrap_or_default();
-        Ok(session)
+        })
     }
 
     /// Asks the worker for the frame shown, if it is not what it has.
@@ -390,7 +355,8 @@ pub fn scene_up(poses: &[glam::DAffine3]) -> DVec3 {
 
 /// A reference labels file that comes with the sequence (synthetic sequences have manual
 /// labels), to offer in the review panel.
-fn default_reference(root: &Path) -> Option<PathBuf> {
+#[must_use]
+pub fn default_reference(root: &Path) -> Option<PathBuf> {
     [
         "synthetic/manual_labels.coco.json",
         "manual_labels.coco.json",

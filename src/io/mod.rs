@@ -3,6 +3,7 @@
 pub mod annotation;
 pub mod calibration;
 pub mod class_schema;
+pub mod coco;
 pub mod depth_png;
 pub mod klg;
 pub mod obj;

@@ -111,8 +111,19 @@ pub struct Frame {
     pub rgb: Option<ImageSource>,
     /// The trajectory pose associated with the depth image.
     pub world_from_camera: Option<DAffine3>,
-    /// Why later steps must skip this frame (a missing file), if they must.
-    pub unusable: Option<String>,
+    /// Why later steps must skip this frame, if they must.
+    pub unusable: Option<FrameUnusable>,
+}
+
+/// Why a frame cannot be used, found while opening the sequence.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameUnusable {
+    /// An image file the lists name does not exist.
+    #[error("missing {}", .0.display())]
+    MissingFile(PathBuf),
+    /// Its depth image could not be decoded (found when sampling the depth scale).
+    #[error("{0}")]
+    UnreadableDepth(String),
 }
 
 /// A value with the place it came from, in words.
@@ -444,7 +455,8 @@ impl Sequence {
                         Some(Location::Frame(frame)),
                         e.to_string(),
                     ));
-                    self.frames[frame].unusable = Some(e.to_string());
+                    self.frames[frame].unusable =
+                        Some(FrameUnusable::UnreadableDepth(e.to_string()));
                 }
             }
         }
@@ -655,7 +667,7 @@ fn mark_missing_files(root: &Path, frames: &mut [Frame], problems: &mut Vec<Prob
                             "image file is missing; frame skipped",
                         ));
                     }
-                    frame.unusable = Some(format!("missing {}", path.display()));
+                    frame.unusable = Some(FrameUnusable::MissingFile(path.clone()));
                 }
             }
         }

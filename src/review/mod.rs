@@ -9,6 +9,7 @@
 //! (and the same instance, when the reference names one). Only keypoints the reference
 //! labels (v > 0) and kpa places in the image are compared.
 
+pub mod accuracy;
 pub mod draw;
 pub mod report;
 
@@ -18,8 +19,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::export::coco::{CocoDataset, read_coco};
 use crate::geometry::render::Renderer;
+use crate::io::coco::{CocoDataset, CocoKeypoint, CocoVisibility, read_coco};
 use crate::io::sequence::{ImageSource, OpenOptions};
 use crate::model::labels::Visibility;
 use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
@@ -34,9 +35,10 @@ pub struct DistanceStats {
     pub mean_px: f64,
     /// Standard error of the mean (sample standard deviation / √n).
     pub standard_error_px: f64,
-    /// Median.
+    /// Median (the mean of the two middle values when the count is even).
     pub median_px: f64,
-    /// 95th percentile (nearest rank).
+    /// 95th percentile by the nearest-rank rule: the smallest distance that at least 95%
+    /// of the distances do not exceed.
     pub p95_px: f64,
 }
 
@@ -144,9 +146,24 @@ pub struct Review {
 
 /// The review could not be made.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct ReviewError(String);
+pub enum ReviewError {
+    /// An export folder's `summary.json` is unreadable or names no sequence.
+    #[error("{}: {message}", path.display())]
+    Summary {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The reference labels.
+    #[error(transparent)]
+    Reference(#[from] crate::io::coco::CocoError),
+    /// The sequence.
+    #[error(transparent)]
+    Open(#[from] crate::pipeline::OpenError),
+}
 
+/// Distances and visibility agreement collected for one class and method.
 #[derive(Default)]
 struct Tally {
     all: Vec<f64>,
@@ -156,6 +173,33 @@ struct Tally {
     flagged: usize,
 }
 
+impl Tally {
+    /// Adds the keypoints of `labels` that `reference` labels.
+    fn add(&mut self, labels: &crate::model::labels::ObjectLabel, reference: &[CocoKeypoint]) {
+        for (keypoint, reference_keypoint) in labels.keypoints.iter().zip(reference) {
+            let (Some(keypoint), Some(reference_point)) =
+                (keypoint, reference_keypoint.labelled_pixel())
+            else {
+                continue;
+            };
+            let visible = keypoint.visibility == Visibility::Visible;
+            self.agree +=
+                usize::from(visible == (reference_keypoint.visibility == CocoVisibility::Visible));
+            self.flagged += 1;
+            let Some(pixel) = keypoint.pixel.filter(|_| keypoint.visibility.in_image()) else {
+                continue;
+            };
+            let distance = (pixel[0] - reference_point[0]).hypot(pixel[1] - reference_point[1]);
+            self.all.push(distance);
+            if visible {
+                self.visible.push(distance);
+            } else {
+                self.occluded.push(distance);
+            }
+        }
+    }
+}
+
 /// The sequence folder of a review target: itself, or the sequence an export folder's
 /// `summary.json` names.
 fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
@@ -163,14 +207,16 @@ fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
     if !summary.is_file() {
         return Ok(target.to_owned());
     }
-    let text = std::fs::read_to_string(&summary)
-        .map_err(|e| ReviewError(format!("{}: {e}", summary.display())))?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| ReviewError(format!("{}: {e}", summary.display())))?;
+    let error = |message: String| ReviewError::Summary {
+        path: summary.clone(),
+        message,
+    };
+    let text = std::fs::read_to_string(&summary).map_err(|e| error(e.to_string()))?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| error(e.to_string()))?;
     value["sequence"]
         .as_str()
         .map(PathBuf::from)
-        .ok_or_else(|| ReviewError(format!("{}: no `sequence`", summary.display())))
+        .ok_or_else(|| error("no `sequence`".to_owned()))
 }
 
 /// Reviews the labels of `target` (a sequence, or an export folder of one) against
@@ -180,14 +226,13 @@ pub fn review(
     reference: &Path,
     params: PipelineParams,
 ) -> Result<Review, ReviewError> {
-    let error = |e: &dyn std::fmt::Display| ReviewError(e.to_string());
     let root = sequence_of(target)?;
-    let coco: CocoDataset = read_coco(reference).map_err(|e| error(&e))?;
+    let coco: CocoDataset = read_coco(reference)?;
     let OpenedSequence {
         sequence,
         annotation,
         scene,
-    } = open_for_labelling(&root, None, &OpenOptions::default(), params).map_err(|e| error(&e))?;
+    } = open_for_labelling(&root, None, &OpenOptions::default(), params)?;
     let frame_of: BTreeMap<String, usize> = sequence
         .frames
         .iter()
@@ -258,8 +303,8 @@ pub fn review(
                 if comparison.reference.is_empty() {
                     comparison.reference = reference_object
                         .keypoints
-                        .chunks(3)
-                        .map(|k| (k[2] > 0.0).then_some([k[0], k[1]]))
+                        .iter()
+                        .map(CocoKeypoint::labelled_pixel)
                         .collect();
                 }
                 match method {
@@ -272,33 +317,10 @@ pub fn review(
                     _ => {}
                 }
                 for key in [class.clone(), "all".to_owned()] {
-                    let tally = tallies.entry((key, m)).or_default();
-                    for (j, keypoint) in result.refined.keypoints.iter().enumerate() {
-                        let Some(reference_point) =
-                            reference_object.keypoints.get(3 * j..3 * j + 3)
-                        else {
-                            continue;
-                        };
-                        if reference_point[2] <= 0.0 {
-                            continue;
-                        }
-                        let Some(keypoint) = keypoint else { continue };
-                        let visible = keypoint.visibility == Visibility::Visible;
-                        tally.agree += usize::from(visible == (reference_point[2] >= 2.0));
-                        tally.flagged += 1;
-                        let Some(pixel) = keypoint.pixel.filter(|_| keypoint.visibility.in_image())
-                        else {
-                            continue;
-                        };
-                        let distance =
-                            (pixel[0] - reference_point[0]).hypot(pixel[1] - reference_point[1]);
-                        tally.all.push(distance);
-                        if visible {
-                            tally.visible.push(distance);
-                        } else {
-                            tally.occluded.push(distance);
-                        }
-                    }
+                    tallies
+                        .entry((key, m))
+                        .or_default()
+                        .add(&result.refined, &reference_object.keypoints);
                 }
             }
         }
@@ -324,6 +346,25 @@ pub fn review(
         .iter()
         .map(|((class, m), tally)| ((class.clone(), RefineMethod::ALL[*m]), tally.all.clone()))
         .collect();
+    let classes = class_reviews(&tallies);
+    let annotation_minutes = annotation.annotation_time_s.map(|s| s / 60.0);
+    Ok(Review {
+        distances,
+        worst_frames: comparisons,
+        sequence: root,
+        reference: reference.to_owned(),
+        matched_images: matched,
+        unmatched_images: unmatched,
+        classes,
+        annotation_minutes,
+        frames_per_annotation_minute: annotation_minutes
+            .filter(|m| *m > 0.0)
+            .map(|m| sequence.labelable_frames().count() as f64 / m),
+    })
+}
+
+/// The review of each class, then of all, from the tallies per (class, method index).
+fn class_reviews(tallies: &BTreeMap<(String, usize), Tally>) -> Vec<ClassReview> {
     let mut classes: Vec<String> = tallies
         .keys()
         .map(|(c, _)| c.clone())
@@ -331,7 +372,7 @@ pub fn review(
         .collect();
     classes.dedup();
     classes.push("all".to_owned());
-    let classes = classes
+    classes
         .into_iter()
         .map(|class| ClassReview {
             methods: RefineMethod::ALL
@@ -351,22 +392,20 @@ pub fn review(
                 .collect(),
             class,
         })
-        .collect();
-    let annotation_minutes = annotation.annotation_time_s.map(|s| s / 60.0);
-    Ok(Review {
-        distances,
-        worst_frames: comparisons,
-        sequence: root,
-        reference: reference.to_owned(),
-        matched_images: matched,
-        unmatched_images: unmatched,
-        classes,
-        annotation_minutes,
-        frames_per_annotation_minute: annotation_minutes
-            .filter(|m| *m > 0.0)
-            .map(|m| sequence.labelable_frames().count() as f64 / m),
-    })
+        .collect()
 }
+
+/// The headers of the review's tables, one per cell of [`TableRow::cells`].
+pub const TABLE_HEADERS: [&str; 8] = [
+    "class",
+    "method",
+    "subset",
+    "n",
+    "mean ± s.e. px",
+    "median px",
+    "p95 px",
+    "visibility agreement",
+];
 
 /// One row of the review's tables.
 #[derive(Debug, Clone, Copy)]
@@ -429,12 +468,16 @@ pub fn table_rows(review: &Review) -> Vec<TableRow<'_>> {
 /// The review as a Markdown table (one row per class, method and subset).
 #[must_use]
 pub fn to_markdown(review: &Review) -> String {
+    // The level of the method ("keypoints") goes after the method.
+    let mut headers = TABLE_HEADERS.to_vec();
+    headers.insert(2, "keypoints");
     let mut out = format!(
-        "Review of {} against {} ({} images matched, {} not).\n\n| class | method | keypoints | subset | n | mean ± s.e. px | median px | p95 px | visibility agreement |\n|---|---|---|---|---:|---:|---:|---:|---:|\n",
+        "Review of {} against {} ({} images matched, {} not).\n\n| {} |\n|---|---|---|---|---:|---:|---:|---:|---:|\n",
         review.sequence.display(),
         review.reference.display(),
         review.matched_images,
-        review.unmatched_images
+        review.unmatched_images,
+        headers.join(" | ")
     );
     for row in table_rows(review) {
         let level = match row.method {

@@ -63,221 +63,13 @@ fn box_corner_keypoints(c: &[Vec3; 8]) -> Vec<(&'static str, Vec3)> {
 pub fn synthetic_object(class: &str) -> Option<SyntheticObject> {
     let mut mesh = MeshBuilder::new();
     let keypoints = match class {
-        "barrel" => {
-            let (r, h) = (0.12, 0.36);
-            mesh.cylinder(
-                Vec3::ZERO,
-                Vec3::new(0.0, 0.0, h),
-                r,
-                32,
-                Vec3::X,
-                [30, 80, 160],
-            );
-            // Two raised hoops and a bung, for shape.
-            for z in [0.12, 0.24] {
-                mesh.cylinder(
-                    Vec3::new(0.0, 0.0, z - 0.006),
-                    Vec3::new(0.0, 0.0, z + 0.006),
-                    r + 0.006,
-                    32,
-                    Vec3::X,
-                    [20, 60, 130],
-                );
-            }
-            mesh.cylinder(
-                Vec3::new(0.05, 0.05, h),
-                Vec3::new(0.05, 0.05, h + 0.012),
-                0.018,
-                12,
-                Vec3::X,
-                [200, 200, 200],
-            );
-            named(&[
-                ("top_rim_front", Vec3::new(0.0, r, h)),
-                ("top_rim_back", Vec3::new(0.0, -r, h)),
-                ("top_rim_left", Vec3::new(-r, 0.0, h)),
-                ("top_rim_right", Vec3::new(r, 0.0, h)),
-                ("bottom_rim_left", Vec3::new(-r, 0.0, 0.0)),
-                ("bottom_rim_right", Vec3::new(r, 0.0, 0.0)),
-            ])
-        }
-        "barrier" => {
-            let (half_length, base, top, h) = (0.25, 0.08, 0.03, 0.20);
-            let c = [
-                Vec3::new(-half_length, -base, 0.0),
-                Vec3::new(half_length, -base, 0.0),
-                Vec3::new(-half_length, base, 0.0),
-                Vec3::new(half_length, base, 0.0),
-                Vec3::new(-half_length, -top, h),
-                Vec3::new(half_length, -top, h),
-                Vec3::new(-half_length, top, h),
-                Vec3::new(half_length, top, h),
-            ];
-            mesh.hexahedron(c, [220, 220, 210], 4);
-            let mut points = box_corner_keypoints(&c);
-            points.push(("top_center", Vec3::new(0.0, 0.0, h)));
-            named(&points)
-        }
-        "crate" => {
-            let (min, max) = (Vec3::new(-0.18, -0.13, 0.0), Vec3::new(0.18, 0.13, 0.22));
-            mesh.aligned_box(min, max, [150, 110, 60], 3);
-            let (hx, hy, hz) = (0.025, 0.06, 0.17);
-            mesh.aligned_box(
-                Vec3::new(min.x - hx, -hy, hz - 0.012),
-                Vec3::new(min.x, hy, hz),
-                [90, 60, 30],
-                1,
-            );
-            mesh.aligned_box(
-                Vec3::new(max.x, -hy, hz - 0.012),
-                Vec3::new(max.x + hx, hy, hz),
-                [90, 60, 30],
-                1,
-            );
-            let mut points = box_corner_keypoints(&corners(min, max));
-            points.extend([
-                ("handle_left_front", Vec3::new(min.x - hx, hy, hz)),
-                ("handle_left_back", Vec3::new(min.x - hx, -hy, hz)),
-                ("handle_right_front", Vec3::new(max.x + hx, hy, hz)),
-                ("handle_right_back", Vec3::new(max.x + hx, -hy, hz)),
-            ]);
-            named(&points)
-        }
-        "gas_can" => {
-            let (min, max) = (Vec3::new(-0.06, -0.15, 0.0), Vec3::new(0.06, 0.15, 0.34));
-            mesh.aligned_box(min, max, [190, 30, 30], 3);
-            let handle_top = max.z + 0.05;
-            mesh.aligned_box(
-                Vec3::new(-0.015, -0.12, max.z),
-                Vec3::new(0.015, 0.0, handle_top),
-                [160, 25, 25],
-                1,
-            );
-            let spout_base = Vec3::new(0.0, 0.11, max.z);
-            let spout_tip = spout_base + Vec3::new(0.0, 0.06, 0.08);
-            mesh.cylinder(spout_base, spout_tip, 0.015, 12, Vec3::X, [40, 40, 40]);
-            let mut points = box_corner_keypoints(&corners(min, max));
-            points.extend([
-                ("spout_tip", spout_tip),
-                ("handle_center", Vec3::new(0.0, -0.06, handle_top)),
-            ]);
-            named(&points)
-        }
-        "czech_hedgehog" => {
-            let half_length = 0.225;
-            // Rotate the x, y, z axes so that (1, 1, 1) points up: three ends rest below.
-            let up = Vec3::ONE.normalize();
-            let rotation = Mat3::from_quat(glam::Quat::from_rotation_arc(up, Vec3::Z));
-            let lift = half_length / 3.0_f32.sqrt() + 0.02;
-            let centre = Vec3::new(0.0, 0.0, lift);
-            let mut points = Vec::new();
-            for (axis, name) in [(Vec3::X, "a"), (Vec3::Y, "b"), (Vec3::Z, "c")] {
-                let half = Vec3::splat(0.015) + axis * (half_length - 0.015);
-                mesh.cuboid(centre, half, rotation, [70, 70, 75], 4);
-                let end = rotation * axis * half_length;
-                let (top, bottom) = if end.z > 0.0 {
-                    (end, -end)
-                } else {
-                    (-end, end)
-                };
-                // The centre of each beam's end face.
-                points.push((format!("beam_{name}_top"), centre + top));
-                points.push((format!("beam_{name}_bottom"), centre + bottom));
-            }
-            // Rest the lowest ends on the ground.
-            let lowest = mesh.bounds().0.z;
-            mesh.transform(|p| p - Vec3::new(0.0, 0.0, lowest));
-            for p in &mut points {
-                p.1.z -= lowest;
-            }
-            points
-        }
-        "robot" => {
-            let (min, max) = (Vec3::new(-0.15, -0.20, 0.05), Vec3::new(0.15, 0.20, 0.15));
-            mesh.aligned_box(min, max, [80, 90, 70], 3);
-            let (wheel_r, wheel_y) = (0.05, 0.13);
-            for x in [-1.0f32, 1.0] {
-                for y in [-1.0f32, 1.0] {
-                    let inner = Vec3::new(x * 0.15, y * wheel_y, wheel_r);
-                    mesh.cylinder(
-                        inner,
-                        inner + Vec3::new(x * 0.04, 0.0, 0.0),
-                        wheel_r,
-                        24,
-                        Vec3::Z,
-                        [25, 25, 25],
-                    );
-                }
-            }
-            mesh.aligned_box(
-                Vec3::new(-0.015, -0.115, 0.15),
-                Vec3::new(0.015, -0.085, 0.40),
-                [120, 120, 120],
-                1,
-            );
-            mesh.aligned_box(
-                Vec3::new(-0.04, -0.13, 0.40),
-                Vec3::new(0.04, -0.07, 0.45),
-                [30, 30, 160],
-                1,
-            );
-            named(&[
-                ("wheel_front_left", Vec3::new(-0.19, wheel_y, wheel_r)),
-                ("wheel_front_right", Vec3::new(0.19, wheel_y, wheel_r)),
-                ("wheel_back_left", Vec3::new(-0.19, -wheel_y, wheel_r)),
-                ("wheel_back_right", Vec3::new(0.19, -wheel_y, wheel_r)),
-                ("chassis_top_front_left", Vec3::new(min.x, max.y, max.z)),
-                ("chassis_top_front_right", Vec3::new(max.x, max.y, max.z)),
-                ("chassis_top_back_left", Vec3::new(min.x, min.y, max.z)),
-                ("chassis_top_back_right", Vec3::new(max.x, min.y, max.z)),
-                ("bumper_front_center", Vec3::new(0.0, max.y, 0.10)),
-                ("mast_top", Vec3::new(0.0, -0.10, 0.45)),
-                ("sensor_head_front", Vec3::new(0.0, -0.07, 0.425)),
-            ])
-        }
-        "car" => {
-            let (body_min, body_max) = (Vec3::new(-0.09, -0.21, 0.03), Vec3::new(0.09, 0.21, 0.10));
-            mesh.aligned_box(body_min, body_max, [180, 20, 40], 3);
-            let cabin = [
-                Vec3::new(-0.085, -0.11, 0.10),
-                Vec3::new(0.085, -0.11, 0.10),
-                Vec3::new(-0.085, 0.10, 0.10),
-                Vec3::new(0.085, 0.10, 0.10),
-                Vec3::new(-0.07, -0.06, 0.16),
-                Vec3::new(0.07, -0.06, 0.16),
-                Vec3::new(-0.07, 0.05, 0.16),
-                Vec3::new(0.07, 0.05, 0.16),
-            ];
-            mesh.hexahedron(cabin, [120, 160, 200], 2);
-            let wheel_r = 0.035;
-            for x in [-1.0f32, 1.0] {
-                for y in [-0.13f32, 0.13] {
-                    let inner = Vec3::new(x * 0.07, y, wheel_r);
-                    mesh.cylinder(
-                        inner,
-                        inner + Vec3::new(x * 0.03, 0.0, 0.0),
-                        wheel_r,
-                        20,
-                        Vec3::Z,
-                        [20, 20, 20],
-                    );
-                }
-            }
-            named(&[
-                ("left_front_wheel", Vec3::new(-0.10, 0.13, wheel_r)),
-                ("left_back_wheel", Vec3::new(-0.10, -0.13, wheel_r)),
-                ("right_front_wheel", Vec3::new(0.10, 0.13, wheel_r)),
-                ("right_back_wheel", Vec3::new(0.10, -0.13, wheel_r)),
-                ("upper_left_windshield", cabin[6]),
-                ("upper_right_windshield", cabin[7]),
-                ("upper_left_rearwindow", cabin[4]),
-                ("upper_right_rearwindow", cabin[5]),
-                ("left_front_light", Vec3::new(-0.07, body_max.y, 0.08)),
-                ("right_front_light", Vec3::new(0.07, body_max.y, 0.08)),
-                ("left_back_trunk", Vec3::new(-0.07, body_min.y, body_max.z)),
-                ("right_back_trunk", Vec3::new(0.07, body_min.y, body_max.z)),
-            ])
-        }
+        "barrel" => build_barrel(&mut mesh),
+        "barrier" => build_barrier(&mut mesh),
+        "crate" => build_crate(&mut mesh),
+        "gas_can" => build_gas_can(&mut mesh),
+        "czech_hedgehog" => build_czech_hedgehog(&mut mesh),
+        "robot" => build_robot(&mut mesh),
+        "car" => build_car(&mut mesh),
         _ => return None,
     };
     Some(SyntheticObject {
@@ -285,6 +77,235 @@ pub fn synthetic_object(class: &str) -> Option<SyntheticObject> {
         mesh,
         keypoints,
     })
+}
+
+/// The barrel's mesh (added to `mesh`) and its keypoints.
+fn build_barrel(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (r, h) = (0.12, 0.36);
+    mesh.cylinder(
+        Vec3::ZERO,
+        Vec3::new(0.0, 0.0, h),
+        r,
+        32,
+        Vec3::X,
+        [30, 80, 160],
+    );
+    // Two raised hoops and a bung, for shape.
+    for z in [0.12, 0.24] {
+        mesh.cylinder(
+            Vec3::new(0.0, 0.0, z - 0.006),
+            Vec3::new(0.0, 0.0, z + 0.006),
+            r + 0.006,
+            32,
+            Vec3::X,
+            [20, 60, 130],
+        );
+    }
+    mesh.cylinder(
+        Vec3::new(0.05, 0.05, h),
+        Vec3::new(0.05, 0.05, h + 0.012),
+        0.018,
+        12,
+        Vec3::X,
+        [200, 200, 200],
+    );
+    named(&[
+        ("top_rim_front", Vec3::new(0.0, r, h)),
+        ("top_rim_back", Vec3::new(0.0, -r, h)),
+        ("top_rim_left", Vec3::new(-r, 0.0, h)),
+        ("top_rim_right", Vec3::new(r, 0.0, h)),
+        ("bottom_rim_left", Vec3::new(-r, 0.0, 0.0)),
+        ("bottom_rim_right", Vec3::new(r, 0.0, 0.0)),
+    ])
+}
+
+/// The barrier's mesh (added to `mesh`) and its keypoints.
+fn build_barrier(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (half_length, base, top, h) = (0.25, 0.08, 0.03, 0.20);
+    let c = [
+        Vec3::new(-half_length, -base, 0.0),
+        Vec3::new(half_length, -base, 0.0),
+        Vec3::new(-half_length, base, 0.0),
+        Vec3::new(half_length, base, 0.0),
+        Vec3::new(-half_length, -top, h),
+        Vec3::new(half_length, -top, h),
+        Vec3::new(-half_length, top, h),
+        Vec3::new(half_length, top, h),
+    ];
+    mesh.hexahedron(c, [220, 220, 210], 4);
+    let mut points = box_corner_keypoints(&c);
+    points.push(("top_center", Vec3::new(0.0, 0.0, h)));
+    named(&points)
+}
+
+/// The crate's mesh (added to `mesh`) and its keypoints.
+fn build_crate(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (min, max) = (Vec3::new(-0.18, -0.13, 0.0), Vec3::new(0.18, 0.13, 0.22));
+    mesh.aligned_box(min, max, [150, 110, 60], 3);
+    let (hx, hy, hz) = (0.025, 0.06, 0.17);
+    mesh.aligned_box(
+        Vec3::new(min.x - hx, -hy, hz - 0.012),
+        Vec3::new(min.x, hy, hz),
+        [90, 60, 30],
+        1,
+    );
+    mesh.aligned_box(
+        Vec3::new(max.x, -hy, hz - 0.012),
+        Vec3::new(max.x + hx, hy, hz),
+        [90, 60, 30],
+        1,
+    );
+    let mut points = box_corner_keypoints(&corners(min, max));
+    points.extend([
+        ("handle_left_front", Vec3::new(min.x - hx, hy, hz)),
+        ("handle_left_back", Vec3::new(min.x - hx, -hy, hz)),
+        ("handle_right_front", Vec3::new(max.x + hx, hy, hz)),
+        ("handle_right_back", Vec3::new(max.x + hx, -hy, hz)),
+    ]);
+    named(&points)
+}
+
+/// The gas can's mesh (added to `mesh`) and its keypoints.
+fn build_gas_can(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (min, max) = (Vec3::new(-0.06, -0.15, 0.0), Vec3::new(0.06, 0.15, 0.34));
+    mesh.aligned_box(min, max, [190, 30, 30], 3);
+    let handle_top = max.z + 0.05;
+    mesh.aligned_box(
+        Vec3::new(-0.015, -0.12, max.z),
+        Vec3::new(0.015, 0.0, handle_top),
+        [160, 25, 25],
+        1,
+    );
+    let spout_base = Vec3::new(0.0, 0.11, max.z);
+    let spout_tip = spout_base + Vec3::new(0.0, 0.06, 0.08);
+    mesh.cylinder(spout_base, spout_tip, 0.015, 12, Vec3::X, [40, 40, 40]);
+    let mut points = box_corner_keypoints(&corners(min, max));
+    points.extend([
+        ("spout_tip", spout_tip),
+        ("handle_center", Vec3::new(0.0, -0.06, handle_top)),
+    ]);
+    named(&points)
+}
+
+/// The czech hedgehog's mesh (added to `mesh`) and its keypoints.
+fn build_czech_hedgehog(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let half_length = 0.225;
+    // Rotate the x, y, z axes so that (1, 1, 1) points up: three ends rest below.
+    let up = Vec3::ONE.normalize();
+    let rotation = Mat3::from_quat(glam::Quat::from_rotation_arc(up, Vec3::Z));
+    let lift = half_length / 3.0_f32.sqrt() + 0.02;
+    let centre = Vec3::new(0.0, 0.0, lift);
+    let mut points = Vec::new();
+    for (axis, name) in [(Vec3::X, "a"), (Vec3::Y, "b"), (Vec3::Z, "c")] {
+        let half = Vec3::splat(0.015) + axis * (half_length - 0.015);
+        mesh.cuboid(centre, half, rotation, [70, 70, 75], 4);
+        let end = rotation * axis * half_length;
+        let (top, bottom) = if end.z > 0.0 {
+            (end, -end)
+        } else {
+            (-end, end)
+        };
+        // The centre of each beam's end face.
+        points.push((format!("beam_{name}_top"), centre + top));
+        points.push((format!("beam_{name}_bottom"), centre + bottom));
+    }
+    // Rest the lowest ends on the ground.
+    let lowest = mesh.bounds().0.z;
+    mesh.transform(|p| p - Vec3::new(0.0, 0.0, lowest));
+    for p in &mut points {
+        p.1.z -= lowest;
+    }
+    points
+}
+
+/// The robot's mesh (added to `mesh`) and its keypoints.
+fn build_robot(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (min, max) = (Vec3::new(-0.15, -0.20, 0.05), Vec3::new(0.15, 0.20, 0.15));
+    mesh.aligned_box(min, max, [80, 90, 70], 3);
+    let (wheel_r, wheel_y) = (0.05, 0.13);
+    for x in [-1.0f32, 1.0] {
+        for y in [-1.0f32, 1.0] {
+            let inner = Vec3::new(x * 0.15, y * wheel_y, wheel_r);
+            mesh.cylinder(
+                inner,
+                inner + Vec3::new(x * 0.04, 0.0, 0.0),
+                wheel_r,
+                24,
+                Vec3::Z,
+                [25, 25, 25],
+            );
+        }
+    }
+    mesh.aligned_box(
+        Vec3::new(-0.015, -0.115, 0.15),
+        Vec3::new(0.015, -0.085, 0.40),
+        [120, 120, 120],
+        1,
+    );
+    mesh.aligned_box(
+        Vec3::new(-0.04, -0.13, 0.40),
+        Vec3::new(0.04, -0.07, 0.45),
+        [30, 30, 160],
+        1,
+    );
+    named(&[
+        ("wheel_front_left", Vec3::new(-0.19, wheel_y, wheel_r)),
+        ("wheel_front_right", Vec3::new(0.19, wheel_y, wheel_r)),
+        ("wheel_back_left", Vec3::new(-0.19, -wheel_y, wheel_r)),
+        ("wheel_back_right", Vec3::new(0.19, -wheel_y, wheel_r)),
+        ("chassis_top_front_left", Vec3::new(min.x, max.y, max.z)),
+        ("chassis_top_front_right", Vec3::new(max.x, max.y, max.z)),
+        ("chassis_top_back_left", Vec3::new(min.x, min.y, max.z)),
+        ("chassis_top_back_right", Vec3::new(max.x, min.y, max.z)),
+        ("bumper_front_center", Vec3::new(0.0, max.y, 0.10)),
+        ("mast_top", Vec3::new(0.0, -0.10, 0.45)),
+        ("sensor_head_front", Vec3::new(0.0, -0.07, 0.425)),
+    ])
+}
+
+/// The car's mesh (added to `mesh`) and its keypoints.
+fn build_car(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (body_min, body_max) = (Vec3::new(-0.09, -0.21, 0.03), Vec3::new(0.09, 0.21, 0.10));
+    mesh.aligned_box(body_min, body_max, [180, 20, 40], 3);
+    let cabin = [
+        Vec3::new(-0.085, -0.11, 0.10),
+        Vec3::new(0.085, -0.11, 0.10),
+        Vec3::new(-0.085, 0.10, 0.10),
+        Vec3::new(0.085, 0.10, 0.10),
+        Vec3::new(-0.07, -0.06, 0.16),
+        Vec3::new(0.07, -0.06, 0.16),
+        Vec3::new(-0.07, 0.05, 0.16),
+        Vec3::new(0.07, 0.05, 0.16),
+    ];
+    mesh.hexahedron(cabin, [120, 160, 200], 2);
+    let wheel_r = 0.035;
+    for x in [-1.0f32, 1.0] {
+        for y in [-0.13f32, 0.13] {
+            let inner = Vec3::new(x * 0.07, y, wheel_r);
+            mesh.cylinder(
+                inner,
+                inner + Vec3::new(x * 0.03, 0.0, 0.0),
+                wheel_r,
+                20,
+                Vec3::Z,
+                [20, 20, 20],
+            );
+        }
+    }
+    named(&[
+        ("left_front_wheel", Vec3::new(-0.10, 0.13, wheel_r)),
+        ("left_back_wheel", Vec3::new(-0.10, -0.13, wheel_r)),
+        ("right_front_wheel", Vec3::new(0.10, 0.13, wheel_r)),
+        ("right_back_wheel", Vec3::new(0.10, -0.13, wheel_r)),
+        ("upper_left_windshield", cabin[6]),
+        ("upper_right_windshield", cabin[7]),
+        ("upper_left_rearwindow", cabin[4]),
+        ("upper_right_rearwindow", cabin[5]),
+        ("left_front_light", Vec3::new(-0.07, body_max.y, 0.08)),
+        ("right_front_light", Vec3::new(0.07, body_max.y, 0.08)),
+        ("left_back_trunk", Vec3::new(-0.07, body_min.y, body_max.z)),
+        ("right_back_trunk", Vec3::new(0.07, body_min.y, body_max.z)),
+    ])
 }
 
 #[cfg(test)]

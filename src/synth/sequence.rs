@@ -22,12 +22,10 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::export::coco::{
-    CocoAnnotation, CocoCategory, CocoDataset, CocoImage, coco_box, write_coco,
-};
 use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
 use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_keypoint};
 use crate::io::class_schema::ClassLibrary;
+use crate::io::coco::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage, coco_box, write_coco};
 use crate::io::trajectory::{TimedPose, format_tum_trajectory};
 use crate::io::{calibration, depth_png, ply, tum_lists};
 use crate::model::labels::{KeypointLabel, ObjectLabel, Visibility};
@@ -91,7 +89,7 @@ pub enum SynthError {
     Image(#[from] depth_png::ImageFileError),
     /// A label file could not be written.
     #[error(transparent)]
-    Coco(#[from] crate::export::coco::CocoError),
+    Coco(#[from] crate::io::coco::CocoError),
     /// The annotation could not be written.
     #[error(transparent)]
     Annotation(#[from] crate::io::annotation::AnnotationError),
@@ -216,6 +214,121 @@ pub fn write_synthetic_sequence(
     Ok(facts)
 }
 
+/// Writes the image lists, the calibration and both trajectories (true and estimated).
+fn write_lists(
+    folder: &Path,
+    intrinsics: &Intrinsics,
+    rgb_list: &[(f64, String)],
+    depth_list: &[(f64, String)],
+    true_timed: &[TimedPose],
+    estimated_timed: &[TimedPose],
+) -> Result<(), SynthError> {
+    let write =
+        |name: &str, text: String| crate::io::write_atomically(&folder.join(name), text.as_bytes());
+    let as_str = |list: &[(f64, String)]| -> String {
+        let items: Vec<(f64, &str)> = list.iter().map(|(t, n)| (*t, n.as_str())).collect();
+        tum_lists::format_image_list("kpa synth", &items)
+    };
+    write("rgb.txt", as_str(rgb_list))?;
+    write("depth.txt", as_str(depth_list))?;
+    write(
+        "calibration.txt",
+        calibration::format_calibration(intrinsics),
+    )?;
+    write(
+        "groundtruth.txt",
+        format!(
+            "# true trajectory (kpa synth)\n# timestamp tx ty tz qx qy qz qw\n{}",
+            format_tum_trajectory(true_timed)
+        ),
+    )?;
+    write("recording.freiburg", format_tum_trajectory(estimated_timed))?;
+    Ok(())
+}
+
+/// Writes the reconstruction (the scene's mesh, or a surfel map sampled from it, denser on
+/// the object); returns its kind in words.
+fn write_reconstruction(
+    folder: &Path,
+    options: &SynthOptions,
+    scene: &SyntheticScene,
+    prepared: &PreparedObject,
+) -> Result<&'static str, SynthError> {
+    if options.surfels {
+        let object_lo = (prepared.region_min_m - DVec3::splat(0.05)).as_vec3();
+        let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
+        // Cameras are always above the table: faces looking down are never seen.
+        let spacing = |p: glam::Vec3, normal: glam::Vec3| {
+            if normal.z < -0.9 {
+                None
+            } else if p.z < -0.5 {
+                Some(0.03)
+            } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
+                Some(0.004)
+            } else {
+                Some(0.006)
+            }
+        };
+        let map =
+            surfels::sample_surfels(&scene.reconstruction, spacing, &mut stream(options.seed, 6));
+        ply::write_binary_ply(&folder.join("recording.ply"), &map)?;
+        Ok("surfels")
+    } else {
+        ply::write_binary_ply(&folder.join("mesh.ply"), &scene.reconstruction)?;
+        Ok("mesh")
+    }
+}
+
+/// The true labels of every frame and the simulated manual clicks of every
+/// [`MANUAL_EVERY`]-th, as COCO datasets of one category.
+struct TrueAndManualLabels {
+    truth: CocoDataset,
+    manual: CocoDataset,
+}
+
+impl TrueAndManualLabels {
+    fn new(category: CocoCategory) -> Self {
+        Self {
+            truth: CocoDataset {
+                categories: vec![category.clone()],
+                ..CocoDataset::default()
+            },
+            manual: CocoDataset {
+                categories: vec![category],
+                ..CocoDataset::default()
+            },
+        }
+    }
+
+    /// Records frame `frame`'s true label (and clicks on it, every [`MANUAL_EVERY`]-th).
+    fn record(
+        &mut self,
+        frame: usize,
+        rgb_name: &str,
+        label: &ObjectLabel,
+        intrinsics: &Intrinsics,
+        rng: &mut ChaCha8Rng,
+    ) {
+        let image_id = frame as u64 + 1;
+        let image = CocoImage {
+            id: image_id,
+            file_name: rgb_name.to_owned(),
+            width: intrinsics.width_px,
+            height: intrinsics.height_px,
+        };
+        if let Some(annotation) = CocoAnnotation::from_label(image_id, image_id, 1, label) {
+            if frame.is_multiple_of(MANUAL_EVERY) {
+                self.manual.images.push(image.clone());
+                self.manual
+                    .annotations
+                    .push(simulated_clicks(&annotation, label, intrinsics, rng));
+            }
+            self.truth.annotations.push(annotation);
+        }
+        self.truth.images.push(image);
+    }
+}
+
 fn write_into(
     folder: &Path,
     options: &SynthOptions,
@@ -250,20 +363,11 @@ fn write_into(
     let mut renderer = Renderer::new();
     let mut hand_renderer = Renderer::new();
     let full = PixelWindow::full(&intrinsics);
-    let category = CocoCategory::from_schema(1, schema);
-    let mut truth = CocoDataset {
-        categories: vec![category.clone()],
-        ..CocoDataset::default()
-    };
-    let mut manual = CocoDataset {
-        categories: vec![category],
-        ..CocoDataset::default()
-    };
+    let mut labels = TrueAndManualLabels::new(CocoCategory::from_schema(1, schema));
     let mut rgb_list = Vec::new();
     let mut depth_list = Vec::new();
     let mut true_timed = Vec::new();
     let mut estimated_timed = Vec::new();
-    let (w, h) = (intrinsics.width_px as usize, intrinsics.height_px as usize);
     for (i, world_from_camera) in true_poses.iter().enumerate() {
         let timestamp_s = START_TIME_S + i as f64 * FRAME_PERIOD_S;
         let camera_from_world = world_from_camera.inverse();
@@ -278,56 +382,23 @@ fn write_into(
             full,
             outputs,
         );
-        let mut exact_depth = view.depth_m.clone();
-        let mut normals = view
-            .normals
-            .clone()
-            .unwrap_or_else(|| vec![glam::Vec3::ZERO; w * h]);
-        let mut albedo = view.colors.clone().unwrap_or_else(|| vec![[128; 3]; w * h]);
-        if (hand_frames[0]..=hand_frames[1]).contains(&i) {
-            let progress =
-                (i - hand_frames[0]) as f64 / (hand_frames[1] - hand_frames[0]).max(1) as f64;
-            let hand = hand_renderer.render(
-                &scene.hand,
-                &intrinsics,
-                &SyntheticScene::hand_at(progress),
-                full,
-                outputs,
-            );
-            composite(&mut exact_depth, &mut normals, &mut albedo, &hand);
-        }
-        let measured = sensor::measure(
-            &exact_depth,
-            &normals,
-            w,
-            intrinsics.fx_px,
-            intrinsics.cx_px,
-            intrinsics.cy_px,
+        let hand_progress = (hand_frames[0]..=hand_frames[1])
+            .contains(&i)
+            .then(|| (i - hand_frames[0]) as f64 / (hand_frames[1] - hand_frames[0]).max(1) as f64);
+        let SimulatedFrame {
+            exact_depth_m: exact_depth,
+            raw_depth: raw,
+            rgb,
+        } = simulate_frame(
+            &view,
+            scene,
+            hand_progress,
+            &intrinsics,
+            &mut hand_renderer,
             &mut sensor_rng,
         );
-        let hit: Vec<bool> = exact_depth.iter().map(|d| *d > 0.0).collect();
-        let rgb = sensor::shade_rgb(&albedo, &normals, &hit, &mut sensor_rng);
-        let raw: Vec<u16> = measured
-            .iter()
-            .map(|d| (f64::from(*d) * 5000.0).round().clamp(0.0, 65_534.0) as u16)
-            .collect();
-        let depth_name = format!("depth/{timestamp_s:.6}.png");
-        let rgb_time = timestamp_s + RGB_LAG_S;
-        let rgb_name = format!("rgb/{rgb_time:.6}.png");
-        depth_png::write_depth_png(
-            &folder.join(&depth_name),
-            intrinsics.width_px,
-            intrinsics.height_px,
-            &raw,
-        )?;
-        depth_png::write_rgb(
-            &folder.join(&rgb_name),
-            &RgbImage {
-                width_px: intrinsics.width_px,
-                height_px: intrinsics.height_px,
-                rgb,
-            },
-        )?;
+        let (depth_name, rgb_name, rgb_time) =
+            write_frame_images(folder, &intrinsics, timestamp_s, &raw, rgb)?;
 
         // Truth: pixels by the pinhole formula with the true pose; visibility by kpa's
         // tests against the exact (noise-free) depth, hand included.
@@ -345,26 +416,7 @@ fn write_into(
             scene,
             &params,
         );
-        let image_id = i as u64 + 1;
-        let image = CocoImage {
-            id: image_id,
-            file_name: rgb_name.clone(),
-            width: intrinsics.width_px,
-            height: intrinsics.height_px,
-        };
-        if let Some(annotation) = CocoAnnotation::from_label(image_id, image_id, 1, &label) {
-            if i % MANUAL_EVERY == 0 {
-                manual.images.push(image.clone());
-                manual.annotations.push(simulated_clicks(
-                    &annotation,
-                    &label,
-                    &intrinsics,
-                    &mut manual_rng,
-                ));
-            }
-            truth.annotations.push(annotation);
-        }
-        truth.images.push(image);
+        labels.record(i, &rgb_name, &label, &intrinsics, &mut manual_rng);
         rgb_list.push((rgb_time, rgb_name));
         depth_list.push((timestamp_s, depth_name));
         true_timed.push(TimedPose {
@@ -377,63 +429,27 @@ fn write_into(
         });
     }
 
-    let write =
-        |name: &str, text: String| crate::io::write_atomically(&folder.join(name), text.as_bytes());
-    let refs = |list: &[(f64, String)]| {
-        list.iter()
-            .map(|(t, n)| (*t, n.clone()))
-            .collect::<Vec<_>>()
-    };
-    let as_str = |list: &[(f64, String)]| -> String {
-        let items: Vec<(f64, &str)> = list.iter().map(|(t, n)| (*t, n.as_str())).collect();
-        tum_lists::format_image_list("kpa synth", &items)
-    };
-    write("rgb.txt", as_str(&refs(&rgb_list)))?;
-    write("depth.txt", as_str(&refs(&depth_list)))?;
-    write(
-        "calibration.txt",
-        calibration::format_calibration(&intrinsics),
+    write_lists(
+        folder,
+        &intrinsics,
+        &rgb_list,
+        &depth_list,
+        &true_timed,
+        &estimated_timed,
     )?;
-    write(
-        "groundtruth.txt",
-        format!(
-            "# true trajectory (kpa synth)\n# timestamp tx ty tz qx qy qz qw\n{}",
-            format_tum_trajectory(&true_timed)
-        ),
-    )?;
-    write(
-        "recording.freiburg",
-        format_tum_trajectory(&estimated_timed),
-    )?;
-    let reconstruction_kind = if options.surfels {
-        let object_lo = (prepared.region_min_m - DVec3::splat(0.05)).as_vec3();
-        let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
-        // Cameras are always above the table: faces looking down are never seen.
-        let spacing = |p: glam::Vec3, normal: glam::Vec3| {
-            if normal.z < -0.9 {
-                None
-            } else if p.z < -0.5 {
-                Some(0.03)
-            } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
-                Some(0.004)
-            } else {
-                Some(0.006)
-            }
-        };
-        let map =
-            surfels::sample_surfels(&scene.reconstruction, spacing, &mut stream(options.seed, 6));
-        ply::write_binary_ply(&folder.join("recording.ply"), &map)?;
-        "surfels"
-    } else {
-        ply::write_binary_ply(&folder.join("mesh.ply"), &scene.reconstruction)?;
-        "mesh"
-    };
+    let reconstruction_kind = write_reconstruction(folder, options, scene, &prepared)?;
     crate::io::annotation::write_annotation(
         &folder.join(crate::io::annotation::ANNOTATION_FILE),
         &annotation,
     )?;
-    write_coco(&folder.join("synthetic/true_labels.coco.json"), &truth)?;
-    write_coco(&folder.join("synthetic/manual_labels.coco.json"), &manual)?;
+    write_coco(
+        &folder.join("synthetic/true_labels.coco.json"),
+        &labels.truth,
+    )?;
+    write_coco(
+        &folder.join("synthetic/manual_labels.coco.json"),
+        &labels.manual,
+    )?;
     let peak = |f: fn(&DAffine3) -> f64| drifts.iter().map(f).fold(0.0, f64::max);
     let facts = SceneFacts {
         seed: options.seed,
@@ -450,8 +466,104 @@ fn write_into(
         reconstruction: reconstruction_kind.to_owned(),
     };
     let text = serde_json::to_string_pretty(&facts).unwrap_or_default();
-    write("synthetic/scene.json", text + "\n")?;
+    crate::io::write_atomically(
+        &folder.join("synthetic/scene.json"),
+        (text + "\n").as_bytes(),
+    )?;
     Ok(facts)
+}
+
+/// Writes a frame's depth and colour PNGs (the colour image stamped [`RGB_LAG_S`] after
+/// the depth); returns their names and the colour image's time.
+fn write_frame_images(
+    folder: &Path,
+    intrinsics: &Intrinsics,
+    timestamp_s: f64,
+    raw: &[u16],
+    rgb: Vec<u8>,
+) -> Result<(String, String, f64), SynthError> {
+    let depth_name = format!("depth/{timestamp_s:.6}.png");
+    let rgb_time = timestamp_s + RGB_LAG_S;
+    let rgb_name = format!("rgb/{rgb_time:.6}.png");
+    depth_png::write_depth_png(
+        &folder.join(&depth_name),
+        intrinsics.width_px,
+        intrinsics.height_px,
+        raw,
+    )?;
+    depth_png::write_rgb(
+        &folder.join(&rgb_name),
+        &RgbImage {
+            width_px: intrinsics.width_px,
+            height_px: intrinsics.height_px,
+            rgb,
+        },
+    )?;
+    Ok((depth_name, rgb_name, rgb_time))
+}
+
+/// What the sensor records of one frame, and the exact depth it measured.
+struct SimulatedFrame {
+    /// Noise-free depth (hand included), metres, 0 where nothing was hit.
+    exact_depth_m: Vec<f32>,
+    /// The depth image's raw values (5000 per metre, as TUM's).
+    raw_depth: Vec<u16>,
+    /// The colour image, RGB bytes row by row.
+    rgb: Vec<u8>,
+}
+
+/// Simulates the sensor on the rendered `view`, with the hand in front of the camera
+/// `hand_progress` of the way through its frames, when it is there.
+fn simulate_frame(
+    view: &RenderedView,
+    scene: &SyntheticScene,
+    hand_progress: Option<f64>,
+    intrinsics: &Intrinsics,
+    hand_renderer: &mut Renderer,
+    sensor_rng: &mut ChaCha8Rng,
+) -> SimulatedFrame {
+    let (w, h) = (intrinsics.width_px as usize, intrinsics.height_px as usize);
+    let full = PixelWindow::full(intrinsics);
+    let outputs = RenderOutputs {
+        normals: true,
+        colors: true,
+    };
+    let mut exact_depth = view.depth_m.clone();
+    let mut normals = view
+        .normals
+        .clone()
+        .unwrap_or_else(|| vec![glam::Vec3::ZERO; w * h]);
+    let mut albedo = view.colors.clone().unwrap_or_else(|| vec![[128; 3]; w * h]);
+    if let Some(progress) = hand_progress {
+        let hand = hand_renderer.render(
+            &scene.hand,
+            intrinsics,
+            &SyntheticScene::hand_at(progress),
+            full,
+            outputs,
+        );
+        composite(&mut exact_depth, &mut normals, &mut albedo, &hand);
+    }
+    let measured = sensor::measure(
+        &exact_depth,
+        &normals,
+        w,
+        intrinsics.fx_px,
+        intrinsics.cx_px,
+        intrinsics.cy_px,
+        sensor_rng,
+    );
+    let hit: Vec<bool> = exact_depth.iter().map(|d| *d > 0.0).collect();
+    let rgb = sensor::shade_rgb(&albedo, &normals, &hit, sensor_rng);
+    let raw: Vec<u16> = measured
+        .iter()
+        .map(|d| (f64::from(*d) * 5000.0).round().clamp(0.0, 65_534.0) as u16)
+        .collect();
+    SimulatedFrame {
+        exact_depth_m: exact_depth,
+        raw_depth: raw,
+        rgb,
+    }
 }
 
 /// Puts the hand in front of the scene where it is nearer.
@@ -569,11 +681,9 @@ fn simulated_clicks(
             dx += distance * angle.cos();
             dy += distance * angle.sin();
         }
-        let x = (clicks.keypoints[3 * k] + dx).clamp(0.0, f64::from(intrinsics.width_px) - 1.0);
-        let y =
-            (clicks.keypoints[3 * k + 1] + dy).clamp(0.0, f64::from(intrinsics.height_px) - 1.0);
-        clicks.keypoints[3 * k] = x;
-        clicks.keypoints[3 * k + 1] = y;
+        let click = &mut clicks.keypoints[k];
+        click.x_px = (click.x_px + dx).clamp(0.0, f64::from(intrinsics.width_px) - 1.0);
+        click.y_px = (click.y_px + dy).clamp(0.0, f64::from(intrinsics.height_px) - 1.0);
     }
     clicks.bbox = coco_box(label.bbox_px.unwrap_or([0.0; 4]));
     clicks

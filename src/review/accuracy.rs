@@ -1,50 +1,18 @@
 //! How close each refinement method comes to the true labels of a synthetic sequence:
 //! pixel error statistics for all, visible and occluded keypoints (by the truth's flags),
 //! visibility agreement, and frames that refinement made worse without flagging them.
+//! The statistics are the review's ([`DistanceStats`]), with its percentile rule.
 
 use std::path::Path;
 
 use serde::Serialize;
 
-use crate::export::coco::read_coco;
 use crate::geometry::render::Renderer;
+use crate::io::coco::read_coco;
 use crate::io::sequence::OpenOptions;
 use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
 use crate::refine::RefineMethod;
-
-/// Error statistics, pixels.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct ErrorStats {
-    /// Keypoints compared.
-    pub count: usize,
-    /// Median error.
-    pub median_px: f64,
-    /// 95th percentile.
-    pub p95_px: f64,
-    /// Mean.
-    pub mean_px: f64,
-}
-
-impl ErrorStats {
-    /// Statistics of a list of errors.
-    #[must_use]
-    pub fn of(errors: &[f64]) -> Self {
-        if errors.is_empty() {
-            return Self::default();
-        }
-        let mut sorted = errors.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)]
-        };
-        Self {
-            count: sorted.len(),
-            median_px: at(0.5),
-            p95_px: at(0.95),
-            mean_px: sorted.iter().sum::<f64>() / sorted.len() as f64,
-        }
-    }
-}
+use crate::review::DistanceStats;
 
 /// One method's accuracy on a sequence.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,11 +20,11 @@ pub struct MethodAccuracy {
     /// The method.
     pub method: RefineMethod,
     /// All keypoints in the image (truth flag 1 or 2).
-    pub all: ErrorStats,
+    pub all: DistanceStats,
     /// Truly visible keypoints.
-    pub visible: ErrorStats,
+    pub visible: DistanceStats,
     /// Truly occluded keypoints.
-    pub occluded: ErrorStats,
+    pub occluded: DistanceStats,
     /// Fraction of keypoints whose COCO flag equals the truth's.
     pub visibility_agreement: f64,
     /// Frames the method flagged (refinement not applied).
@@ -78,8 +46,14 @@ struct Tally {
 
 /// Evaluation failed to read its inputs.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct AccuracyError(String);
+pub enum AccuracyError {
+    /// The true labels.
+    #[error(transparent)]
+    Truth(#[from] crate::io::coco::CocoError),
+    /// The sequence.
+    #[error(transparent)]
+    Open(#[from] crate::pipeline::OpenError),
+}
 
 /// Evaluates `methods` on a `kpa synth` sequence, labelling with its estimated (drifting)
 /// trajectory and comparing with `synthetic/true_labels.coco.json`.
@@ -88,12 +62,10 @@ pub fn evaluate_synthetic(
     methods: &[RefineMethod],
     params: PipelineParams,
 ) -> Result<Vec<MethodAccuracy>, AccuracyError> {
-    let error = |e: &dyn std::fmt::Display| AccuracyError(e.to_string());
-    let truth =
-        read_coco(&folder.join("synthetic/true_labels.coco.json")).map_err(|e| error(&e))?;
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json"))?;
     let OpenedSequence {
         sequence, scene, ..
-    } = open_for_labelling(folder, None, &OpenOptions::default(), params).map_err(|e| error(&e))?;
+    } = open_for_labelling(folder, None, &OpenOptions::default(), params)?;
     let mut renderer = Renderer::new();
     let mut per_method: Vec<Tally> = vec![Tally::default(); methods.len()];
     let mut baseline_frame_error: Vec<Option<f64>> = Vec::new();
@@ -132,8 +104,8 @@ pub fn evaluate_synthetic(
             } = &mut per_method[m];
             let mut errors = Vec::new();
             for (j, keypoint) in result.refined.keypoints.iter().enumerate() {
-                // COCO flags are the integers 0, 1, 2.
-                let flag = expected.keypoints[3 * j + 2].round() as u8;
+                let expected_keypoint = expected.keypoints[j];
+                let flag = expected_keypoint.visibility.flag();
                 let kpa_flag = keypoint.map_or(0, |k| k.visibility.coco_flag());
                 *total += 1;
                 *agree += usize::from(kpa_flag == flag);
@@ -141,8 +113,8 @@ pub fn evaluate_synthetic(
                     continue;
                 };
                 if flag > 0 {
-                    let e = (pixel[0] - expected.keypoints[3 * j])
-                        .hypot(pixel[1] - expected.keypoints[3 * j + 1]);
+                    let e = (pixel[0] - expected_keypoint.x_px)
+                        .hypot(pixel[1] - expected_keypoint.y_px);
                     errors.push(e);
                     if flag == 2 {
                         visible.push(e);
@@ -183,9 +155,9 @@ pub fn evaluate_synthetic(
                 .count();
             MethodAccuracy {
                 method: *method,
-                all: ErrorStats::of(&all),
-                visible: ErrorStats::of(visible),
-                occluded: ErrorStats::of(occluded),
+                all: DistanceStats::of(&all),
+                visible: DistanceStats::of(visible),
+                occluded: DistanceStats::of(occluded),
                 visibility_agreement: *agree as f64 / (*total).max(1) as f64,
                 flagged_frames: flagged,
                 worse_unflagged_frames: worse,

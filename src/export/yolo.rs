@@ -1,0 +1,129 @@
+//! The Ultralytics YOLO-pose writer: `yolo/images/` (links to the frames' images),
+//! `yolo/labels/` with one row per object (class, box, then `x y v` per keypoint, all
+//! normalised by the image size) and `yolo/dataset.yaml`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::export::frame::FrameRecords;
+use crate::export::layout::ClassLayout;
+use crate::export::writer::{LabelWriter, WriteError, WriterSetup, create_dir, write_text};
+use crate::io::coco::CocoAnnotation;
+use crate::model::Intrinsics;
+
+/// Writes `yolo/`.
+pub struct YoloWriter<'a> {
+    folder: PathBuf,
+    destination: PathBuf,
+    layout: &'a ClassLayout,
+    intrinsics: Intrinsics,
+}
+
+impl<'a> YoloWriter<'a> {
+    /// Creates `yolo/images` and `yolo/labels` in the staging folder.
+    pub fn open(setup: &WriterSetup<'a>) -> Result<Self, WriteError> {
+        let folder = setup.paths.staging.join("yolo");
+        create_dir(&folder.join("images"))?;
+        create_dir(&folder.join("labels"))?;
+        Ok(Self {
+            folder,
+            destination: setup.paths.destination.join("yolo"),
+            layout: setup.layout,
+            intrinsics: setup.intrinsics,
+        })
+    }
+
+    fn dataset_yaml(&self) -> String {
+        let k = self.layout.max_keypoints();
+        let flip: Vec<usize> = match self.layout.classes.as_slice() {
+            [only] => only.schema.flip_indices(),
+            _ => (0..k).collect(),
+        };
+        let mut yaml = String::from("# Ultralytics YOLO-pose dataset written by kpa export.\n");
+        let _ = writeln!(yaml, "path: {}", self.destination.display());
+        yaml.push_str("train: images\nval: images\n");
+        let _ = writeln!(yaml, "kpt_shape: [{k}, 3]");
+        let _ = writeln!(
+            yaml,
+            "flip_idx: [{}]",
+            flip.iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        yaml.push_str("names:\n");
+        for class in &self.layout.classes {
+            let _ = writeln!(yaml, "  {}: {}", class.id - 1, class.name);
+        }
+        yaml
+    }
+}
+
+impl LabelWriter for YoloWriter<'_> {
+    fn add(&mut self, records: &FrameRecords<'_>) -> Result<(), WriteError> {
+        if records.objects.is_empty() {
+            return Ok(());
+        }
+        let rows: String = records
+            .objects
+            .iter()
+            .map(|o| {
+                yolo_row(
+                    o.class.id as usize - 1,
+                    &o.annotation,
+                    self.layout.max_keypoints(),
+                    &self.intrinsics,
+                )
+            })
+            .collect();
+        let name = &records.flat_name;
+        let stem = Path::new(name)
+            .file_stem()
+            .map_or_else(|| name.clone(), |s| s.to_string_lossy().into_owned());
+        write_text(
+            &self.folder.join("labels").join(format!("{stem}.txt")),
+            &rows,
+        )?;
+        records
+            .source
+            .link(&self.folder.join("images").join(name))?;
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>) -> Result<(), WriteError> {
+        write_text(&self.folder.join("dataset.yaml"), &self.dataset_yaml())?;
+        Ok(())
+    }
+}
+
+/// One YOLO-pose row: class, box centre and size, then `x y v` per keypoint, all
+/// normalised by the image size (pixel-index coordinates, as Ultralytics converts COCO);
+/// classes with fewer keypoints than `keypoints` are padded with `0 0 0`.
+fn yolo_row(class: usize, annotation: &CocoAnnotation, keypoints: usize, k: &Intrinsics) -> String {
+    let (w, h) = (f64::from(k.width_px), f64::from(k.height_px));
+    let [x, y, bw, bh] = annotation.bbox;
+    let unit = |v: f64| v.clamp(0.0, 1.0);
+    let mut row = format!(
+        "{class} {:.6} {:.6} {:.6} {:.6}",
+        unit((x + bw / 2.0) / w),
+        unit((y + bh / 2.0) / h),
+        unit(bw / w),
+        unit(bh / h)
+    );
+    for j in 0..keypoints {
+        match annotation.keypoints.get(j) {
+            Some(k) if k.visibility.labelled() => {
+                let _ = write!(
+                    row,
+                    " {:.6} {:.6} {}",
+                    unit(k.x_px / w),
+                    unit(k.y_px / h),
+                    k.visibility.flag()
+                );
+            }
+            _ => row.push_str(" 0.000000 0.000000 0"),
+        }
+    }
+    row.push('\n');
+    row
+}

@@ -1,0 +1,138 @@
+//! Every action of the window as a value. Panels, menus and keyboard shortcuts only queue
+//! commands; the app applies the queue once per frame, after the UI is drawn, so that each
+//! action (a click or its shortcut) goes one way and the UI code never edits the document,
+//! the selection or the jobs directly.
+
+use std::path::PathBuf;
+
+use glam::DVec3;
+
+use crate::gui::app::Tab;
+use crate::refine::RefineMethod;
+
+/// One action.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Open a sequence folder, replacing the open one.
+    Open(PathBuf),
+    /// Ask for a folder with the native dialog, then open it.
+    PickAndOpen,
+    /// Hide the message of a failed open.
+    DismissOpenError,
+    /// Close the window.
+    Quit,
+    /// Undo the last edit.
+    Undo,
+    /// Redo the last undone edit.
+    Redo,
+    /// Show a tab.
+    ShowTab(Tab),
+    /// Show a frame in the frame view.
+    SetFrame(usize),
+    /// Show the next frame.
+    NextFrame,
+    /// Show the previous frame.
+    PreviousFrame,
+    /// Start or pause playback.
+    TogglePlay,
+    /// The refinement the frame view shows.
+    SetFrameMethod(RefineMethod),
+    /// Put the 3D view back to its home view.
+    ResetView,
+    /// Make an object the one keypoints are placed on.
+    SelectObject(usize),
+    /// Select a placed keypoint of an object.
+    SelectKeypoint {
+        /// The object.
+        object: usize,
+        /// Index in its keypoint list.
+        keypoint: usize,
+    },
+    /// Place this keypoint next, out of the schema's order.
+    ArmKeypoint(String),
+    /// Place the next keypoint on the surface.
+    PlaceKeypoint {
+        /// Where, world frame, metres.
+        position_m: DVec3,
+        /// The surface normal there.
+        normal: DVec3,
+    },
+    /// Move a keypoint while it is dragged (one undo step per drag).
+    DragKeypoint {
+        /// The object.
+        object: usize,
+        /// Index in its keypoint list.
+        keypoint: usize,
+        /// Where, world frame, metres.
+        position_m: DVec3,
+        /// The surface normal there.
+        normal: DVec3,
+    },
+    /// A drag ended.
+    EndDrag,
+    /// Rename a placed keypoint.
+    RenameKeypoint {
+        /// The object.
+        object: usize,
+        /// Index in its keypoint list.
+        keypoint: usize,
+        /// The new name.
+        name: String,
+    },
+    /// Delete the selected keypoint.
+    DeleteSelected,
+    /// Remove an object with its keypoints.
+    RemoveObject(usize),
+    /// Add an object of a class (with the names typed for a new class).
+    AddObject {
+        /// The class.
+        class: String,
+        /// Keypoint names of a class typed in.
+        keypoint_names: Option<Vec<String>>,
+    },
+    /// Mark the sequence skipped (with a reason), or not skipped.
+    SetSkipped {
+        /// Skipped or not.
+        skip: bool,
+        /// Why, when skipped.
+        reason: Option<String>,
+    },
+    /// Change the reason of a skipped sequence.
+    SetSkipReason(Option<String>),
+    /// Start the export of the open sequence.
+    StartExport {
+        /// Refinement.
+        method: RefineMethod,
+        /// Replace existing labels.
+        force: bool,
+    },
+    /// Cancel the export running.
+    CancelExport,
+    /// Run ICP over all frames in the background.
+    StartDrift,
+    /// Review the sequence against a reference file.
+    StartReview(PathBuf),
+    /// Open a frame from the review with its reference keypoints drawn.
+    OpenReviewFrame {
+        /// The frame.
+        frame: usize,
+        /// The reference's pixel of each keypoint.
+        reference: Vec<Option<[f64; 2]>>,
+    },
+}
+
+/// Commands queued during one frame.
+#[derive(Debug, Default)]
+pub struct Commands(Vec<Command>);
+
+impl Commands {
+    /// Queues a command.
+    pub fn push(&mut self, command: Command) {
+        self.0.push(command);
+    }
+
+    /// Takes the queue, in the order the commands came.
+    pub fn take(&mut self) -> Vec<Command> {
+        std::mem::take(&mut self.0)
+    }
+}

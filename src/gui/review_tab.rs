@@ -1,0 +1,154 @@
+//! The review tab: kpa's labels against a reference file, per class and method, with a
+//! histogram of distances and the worst frames.
+
+use std::path::PathBuf;
+
+use egui::{Color32, RichText};
+
+use crate::gui::command::{Command, Commands};
+use crate::gui::session::Session;
+use crate::gui::widgets::WidgetState;
+use crate::refine::RefineMethod;
+
+/// Draws the review tab: the reference file, the tables, the histogram and the worst
+/// frames (a click opens one in the frame view).
+pub fn review_tab_ui(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    commands: &mut Commands,
+) {
+    ui.horizontal(|ui| {
+        let label = ui.label("reference (COCO keypoints)");
+        ui.add(egui::TextEdit::singleline(&mut widgets.review_reference_text).desired_width(360.0))
+            .labelled_by(label.id);
+        if ui.button("Browse...").clicked()
+            && let Some(file) = rfd::FileDialog::new()
+                .add_filter("COCO JSON", &["json"])
+                .pick_file()
+        {
+            widgets.review_reference_text = file.display().to_string();
+        }
+        let ready = session.review.is_none() && !widgets.review_reference_text.trim().is_empty();
+        if ui
+            .add_enabled(ready, egui::Button::new("Run review"))
+            .clicked()
+        {
+            commands.push(Command::StartReview(PathBuf::from(
+                widgets.review_reference_text.trim(),
+            )));
+        }
+        if session.review.is_some() {
+            ui.spinner();
+        }
+    });
+    if let Some(error) = &session.review_error {
+        ui.label(RichText::new(error).color(Color32::RED));
+    }
+    let Some(review) = session.review_result.clone() else {
+        return;
+    };
+    ui.label(format!(
+        "{} images matched, {} not{}",
+        review.matched_images,
+        review.unmatched_images,
+        review
+            .annotation_minutes
+            .map(|m| format!(" · {m:.1} active minutes of annotation"))
+            .unwrap_or_default()
+    ));
+    egui::ScrollArea::vertical()
+        .max_height(ui.available_height() * 0.45)
+        .id_salt("review-table")
+        .show(ui, |ui| {
+            egui::Grid::new("review-grid").striped(true).show(ui, |ui| {
+                for h in crate::review::TABLE_HEADERS {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for row in crate::review::table_rows(&review) {
+                    for cell in row.cells() {
+                        ui.label(cell);
+                    }
+                    ui.end_row();
+                }
+            });
+        });
+    ui.columns(2, |columns| {
+        let ui = &mut columns[0];
+        ui.horizontal(|ui| {
+            ui.label("histogram of");
+            egui::ComboBox::new("review-class", "class")
+                .selected_text(widgets.review_class.clone().unwrap_or_default())
+                .show_ui(ui, |ui| {
+                    for c in &review.classes {
+                        ui.selectable_value(
+                            &mut widgets.review_class,
+                            Some(c.class.clone()),
+                            &c.class,
+                        );
+                    }
+                });
+        });
+        if let Some(class) = &widgets.review_class {
+            let mut charts = Vec::new();
+            for (method, color) in [
+                (RefineMethod::None, Color32::from_rgb(150, 150, 150)),
+                (RefineMethod::Icp, Color32::from_rgb(60, 200, 120)),
+            ] {
+                if let Some(distances) = review.distances.get(&(class.clone(), method)) {
+                    charts.push(
+                        egui_plot::BarChart::new(method.name(), histogram_bars(distances))
+                            .color(color),
+                    );
+                }
+            }
+            egui_plot::Plot::new("review-histogram")
+                .height(ui.available_height().max(120.0))
+                .legend(egui_plot::Legend::default())
+                .x_axis_label("distance to reference, px")
+                .show(ui, |plot| {
+                    for chart in charts {
+                        plot.bar_chart(chart);
+                    }
+                });
+        }
+        let ui = &mut columns[1];
+        ui.strong("worst frames (ICP)");
+        for frame in &review.worst_frames {
+            if ui
+                .button(format!(
+                    "frame {}: {:.1} px mean",
+                    frame.frame, frame.mean_distance_px
+                ))
+                .clicked()
+            {
+                commands.push(Command::OpenReviewFrame {
+                    frame: frame.frame,
+                    reference: frame.reference.clone(),
+                });
+            }
+        }
+    });
+}
+
+/// Bars of 1-pixel bins up to the 99th percentile.
+fn histogram_bars(distances: &[f64]) -> Vec<egui_plot::Bar> {
+    if distances.is_empty() {
+        return Vec::new();
+    }
+    let mut sorted = distances.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let top = sorted[(sorted.len() * 99 / 100).min(sorted.len() - 1)].max(1.0);
+    let bin = (top / 30.0).max(0.25);
+    let bins = (top / bin).ceil() as usize + 1;
+    let mut counts = vec![0usize; bins];
+    for d in distances {
+        counts[((d / bin) as usize).min(bins - 1)] += 1;
+    }
+    counts
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| egui_plot::Bar::new((i as f64 + 0.5) * bin, c as f64).width(bin * 0.9))
+        .collect()
+}

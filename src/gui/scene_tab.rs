@@ -1,0 +1,101 @@
+//! The 3D view tab: the reconstruction with the keypoint markers and the trajectory;
+//! clicks place and select keypoints, drags move them along the surface.
+
+use glam::DVec3;
+
+use crate::gui::app::OBJECT_COLORS;
+use crate::gui::command::{Command, Commands};
+use crate::gui::scene_view::{Marker, SceneGeometry};
+use crate::gui::session::Session;
+use crate::io::class_schema::ClassLibrary;
+
+/// Draws the tab. The session is mutable for the view's own state (its camera and
+/// render); every edit goes to `commands`.
+pub fn scene_tab_ui(
+    ui: &mut egui::Ui,
+    session: &mut Session,
+    library: &ClassLibrary,
+    show_timings: bool,
+    commands: &mut Commands,
+) {
+    let next = session.next_keypoint(library);
+    ui.horizontal(|ui| {
+        match (&next, session.active_object) {
+            (Some(name), Some(_)) => ui.label(format!("Click the surface to place “{name}”")),
+            (None, Some(_)) => ui.label("All keypoints of this object are placed"),
+            _ => ui.label("Add an object to place keypoints"),
+        };
+        if ui.button("Reset view").on_hover_text("R").clicked() {
+            commands.push(Command::ResetView);
+        }
+        if session.picker.get().is_none() {
+            ui.spinner();
+            ui.label("building the picking BVH...");
+        }
+        if show_timings {
+            ui.label(format!(
+                "render {:.1} ms",
+                session.scene_view.last_render_ms
+            ));
+        }
+    });
+    let markers = markers(session);
+    let current_pose = session
+        .sequence
+        .frames
+        .get(session.frame)
+        .and_then(|f| f.world_from_camera);
+    session.trajectory.current =
+        current_pose.and_then(|p| session.trajectory.poses.iter().position(|q| *q == p));
+    let geometry = SceneGeometry {
+        reconstruction: &session.scene.reconstruction,
+        face_normals: &session.scene.face_normals,
+        face_colors: session.face_colors.as_deref(),
+    };
+    let response = session.scene_view.show(
+        ui,
+        geometry,
+        session.picker.get(),
+        &markers,
+        &session.trajectory,
+    );
+    if let Some((object, keypoint)) = response.clicked_marker {
+        commands.push(Command::SelectObject(object));
+        commands.push(Command::SelectKeypoint { object, keypoint });
+    }
+    if let Some(hit) = response.clicked_surface {
+        commands.push(Command::PlaceKeypoint {
+            position_m: hit.position_m,
+            normal: hit.normal,
+        });
+    }
+    if let Some(((object, keypoint), hit)) = response.dragged_marker {
+        commands.push(Command::DragKeypoint {
+            object,
+            keypoint,
+            position_m: hit.position_m,
+            normal: hit.normal,
+        });
+    }
+    if response.drag_finished {
+        commands.push(Command::EndDrag);
+    }
+}
+
+/// Markers of every placed keypoint.
+fn markers(session: &Session) -> Vec<Marker> {
+    let mut out = Vec::new();
+    for (o, object) in session.document.annotation().objects.iter().enumerate() {
+        for (k, keypoint) in object.keypoints.iter().enumerate() {
+            out.push(Marker {
+                object: o,
+                keypoint: k,
+                name: keypoint.name.clone(),
+                position_m: DVec3::from_array(keypoint.position_m),
+                color: OBJECT_COLORS[o % OBJECT_COLORS.len()],
+                selected: session.selected == Some((o, k)),
+            });
+        }
+    }
+    out
+}

@@ -1,0 +1,293 @@
+//! The side panel: the sequence and its problems, the objects with their keypoints, skip,
+//! and export.
+
+use egui::{Color32, RichText};
+
+use crate::gui::app::{EXPORT, OBJECT_COLORS};
+use crate::gui::command::{Command, Commands};
+use crate::gui::session::{Session, keypoint_names_of};
+use crate::gui::widgets::WidgetState;
+use crate::io::class_schema::ClassLibrary;
+use crate::refine::RefineMethod;
+
+/// Draws the panel.
+pub fn side_panel_ui(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    library: &ClassLibrary,
+    show_timings: bool,
+    commands: &mut Commands,
+) {
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        ui.heading(session.root.file_name().map_or_else(
+            || session.root.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ));
+        ui.label(format!(
+            "{} frames, {} with pose · {}",
+            session.frame_count(),
+            session.sequence.labelable_frames().count(),
+            session
+                .sequence
+                .reconstruction
+                .as_ref()
+                .map_or_else(String::new, |r| r
+                    .value
+                    .strip_prefix(&session.root)
+                    .unwrap_or(&r.value)
+                    .display()
+                    .to_string())
+        ));
+        if !session.problems.is_empty() {
+            egui::CollapsingHeader::new(format!("{} problems", session.problems.len())).show(
+                ui,
+                |ui| {
+                    for p in &session.problems {
+                        ui.label(RichText::new(p).color(Color32::from_rgb(255, 170, 60)));
+                    }
+                },
+            );
+        }
+        if let Some(error) = session.document.save_error() {
+            ui.label(RichText::new(format!("not saved: {error}")).color(Color32::RED));
+        }
+        ui.separator();
+        objects_section(ui, session, widgets, library, commands);
+        ui.separator();
+        skip_section(ui, session, widgets, commands);
+        ui.separator();
+        export_section(ui, session, widgets, commands);
+        if show_timings {
+            ui.separator();
+            ui.label(format!(
+                "active annotation time {:.1} min",
+                session.document.active_time_s() / 60.0
+            ));
+        }
+    });
+}
+
+fn objects_section(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    library: &ClassLibrary,
+    commands: &mut Commands,
+) {
+    ui.strong("Objects");
+    let annotation = session.document.annotation();
+    for (o, object) in annotation.objects.iter().enumerate() {
+        let active = session.active_object == Some(o);
+        let names = keypoint_names_of(object, library);
+        let header = format!(
+            "{} ({}, {}/{} keypoints)",
+            object.instance,
+            object.class,
+            object.keypoints.len(),
+            names.len()
+        );
+        if ui
+            .selectable_label(
+                active,
+                RichText::new(header).color(OBJECT_COLORS[o % OBJECT_COLORS.len()]),
+            )
+            .clicked()
+        {
+            commands.push(Command::SelectObject(o));
+        }
+        if !active {
+            continue;
+        }
+        let next = session.next_keypoint(library);
+        ui.indent(("keypoints", o), |ui| {
+            for name in &names {
+                let placed = object.keypoints.iter().position(|k| &k.name == name);
+                let marker = match (placed, next.as_deref() == Some(name)) {
+                    (Some(_), _) => "[x]",
+                    (None, true) => "[>]",
+                    (None, false) => "[ ]",
+                };
+                let selected = placed.is_some_and(|k| session.selected == Some((o, k)));
+                let response = ui.selectable_label(selected, format!("{marker} {name}"));
+                if response.clicked() {
+                    match placed {
+                        Some(keypoint) => {
+                            commands.push(Command::SelectKeypoint {
+                                object: o,
+                                keypoint,
+                            });
+                            widgets.rename_text.clone_from(name);
+                        }
+                        None => commands.push(Command::ArmKeypoint(name.clone())),
+                    }
+                }
+            }
+            if let Some((so, sk)) = session.selected
+                && so == o
+                && sk < object.keypoints.len()
+            {
+                ui.horizontal(|ui| {
+                    let label = ui.label("name");
+                    ui.add(
+                        egui::TextEdit::singleline(&mut widgets.rename_text).desired_width(90.0),
+                    )
+                    .labelled_by(label.id);
+                    if ui.button("Rename").clicked() {
+                        commands.push(Command::RenameKeypoint {
+                            object: o,
+                            keypoint: sk,
+                            name: widgets.rename_text.trim().to_owned(),
+                        });
+                    }
+                    if ui.button("Delete").on_hover_text("Delete").clicked() {
+                        commands.push(Command::DeleteSelected);
+                    }
+                });
+            }
+            if ui.button("Remove object").clicked() {
+                commands.push(Command::RemoveObject(o));
+            }
+        });
+    }
+    ui.add_space(4.0);
+    ui.horizontal(|ui| {
+        egui::ComboBox::from_label("class")
+            .selected_text(widgets.new_object_class.clone())
+            .show_ui(ui, |ui| {
+                for class in library.iter() {
+                    ui.selectable_value(
+                        &mut widgets.new_object_class,
+                        class.name.clone(),
+                        &class.name,
+                    )
+                    .on_hover_text(&class.description);
+                }
+            });
+        if ui.button("Add object").clicked() && !widgets.new_object_class.is_empty() {
+            commands.push(Command::AddObject {
+                class: widgets.new_object_class.clone(),
+                keypoint_names: None,
+            });
+        }
+    });
+    new_class_section(ui, widgets, commands);
+}
+
+fn new_class_section(ui: &mut egui::Ui, widgets: &mut WidgetState, commands: &mut Commands) {
+    egui::CollapsingHeader::new("New class").show(ui, |ui| {
+        ui.horizontal(|ui| {
+            let label = ui.label("class name");
+            ui.text_edit_singleline(&mut widgets.custom_class_name)
+                .labelled_by(label.id);
+        });
+        let label = ui.label("keypoints, comma separated");
+        ui.text_edit_singleline(&mut widgets.custom_class_keypoints)
+            .labelled_by(label.id);
+        let names: Vec<String> = widgets
+            .custom_class_keypoints
+            .split(',')
+            .map(|s| s.trim().to_owned())
+            .filter(|s| !s.is_empty())
+            .collect();
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        let class = widgets.custom_class_name.trim().to_owned();
+        let valid = !class.is_empty() && !names.is_empty() && unique.len() == names.len();
+        if ui
+            .add_enabled(valid, egui::Button::new("Add object of new class"))
+            .clicked()
+        {
+            commands.push(Command::AddObject {
+                class,
+                keypoint_names: Some(names),
+            });
+        }
+    });
+}
+
+fn skip_section(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    commands: &mut Commands,
+) {
+    let skipped = session.document.annotation().skip;
+    let label = if skipped {
+        "Skipped: use this reconstruction again"
+    } else {
+        "Skip this reconstruction"
+    };
+    let reason = || {
+        let reason = widgets.skip_reason_text.trim().to_owned();
+        (!reason.is_empty()).then_some(reason)
+    };
+    if ui
+        .button(label)
+        .on_hover_text("Marks the sequence as unusable; exports pass it over")
+        .clicked()
+    {
+        commands.push(Command::SetSkipped {
+            skip: !skipped,
+            reason: if skipped { None } else { reason() },
+        });
+    }
+    ui.horizontal(|ui| {
+        let label = ui.label("reason");
+        let response = ui
+            .text_edit_singleline(&mut widgets.skip_reason_text)
+            .labelled_by(label.id);
+        if response.lost_focus() && skipped {
+            let reason = widgets.skip_reason_text.trim().to_owned();
+            commands.push(Command::SetSkipReason(
+                (!reason.is_empty()).then_some(reason),
+            ));
+        }
+    });
+}
+
+/// A choice of refinement method.
+pub fn method_combo(ui: &mut egui::Ui, id: &str, method: &mut RefineMethod) {
+    egui::ComboBox::new(id, "refinement")
+        .selected_text(method.name())
+        .show_ui(ui, |ui| {
+            for m in RefineMethod::ALL {
+                ui.selectable_value(method, m, m.name());
+            }
+        });
+}
+
+fn export_section(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    commands: &mut Commands,
+) {
+    ui.strong("Export");
+    ui.horizontal(|ui| {
+        method_combo(ui, "export-method", &mut widgets.export_method);
+        ui.checkbox(&mut widgets.export_force, "replace");
+    });
+    if let Some(job) = &session.export {
+        ui.add(egui::ProgressBar::new(job.fraction()).show_percentage());
+        if ui.button("Cancel export").clicked() {
+            commands.push(Command::CancelExport);
+        }
+    } else if ui
+        .button("Export labels")
+        .on_hover_text(format!(
+            "{} · writes to <sequence>/labels",
+            ui.ctx().format_shortcut(&EXPORT)
+        ))
+        .clicked()
+    {
+        commands.push(Command::StartExport {
+            method: widgets.export_method,
+            force: widgets.export_force,
+        });
+    }
+    if let Some(message) = &session.export_message {
+        ui.label(message);
+    }
+}
