@@ -4,7 +4,7 @@
 
 mod common;
 
-use kpa::export::run::{ExportOptions, export_sequences};
+use kpa::export::run::{ExportError, ExportOptions, export_sequences};
 use kpa::export::skip::SkipReason;
 
 /// Frame `index`'s line of a TUM list or trajectory (comments skipped).
@@ -28,11 +28,8 @@ fn each_kind_of_frame_failure_is_counted_under_its_own_reason() {
     let trajectory_path = sequence.join("recording.freiburg");
     let trajectory = std::fs::read_to_string(&trajectory_path).unwrap();
     let dropped = data_line(&trajectory, 5).to_owned();
-    let kept: String = trajectory
-        .lines()
-        .filter(|l| *l != dropped)
-        .map(|l| format!("{l}\n"))
-        .collect();
+    let kept: Vec<&str> = trajectory.lines().filter(|l| *l != dropped).collect();
+    let kept = kept.join("\n") + "\n";
     std::fs::write(&trajectory_path, kept).unwrap();
     // Frames 7 and 10: depth images that do not decode (10 is among the frames opening
     // samples for the depth scale, 7 is found by the export).
@@ -53,8 +50,7 @@ fn each_kind_of_frame_failure_is_counted_under_its_own_reason() {
         .pop()
         .unwrap()
         .unwrap();
-    let counts: Vec<(SkipReason, usize)> =
-        summary.skipped.iter().map(|(r, n)| (*r, *n)).collect();
+    let counts: Vec<(SkipReason, usize)> = summary.skipped.iter().map(|(r, n)| (*r, *n)).collect();
     assert_eq!(
         counts,
         [
@@ -78,15 +74,25 @@ fn each_kind_of_frame_failure_is_counted_under_its_own_reason() {
         serde_json::json!({"missing image": 1, "no pose": 1, "unreadable depth image": 2})
     );
 
-    // Without rgb.txt no frame has colour: every frame is counted so.
+    // Without rgb.txt no frame has colour: every frame is counted so, and a run that
+    // labels nothing fails.
     std::fs::remove_file(sequence.join("rgb.txt")).unwrap();
     let options = ExportOptions {
         out: Some(dir.path().join("out-depth-only")),
         ..options
     };
-    let summary = export_sequences(std::slice::from_ref(&sequence), &options)
+    let error = export_sequences(std::slice::from_ref(&sequence), &options)
         .pop()
         .unwrap()
-        .unwrap();
-    assert_eq!(summary.skipped.get(&SkipReason::NoColourImage), Some(&48));
+        .unwrap_err();
+    let ExportError::NothingLabelled { skipped, .. } = &error else {
+        panic!("{error}");
+    };
+    assert_eq!(skipped.get(&SkipReason::NoColourImage), Some(&48));
+    assert!(
+        error
+            .to_string()
+            .contains("48 no colour image, 1 no pose, 1 unreadable depth image"),
+        "{error}"
+    );
 }

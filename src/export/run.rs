@@ -107,7 +107,9 @@ impl Default for ExportOptions {
 /// What a run did with one sequence.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SequenceSummary {
-    /// The sequence folder.
+    /// The sequence folder, as given (`summary.json` stores it absolute, so that a
+    /// review of the labels finds it from any folder).
+    #[serde(serialize_with = "serialize_absolute")]
     pub sequence: PathBuf,
     /// Where its labels went (`None` when skipped; not written to `summary.json`, which
     /// lies in that folder).
@@ -130,6 +132,11 @@ pub struct SequenceSummary {
     /// depend on the machine).
     #[serde(skip)]
     pub frames_per_second: f64,
+}
+
+fn serialize_absolute<S: serde::Serializer>(path: &Path, serializer: S) -> Result<S::Ok, S::Error> {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
+    serializer.collect_str(&absolute.display())
 }
 
 impl SequenceSummary {
@@ -168,7 +175,79 @@ pub enum ExportError {
     /// The run was cancelled; nothing was written.
     #[error("{0}: export cancelled, nothing written")]
     Cancelled(PathBuf),
+    /// No frame could be labelled: the run failed, and labels already there are kept.
+    #[error("{}: no frame was labelled ({}); nothing written, existing labels kept", sequence.display(), describe_skips(skipped, *frames))]
+    NothingLabelled {
+        /// The sequence.
+        sequence: PathBuf,
+        /// Frames in it.
+        frames: usize,
+        /// Why each frame was passed over.
+        skipped: SkipCounts,
+    },
+    /// The output folder would replace, hold or lie among a sequence's own files.
+    #[error("{}: the output folder {} {relation} the sequence {}; choose another --out", sequence.display(), destination.display(), other.display())]
+    OutputOverlapsSequence {
+        /// The sequence exported.
+        sequence: PathBuf,
+        /// Its output folder.
+        destination: PathBuf,
+        /// How they overlap, in words.
+        relation: &'static str,
+        /// The sequence it overlaps (this one or another of the run).
+        other: PathBuf,
+    },
+    /// Two sequences of the run would write the same output folder.
+    #[error("{}: its output folder {} is also that of {}; export them to different --out folders", sequence.display(), destination.display(), other.display())]
+    SameOutput {
+        /// The sequence.
+        sequence: PathBuf,
+        /// The shared output folder.
+        destination: PathBuf,
+        /// The other sequence.
+        other: PathBuf,
+    },
+    /// Two objects would write the same shape model file.
+    #[error("{}: instances {first:?} and {second:?} would both write shape_model/{file}; rename one in the annotation", sequence.display())]
+    SameShapeModelFile {
+        /// The sequence.
+        sequence: PathBuf,
+        /// One instance.
+        first: String,
+        /// The other.
+        second: String,
+        /// The file both would write.
+        file: String,
+    },
+    /// kpa hit a bug while exporting this sequence; the other sequences go on.
+    #[error("{}: internal error, nothing written for this sequence (please report it): {message}", sequence.display())]
+    Panicked {
+        /// The sequence.
+        sequence: PathBuf,
+        /// The panic's message.
+        message: String,
+    },
 }
+
+/// Skip counts in words (`25 no pose, 3 missing image`), or why there was nothing.
+#[must_use]
+pub fn describe_skips(skipped: &SkipCounts, frames: usize) -> String {
+    if frames == 0 {
+        return "the sequence has no frames".to_owned();
+    }
+    if skipped.is_empty() {
+        return "none skipped".to_owned();
+    }
+    let reasons: Vec<String> = skipped
+        .iter()
+        .map(|(why, n)| format!("{n} {}", why.words()))
+        .collect();
+    format!("skipped: {}", reasons.join(", "))
+}
+
+/// In debug builds, a sequence whose path this environment variable names panics when
+/// exported (for the tests of one sequence's failure staying its own).
+pub const PANIC_HOOK_VARIABLE: &str = "KPA_TEST_PANIC_IN_SEQUENCE";
 
 /// Frames decoded and labelled together before their results are written.
 const CHUNK_FRAMES: usize = 32;
@@ -200,10 +279,97 @@ pub fn export_sequences(
         .map(|s| read_annotation(&annotation_path(s, options)).ok())
         .collect();
     let layout = ClassLayout::of(&annotations.iter().flatten().collect::<Vec<_>>(), &library);
+    let destinations: Vec<PathBuf> = sequences
+        .iter()
+        .map(|s| resolved(&output_folder(s, options)))
+        .collect();
     sequences
         .iter()
-        .map(|s| export_sequence(s, options, &library, &layout))
+        .enumerate()
+        .map(|(i, sequence)| {
+            if let Some(j) =
+                (0..sequences.len()).find(|&j| j != i && destinations[j] == destinations[i])
+            {
+                return Err(ExportError::SameOutput {
+                    sequence: sequence.clone(),
+                    destination: destinations[i].clone(),
+                    other: sequences[j].clone(),
+                });
+            }
+            check_output_location(sequence, &destinations[i], sequences)?;
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                export_sequence(sequence, options, &library, &layout)
+            }))
+            .unwrap_or_else(|panic| {
+                let message = panic
+                    .downcast_ref::<&str>()
+                    .map(ToString::to_string)
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                Err(ExportError::Panicked {
+                    sequence: sequence.clone(),
+                    message,
+                })
+            })
+        })
         .collect()
+}
+
+/// `path` made absolute, with the part that exists resolved (symbolic links, `..`).
+fn resolved(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    loop {
+        if let Ok(canonical) = std::fs::canonicalize(existing) {
+            let mut out = canonical;
+            for part in rest.iter().rev() {
+                if *part == std::ffi::OsStr::new("..") {
+                    out.pop();
+                } else if *part != std::ffi::OsStr::new(".") {
+                    out.push(part);
+                }
+            }
+            return out;
+        }
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_owned());
+                existing = parent;
+            }
+            _ => return absolute,
+        }
+    }
+}
+
+/// The output of `sequence` must not be, hold or lie inside any sequence of the run,
+/// except in a sequence's own `labels/` folder.
+fn check_output_location(
+    sequence: &Path,
+    destination: &Path,
+    sequences: &[PathBuf],
+) -> Result<(), ExportError> {
+    for other in sequences.iter().filter(|s| s.is_dir()) {
+        let root = resolved(other);
+        let relation = if root == destination {
+            Some("is")
+        } else if root.starts_with(destination) {
+            Some("holds")
+        } else if destination.starts_with(&root) && !destination.starts_with(root.join("labels")) {
+            Some("lies inside")
+        } else {
+            None
+        };
+        if let Some(relation) = relation {
+            return Err(ExportError::OutputOverlapsSequence {
+                sequence: sequence.to_owned(),
+                destination: destination.to_owned(),
+                relation,
+                other: other.clone(),
+            });
+        }
+    }
+    Ok(())
 }
 
 fn export_sequence(
@@ -213,16 +379,10 @@ fn export_sequence(
     layout: &ClassLayout,
 ) -> Result<SequenceSummary, ExportError> {
     let annotation = read_annotation(&annotation_path(root, options))?;
+    panic_if_asked(root);
     let mut summary = SequenceSummary::empty(root);
     if annotation.skip {
-        summary.skipped_because = Some(format!(
-            "the annotation marks it skipped{}",
-            annotation
-                .skip_reason
-                .as_deref()
-                .map(|r| format!(": {r}"))
-                .unwrap_or_default()
-        ));
+        summary.skipped_because = Some(skip_words(&annotation));
         return Ok(summary);
     }
     if !root.is_dir() {
@@ -244,6 +404,7 @@ fn export_sequence(
         sequence, scene, ..
     } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
     summary.frames = sequence.frames.len();
+    check_instance_files(root, &scene.objects)?;
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());
     let paths = OutputPaths {
@@ -346,6 +507,13 @@ fn export_sequence(
         record(results)?;
     }
     progress.finish();
+    if summary.labelled == 0 {
+        return Err(ExportError::NothingLabelled {
+            sequence: root.to_owned(),
+            frames: summary.frames,
+            skipped: summary.skipped,
+        });
+    }
     summary.frames_per_second = progress.rate();
     summary.mean_fitness = (fitness_count > 0).then(|| fitness_sum / fitness_count as f64);
     finish_writers(writers, &staging.path)?;
@@ -480,4 +648,46 @@ fn label_sequence_frame(
         objects,
         extracted,
     })
+}
+
+/// Instances must write distinct shape model files (`a/b` and `a_b` would not).
+fn check_instance_files(
+    root: &Path,
+    objects: &[crate::geometry::visibility::PreparedObject],
+) -> Result<(), ExportError> {
+    let mut seen: std::collections::BTreeMap<String, &str> = std::collections::BTreeMap::new();
+    for object in objects {
+        let stem = crate::pose::shape_model::instance_file_stem(&object.instance);
+        if let Some(first) = seen.insert(stem.clone(), &object.instance) {
+            return Err(ExportError::SameShapeModelFile {
+                sequence: root.to_owned(),
+                first: first.to_owned(),
+                second: object.instance.clone(),
+                file: format!("{stem}.json"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The test hook of [`PANIC_HOOK_VARIABLE`] (debug builds only): a bug in one sequence
+/// must not stop the others.
+fn panic_if_asked(root: &Path) {
+    if cfg!(debug_assertions)
+        && std::env::var_os(PANIC_HOOK_VARIABLE).is_some_and(|v| Path::new(&v) == root)
+    {
+        panic!("{PANIC_HOOK_VARIABLE} asked for a panic");
+    }
+}
+
+/// Why an annotation marked skipped passes its sequence over, in words.
+fn skip_words(annotation: &Annotation) -> String {
+    format!(
+        "the annotation marks it skipped{}",
+        annotation
+            .skip_reason
+            .as_deref()
+            .map(|r| format!(": {r}"))
+            .unwrap_or_default()
+    )
 }

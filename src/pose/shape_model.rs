@@ -299,8 +299,14 @@ impl ShapeModel {
 
 /// Writes `<instance>.json` and `<instance>.dat` into `folder`.
 pub fn write_instance_model(folder: &Path, object: &PreparedObject) -> Result<(), FileError> {
-    let name: String = object
-        .instance
+    ShapeModel::of_instance(object).write(folder, &instance_file_stem(&object.instance))
+}
+
+/// The file name (without extension) an instance's model gets: its name with every
+/// character but letters, digits, `-` and `_` replaced by `_`.
+#[must_use]
+pub fn instance_file_stem(instance: &str) -> String {
+    instance
         .chars()
         .map(|c| {
             if c.is_alphanumeric() || c == '-' || c == '_' {
@@ -309,6 +315,5 @@ pub fn write_instance_model(folder: &Path, object: &PreparedObject) -> Result<()
                 '_'
             }
         })
-        .collect();
-    ShapeModel::of_instance(object).write(folder, &name)
+        .collect()
 }

@@ -125,4 +125,3 @@ pub fn sample(dir: &std::path::Path, name: &str) -> PathBuf {
     );
     target
 }
-
