@@ -27,6 +27,9 @@ fn main() -> anyhow::Result<()> {
             } else {
                 print!("{}", info::format_text(&report));
             }
+            if report.has_errors() {
+                std::process::exit(1);
+            }
         }
         Command::Review(args) => {
             let result = review::run(&args)?;

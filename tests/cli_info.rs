@@ -82,7 +82,8 @@ fn info_on_the_real_recording_prints_its_facts() {
         "intrinsics.K.txt",
         "50 poses, 50/50 frames with a pose",
         "mesh, 68194 vertices, 120000 triangles",
-        "problems        0 errors, 0 warnings",
+        "problems        0 errors, 1 warnings",
+        "annotation.json: no annotation yet",
     ] {
         assert!(stdout.contains(wanted), "missing {wanted:?} in\n{stdout}");
     }
@@ -100,7 +101,7 @@ fn info_on_a_damaged_sequence_lists_its_problems_and_a_missing_folder_fails_clea
     )
     .unwrap();
     let (ok, stdout, _) = kpa(&["info", dir.path().to_str().unwrap()]);
-    assert!(ok);
+    assert!(!ok, "errors make `kpa info` exit non-zero");
     assert!(
         stdout.contains("groundtruth.txt, line 2: pose rejected"),
         "{stdout}"

@@ -48,7 +48,11 @@ impl Case {
             RenderOutputs::default(),
         );
         label_keypoint(
-            &PreparedKeypoint { position_m, normal },
+            &PreparedKeypoint {
+                position_m,
+                normal,
+                directions: Vec::new(),
+            },
             &CAMERA,
             &camera_from_world,
             &view,

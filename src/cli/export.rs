@@ -41,6 +41,10 @@ pub struct ExportArgs {
     /// Replace existing output folders.
     #[arg(long)]
     pub force: bool,
+    /// Label objects whose keypoint names are not all in their class's schema (or are
+    /// placed twice), dropping those keypoints, instead of refusing them.
+    #[arg(long)]
+    pub allow_unknown_keypoints: bool,
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
@@ -69,6 +73,7 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
         every: args.every,
         formats: Formats::of(&args.formats),
         force: args.force,
+        allow_unknown_keypoints: args.allow_unknown_keypoints,
         quiet: args.quiet,
         params: crate::pipeline::PipelineParams {
             icp: crate::refine::icp::IcpParams {
@@ -83,7 +88,18 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
     let mut ok = true;
     for (sequence, result) in sequences.iter().zip(results) {
         match result {
-            Ok(summary) => println!("{}", describe(&summary)),
+            Ok(summary) => {
+                for refused in &summary.refused_objects {
+                    eprintln!(
+                        "warning: {}: {refused}: object not labelled (rename the keypoints, or pass --allow-unknown-keypoints)",
+                        sequence.display()
+                    );
+                }
+                for warning in &summary.keypoint_warnings {
+                    eprintln!("warning: {}: {warning}", sequence.display());
+                }
+                println!("{}", describe(&summary));
+            }
             Err(error) => {
                 ok = false;
                 eprintln!("error: {}: {}", sequence.display(), describe_error(&error));

@@ -119,6 +119,7 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
         }
         report
     });
+    check_annotation(&mut sequence);
     let k = sequence.intrinsics.value;
     Ok(InfoReport {
         sequence: sequence.root.clone(),
@@ -138,6 +139,44 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
         reconstruction,
         problems: sequence.problems.clone(),
     })
+}
+
+/// Checks the sequence's `annotation.json` (when there is one): that it reads, and that
+/// each object's keypoints match its class's list, as the export will ask.
+fn check_annotation(sequence: &mut Sequence) {
+    let path = sequence.root.join(crate::io::annotation::ANNOTATION_FILE);
+    if !path.exists() {
+        sequence.problems.push(Problem::warning(
+            Some(path),
+            None,
+            "no annotation yet: open the sequence in the window to place keypoints",
+        ));
+        return;
+    }
+    match crate::io::annotation::read_annotation(&path) {
+        // The reader's errors name the file already.
+        Err(e) => sequence
+            .problems
+            .push(Problem::error(None, None, e.to_string())),
+        Ok(annotation) => {
+            let library = crate::io::class_schema::ClassLibrary::built_in();
+            for (error, words) in library.keypoint_problems(&annotation) {
+                sequence.problems.push(if error {
+                    Problem::error(Some(path.clone()), None, words)
+                } else {
+                    Problem::warning(Some(path.clone()), None, words)
+                });
+            }
+        }
+    }
+}
+
+impl InfoReport {
+    /// Whether any problem is an error (then `kpa info` exits with status 1).
+    #[must_use]
+    pub fn has_errors(&self) -> bool {
+        self.problems.iter().any(|p| p.severity == Severity::Error)
+    }
 }
 
 /// The report as text for a terminal.

@@ -47,6 +47,10 @@ pub struct ExportOptions {
     pub formats: Formats,
     /// Replace existing outputs.
     pub force: bool,
+    /// Label objects whose keypoint names are not all in their class's list (or are
+    /// placed twice), dropping those keypoints (the first of a name placed twice is
+    /// kept), instead of refusing the object.
+    pub allow_unknown_keypoints: bool,
     /// No progress output.
     pub quiet: bool,
     /// Pipeline parameters.
@@ -97,6 +101,7 @@ impl Default for ExportOptions {
             every: 1,
             formats: Formats::ALL,
             force: false,
+            allow_unknown_keypoints: false,
             quiet: false,
             params: PipelineParams::default(),
             observer: None,
@@ -124,6 +129,13 @@ pub struct SequenceSummary {
     /// Frames not labelled, by reason.
     #[serde(serialize_with = "serialize_counts")]
     pub skipped: SkipCounts,
+    /// Objects not labelled, with why (unknown or duplicated keypoint names).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub refused_objects: Vec<String>,
+    /// Keypoint problems labelled anyway (unplaced keypoints; with
+    /// `allow_unknown_keypoints`, the dropped ones), in words.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub keypoint_warnings: Vec<String>,
     /// Object-frames whose refinement was flagged (left as projected).
     pub flagged: usize,
     /// Mean ICP fitness of the refined object-frames.
@@ -150,6 +162,8 @@ impl SequenceSummary {
             frames: 0,
             labelled: 0,
             skipped: SkipCounts::new(),
+            refused_objects: Vec::new(),
+            keypoint_warnings: Vec::new(),
             flagged: 0,
             mean_fitness: None,
             frames_per_second: 0.0,
@@ -196,6 +210,14 @@ pub enum ExportError {
         relation: &'static str,
         /// The sequence it overlaps (this one or another of the run).
         other: PathBuf,
+    },
+    /// Every annotated object was refused (see [`SequenceSummary::refused_objects`]).
+    #[error("{}: no object can be labelled: {}; rename the keypoints (the window lists them), or pass --allow-unknown-keypoints to drop them", sequence.display(), reasons.join("; "))]
+    NoLabelableObject {
+        /// The sequence.
+        sequence: PathBuf,
+        /// Why each object was refused.
+        reasons: Vec<String>,
     },
     /// Two sequences of the run would write the same output folder.
     #[error("{}: its output folder {} is also that of {}; export them to different --out folders", sequence.display(), destination.display(), other.display())]
@@ -385,14 +407,17 @@ fn export_sequence(
         summary.skipped_because = Some(skip_words(&annotation));
         return Ok(summary);
     }
+    let annotation = check_keypoint_lists(annotation, library, options, &mut summary);
+    if annotation.objects.is_empty() && !summary.refused_objects.is_empty() {
+        return Err(ExportError::NoLabelableObject {
+            sequence: root.to_owned(),
+            reasons: summary.refused_objects,
+        });
+    }
     if !root.is_dir() {
         // Before staging, which would create the output's parent folders.
-        return Err(
-            OpenError::Sequence(crate::io::sequence::SequenceError::NotAFolder(
-                root.to_owned(),
-            ))
-            .into(),
-        );
+        let missing = crate::io::sequence::SequenceError::NotAFolder(root.to_owned());
+        return Err(OpenError::Sequence(missing).into());
     }
     let destination = output_folder(root, options);
     // Fail before any work when the output exists.
@@ -690,4 +715,33 @@ fn skip_words(annotation: &Annotation) -> String {
             .map(|r| format!(": {r}"))
             .unwrap_or_default()
     )
+}
+
+/// Keeps the objects whose keypoints match their class's list; the others are refused
+/// (or, with `allow_unknown_keypoints`, labelled without the keypoints that do not fit),
+/// and the summary says so.
+fn check_keypoint_lists(
+    mut annotation: Annotation,
+    library: &ClassLibrary,
+    options: &ExportOptions,
+    summary: &mut SequenceSummary,
+) -> Annotation {
+    annotation.objects.retain(|object| {
+        let list =
+            crate::model::keypoint_list::KeypointList::of(object, library.get(&object.class));
+        let source = library
+            .source_of(&object.class)
+            .map(|p| p.display().to_string());
+        let problems = list.problems(object, source.as_deref());
+        let refuse = !list.is_labelable() && !options.allow_unknown_keypoints;
+        for (error, words) in problems {
+            if error && refuse {
+                summary.refused_objects.push(words);
+            } else {
+                summary.keypoint_warnings.push(words);
+            }
+        }
+        !refuse
+    });
+    annotation
 }

@@ -8,8 +8,12 @@
 //!    call it visible, so sub-pixel placement on slanted surfaces never counts as
 //!    occlusion);
 //! 4. occluded by its own surface: the paper's normal test, `v·n > τ` with `v` the
-//!    camera's unit principal axis and `n` the keypoint's outward normal in the camera
-//!    frame, τ = `normal_threshold` (−0.15);
+//!    camera's unit principal axis and `n` an outward normal in the camera frame,
+//!    τ = `normal_threshold` (−0.15). With [`NormalRule::Neighbourhood`] (the default)
+//!    the test holds only when it holds for every direction the surface faces within the
+//!    keypoint's radius ([`crate::geometry::keypoint_normals`]): a corner is hidden by its
+//!    own surface only when all its faces turn away. [`NormalRule::SingleNormal`] tests
+//!    the one normal (the annotation's, or the nearest surface's), for comparison;
 //! 5. occluded by something not in the reconstruction: the measured depth at every valid
 //!    one of the four pixels is nearer than the keypoint by more than
 //!    `measured_tolerance_m` (at least one must be valid);
@@ -18,10 +22,12 @@
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
+use crate::geometry::keypoint_normals::{normal_radius_m, surface_directions_near};
 use crate::geometry::render::{PixelWindow, RenderedDepth};
 use crate::geometry::surface_normal::surface_normal_near;
 use crate::model::annotation::AnnotatedObject;
 use crate::model::class_schema::ClassSchema;
+use crate::model::keypoint_list::KeypointList;
 use crate::model::labels::{KeypointLabel, ObjectLabel, PixelBox, Visibility};
 use crate::model::{DepthImage, Intrinsics, Reconstruction};
 
@@ -37,6 +43,24 @@ pub struct VisibilityParams {
     pub measured_tolerance_m: f64,
     /// The object region is the keypoints' bounding box grown by this, metres.
     pub object_margin_m: f64,
+    /// Which normals the normal test reads.
+    pub normal_rule: NormalRule,
+    /// The surface within this radius of a keypoint is what its normal test reads
+    /// (grown to twice the reconstruction's resolution where that is coarser), metres:
+    /// clicks on a corner land up to about 1.3 cm from it.
+    pub min_normal_radius_m: f64,
+}
+
+/// Which normals the normal test of a keypoint reads.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum NormalRule {
+    /// Every direction the surface faces around the keypoint (and the annotation's
+    /// normal): occluded by self only when all face away.
+    #[default]
+    Neighbourhood,
+    /// The keypoint's one normal, as the paper states the test.
+    SingleNormal,
 }
 
 impl Default for VisibilityParams {
@@ -46,6 +70,8 @@ impl Default for VisibilityParams {
             normal_threshold: -0.15,
             measured_tolerance_m: 0.03,
             object_margin_m: 0.02,
+            normal_rule: NormalRule::Neighbourhood,
+            min_normal_radius_m: 0.015,
         }
     }
 }
@@ -57,6 +83,31 @@ pub struct PreparedKeypoint {
     pub position_m: DVec3,
     /// Outward unit normal, world frame (from the annotation or the reconstruction).
     pub normal: DVec3,
+    /// The directions the surface faces around the keypoint, with the annotation's
+    /// normal, world frame (see [`crate::geometry::keypoint_normals`]); empty: `normal`
+    /// alone.
+    pub directions: Vec<DVec3>,
+}
+
+impl PreparedKeypoint {
+    /// Whether the keypoint's own surface turns away from a camera looking along
+    /// `camera_from_world`'s principal axis, by `rule` with threshold `threshold`.
+    #[must_use]
+    pub fn faces_away(
+        &self,
+        camera_from_world: &DAffine3,
+        rule: NormalRule,
+        threshold: f64,
+    ) -> bool {
+        // v is the principal axis, (0, 0, 1) in the camera frame.
+        let away = |n: &DVec3| camera_from_world.transform_vector3(*n).z > threshold;
+        match rule {
+            NormalRule::Neighbourhood if !self.directions.is_empty() => {
+                self.directions.iter().all(away)
+            }
+            NormalRule::Neighbourhood | NormalRule::SingleNormal => away(&self.normal),
+        }
+    }
 }
 
 /// An annotated object ready to be labelled in many frames.
@@ -79,8 +130,9 @@ pub struct PreparedObject {
 }
 
 impl PreparedObject {
-    /// Orders the keypoints by the schema (when the class has one), fills in missing
-    /// normals from the reconstruction and collects the object's region.
+    /// Orders the keypoints by the object's keypoint list ([`KeypointList`]; the first
+    /// of a name placed twice), fills in missing normals from the reconstruction and
+    /// collects the object's region.
     #[must_use]
     pub fn new(
         object: &AnnotatedObject,
@@ -88,21 +140,28 @@ impl PreparedObject {
         reconstruction: &Reconstruction,
         params: &VisibilityParams,
     ) -> Self {
-        let keypoint_names: Vec<String> = match schema {
-            Some(schema) => schema.keypoints.clone(),
-            None => object.keypoints.iter().map(|k| k.name.clone()).collect(),
-        };
+        let keypoint_names = KeypointList::of(object, schema).names;
         let keypoints: Vec<Option<PreparedKeypoint>> = keypoint_names
             .iter()
             .map(|name| {
                 let annotated = object.keypoints.iter().find(|k| &k.name == name)?;
                 let position_m = DVec3::from_array(annotated.position_m);
-                let normal = match annotated.normal {
-                    Some(n) => DVec3::from_array(n).normalize_or_zero(),
-                    None => surface_normal_near(reconstruction, position_m.as_vec3())
-                        .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3()),
-                };
-                Some(PreparedKeypoint { position_m, normal })
+                let annotated_normal = annotated
+                    .normal
+                    .and_then(|n| DVec3::from_array(n).try_normalize());
+                let normal = annotated_normal.unwrap_or_else(|| {
+                    surface_normal_near(reconstruction, position_m.as_vec3())
+                        .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3())
+                });
+                let radius_m =
+                    normal_radius_m(reconstruction, position_m, params.min_normal_radius_m);
+                let mut directions = surface_directions_near(reconstruction, position_m, radius_m);
+                directions.extend(annotated_normal);
+                Some(PreparedKeypoint {
+                    position_m,
+                    normal,
+                    directions,
+                })
             })
             .collect();
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
@@ -294,9 +353,11 @@ pub fn label_keypoint(
     if !sees_keypoint {
         return label(Visibility::OccludedByModel);
     }
-    let normal_in_camera = camera_from_world.transform_vector3(keypoint.normal);
-    // v is the principal axis, (0, 0, 1) in the camera frame.
-    if normal_in_camera.z > params.normal_threshold {
+    if keypoint.faces_away(
+        camera_from_world,
+        params.normal_rule,
+        params.normal_threshold,
+    ) {
         return label(Visibility::OccludedBySelf);
     }
     if let Some(measured) = measured {

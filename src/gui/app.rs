@@ -280,16 +280,19 @@ fn apply_to_session(
             keypoint,
             position_m,
             normal,
-        } => session.document.update_gesture(|a| {
-            if let Some(k) = a
-                .objects
-                .get_mut(object)
-                .and_then(|o| o.keypoints.get_mut(keypoint))
-            {
-                k.position_m = position_m.to_array();
-                k.normal = Some(normal.to_array());
-            }
-        }),
+        } => {
+            let normal = session.keypoint_normal(position_m, normal);
+            session.document.update_gesture(|a| {
+                if let Some(k) = a
+                    .objects
+                    .get_mut(object)
+                    .and_then(|o| o.keypoints.get_mut(keypoint))
+                {
+                    k.position_m = position_m.to_array();
+                    k.normal = normal;
+                }
+            });
+        }
         Command::EndDrag => session.document.end_gesture(),
         Command::RenameKeypoint {
             object,

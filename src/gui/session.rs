@@ -21,9 +21,7 @@ use crate::pipeline::{OpenedSequence, prepare_for_labelling};
 use crate::refine::RefineMethod;
 use crate::review::Review;
 
-/// Key in an object's extra fields that lists the keypoint names of a class typed in by
-/// the user (built-in classes take them from their schema).
-pub const KEYPOINT_NAMES_KEY: &str = "keypoint_names";
+pub use crate::model::keypoint_list::KEYPOINT_NAMES_KEY;
 
 /// Textures of the frame shown.
 #[derive(Default)]
@@ -239,11 +237,12 @@ impl Session {
         let (Some(object), Some(name)) = (self.active_object, self.next_keypoint(library)) else {
             return false;
         };
+        let normal = self.keypoint_normal(position_m, normal);
         self.document.edit(|a| {
             a.objects[object].keypoints.push(AnnotatedKeypoint {
                 name,
                 position_m: position_m.to_array(),
-                normal: Some(normal.to_array()),
+                normal,
                 extra: serde_json::Map::new(),
             });
         });
@@ -253,6 +252,23 @@ impl Session {
             self.document.annotation().objects[object].keypoints.len() - 1,
         ));
         true
+    }
+
+    /// The normal to save for a keypoint placed at `position_m` on a face with normal
+    /// `hit_normal`: that normal where the surface around the point (the radius of the
+    /// visibility's normal test) is flat, nothing at an edge or a corner, where one face's
+    /// normal would not describe the keypoint (the labels then read every face there).
+    #[must_use]
+    pub fn keypoint_normal(&self, position_m: DVec3, hit_normal: DVec3) -> Option<[f64; 3]> {
+        use crate::geometry::keypoint_normals::{normal_radius_m, surface_directions_near};
+        let reconstruction = &self.scene.reconstruction;
+        let radius_m = normal_radius_m(
+            reconstruction,
+            position_m,
+            self.scene.params.visibility.min_normal_radius_m,
+        );
+        let directions = surface_directions_near(reconstruction, position_m, radius_m);
+        (directions.len() <= 1).then(|| hit_normal.to_array())
     }
 
     /// Adds an object of `class` with a fresh instance name; returns its index.
@@ -320,20 +336,7 @@ impl Session {
 /// Keypoint names of an annotated object (see [`Session::keypoint_names`]).
 #[must_use]
 pub fn keypoint_names_of(object: &AnnotatedObject, library: &ClassLibrary) -> Vec<String> {
-    let mut names: Vec<String> = match library.get(&object.class) {
-        Some(schema) => schema.keypoints.clone(),
-        None => object
-            .extra
-            .get(KEYPOINT_NAMES_KEY)
-            .and_then(|v| serde_json::from_value::<Vec<String>>(v.clone()).ok())
-            .unwrap_or_default(),
-    };
-    for k in &object.keypoints {
-        if !names.contains(&k.name) {
-            names.push(k.name.clone());
-        }
-    }
-    names
+    crate::model::keypoint_list::KeypointList::of(object, library.get(&object.class)).shown()
 }
 
 /// `class-1`, `class-2`, … whichever is free.

@@ -39,15 +39,23 @@ pub fn side_panel_ui(
                     .display()
                     .to_string())
         ));
-        if !session.problems.is_empty() {
-            egui::CollapsingHeader::new(format!("{} problems", session.problems.len())).show(
-                ui,
-                |ui| {
+        // The keypoint lists' problems follow the edits (a rename fixes one).
+        let keypoint_problems = library.keypoint_problems(session.document.annotation());
+        let count = session.problems.len() + keypoint_problems.len();
+        if count > 0 {
+            egui::CollapsingHeader::new(format!("{count} problems"))
+                .default_open(!keypoint_problems.is_empty())
+                .show(ui, |ui| {
+                    for (_, words) in &keypoint_problems {
+                        ui.label(RichText::new(words).color(Color32::from_rgb(255, 170, 60)));
+                    }
+                    if keypoint_problems.iter().any(|(error, _)| *error) {
+                        ui.label("Select a keypoint in the list to rename or delete it.");
+                    }
                     for p in &session.problems {
                         ui.label(RichText::new(p).color(Color32::from_rgb(255, 170, 60)));
                     }
-                },
-            );
+                });
         }
         if let Some(error) = session.document.save_error() {
             ui.label(RichText::new(format!("not saved: {error}")).color(Color32::RED));

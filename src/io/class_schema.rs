@@ -71,6 +71,8 @@ pub fn parse_class_schema(path: &Path, text: &str) -> Result<ClassSchema, ClassS
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ClassLibrary {
     classes: BTreeMap<String, ClassSchema>,
+    /// Where each class's schema came from.
+    sources: BTreeMap<String, PathBuf>,
 }
 
 impl ClassLibrary {
@@ -81,6 +83,9 @@ impl ClassLibrary {
         for (name, text) in BUILT_IN {
             // The built-in files are checked by the tests; a broken one is a build defect.
             if let Ok(schema) = parse_class_schema(Path::new(name), text) {
+                library
+                    .sources
+                    .insert(schema.name.clone(), Path::new("assets/classes").join(name));
                 library.classes.insert(schema.name.clone(), schema);
             }
         }
@@ -102,6 +107,7 @@ impl ClassLibrary {
         for path in paths {
             let text = crate::io::read_text(&path)?;
             let schema = parse_class_schema(&path, &text)?;
+            self.sources.insert(schema.name.clone(), path.clone());
             self.classes.insert(schema.name.clone(), schema);
         }
         Ok(())
@@ -111,6 +117,30 @@ impl ClassLibrary {
     #[must_use]
     pub fn get(&self, name: &str) -> Option<&ClassSchema> {
         self.classes.get(name)
+    }
+
+    /// The file a class's schema came from (`assets/classes/…` for built-in ones).
+    #[must_use]
+    pub fn source_of(&self, name: &str) -> Option<&Path> {
+        self.sources.get(name).map(PathBuf::as_path)
+    }
+
+    /// The problems of an annotation's objects against their keypoint lists, as
+    /// (is an error, words) pairs.
+    #[must_use]
+    pub fn keypoint_problems(
+        &self,
+        annotation: &crate::model::annotation::Annotation,
+    ) -> Vec<(bool, String)> {
+        annotation
+            .objects
+            .iter()
+            .flat_map(|o| {
+                let source = self.source_of(&o.class).map(|p| p.display().to_string());
+                crate::model::keypoint_list::KeypointList::of(o, self.get(&o.class))
+                    .problems(o, source.as_deref())
+            })
+            .collect()
     }
 
     /// All schemas, by name.

@@ -5,6 +5,7 @@ pub mod annotation;
 pub mod camera;
 pub mod class_schema;
 pub mod depth_image;
+pub mod keypoint_list;
 pub mod labels;
 pub mod object_frame;
 pub mod pose;

@@ -10,6 +10,7 @@ use serde::Serialize;
 use crate::geometry::render::Renderer;
 use crate::io::coco::read_coco;
 use crate::io::sequence::OpenOptions;
+use crate::model::labels::Visibility;
 use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
 use crate::refine::RefineMethod;
 use crate::review::DistanceStats;
@@ -165,4 +166,81 @@ pub fn evaluate_synthetic(
             }
         })
         .collect())
+}
+
+/// How kpa's visibility flags compare with a synthetic sequence's truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct VisibilityAgreement {
+    /// Keypoint slots compared (every keypoint of every frame with a truth).
+    pub slots: usize,
+    /// Slots whose COCO flag equals the truth's.
+    pub agree: usize,
+    /// Visible in truth, occluded (v = 1) in kpa's labels.
+    pub visible_called_occluded: usize,
+    /// Occluded in truth, visible in kpa's labels.
+    pub occluded_called_visible: usize,
+    /// Of the slots visible in truth that kpa called occluded, those it called occluded
+    /// by the model (the z-buffer test) rather than by their own surface.
+    pub visible_called_occluded_by_model: usize,
+}
+
+impl VisibilityAgreement {
+    /// The fraction of slots that agree.
+    #[must_use]
+    pub fn fraction(&self) -> f64 {
+        self.agree as f64 / self.slots.max(1) as f64
+    }
+}
+
+/// Labels a `kpa synth` sequence at its true poses (`groundtruth.txt`), without
+/// refinement, and compares each keypoint's visibility flag with the ray-cast truth of
+/// `synthetic/true_labels.coco.json`: what the visibility tests alone get right.
+pub fn evaluate_visibility(
+    folder: &Path,
+    params: PipelineParams,
+) -> Result<VisibilityAgreement, AccuracyError> {
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json"))?;
+    let options = OpenOptions {
+        trajectory: Some(folder.join("groundtruth.txt")),
+    };
+    let OpenedSequence {
+        sequence, scene, ..
+    } = open_for_labelling(folder, None, &options, params)?;
+    let mut renderer = Renderer::new();
+    let mut tally = VisibilityAgreement::default();
+    for (index, frame) in sequence.frames.iter().enumerate() {
+        let (Some(world_from_camera), Some(expected)) = (
+            frame.world_from_camera,
+            truth
+                .annotations
+                .iter()
+                .find(|a| a.image_id == index as u64 + 1),
+        ) else {
+            continue;
+        };
+        let measured = sequence.load_depth(index).ok();
+        let results = label_frame(
+            &scene,
+            &mut renderer,
+            &world_from_camera,
+            measured.as_ref(),
+            RefineMethod::None,
+        );
+        let Some(result) = results.first() else {
+            continue;
+        };
+        for (keypoint, truth) in result.refined.keypoints.iter().zip(&expected.keypoints) {
+            let flag = keypoint.map_or(0, |k| k.visibility.coco_flag());
+            let true_flag = truth.visibility.flag();
+            tally.slots += 1;
+            tally.agree += usize::from(flag == true_flag);
+            tally.visible_called_occluded += usize::from(true_flag == 2 && flag == 1);
+            tally.visible_called_occluded_by_model += usize::from(
+                true_flag == 2
+                    && keypoint.is_some_and(|k| k.visibility == Visibility::OccludedByModel),
+            );
+            tally.occluded_called_visible += usize::from(true_flag == 1 && flag == 2);
+        }
+    }
+    Ok(tally)
 }

@@ -10,6 +10,7 @@ pub mod scene;
 pub mod sensor;
 pub mod sequence;
 pub mod surfels;
+pub mod truth;
 
 pub use box_scene::BoxScene;
 pub use recording::{SyntheticFrame, SyntheticRecording};

@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
-use crate::geometry::visibility::{PreparedObject, VisibilityParams, label_keypoint};
+use crate::geometry::visibility::{PreparedObject, VisibilityParams};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::coco::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage, coco_box, write_coco};
 use crate::io::trajectory::{TimedPose, format_tum_trajectory};
@@ -33,6 +33,7 @@ use crate::model::{Intrinsics, RgbImage};
 use crate::synth::box_scene::look_at;
 use crate::synth::random::{normal, stream};
 use crate::synth::scene::SyntheticScene;
+use crate::synth::truth::{TrueGeometry, TrueKeypoint};
 use crate::synth::{drift, sensor, surfels};
 
 /// What to generate.
@@ -360,6 +361,15 @@ fn write_into(
         &params,
     );
 
+    let geometry = TrueGeometry::new(&scene.reconstruction, &scene.hand);
+    let true_keypoints: Vec<Option<TrueKeypoint>> = prepared
+        .keypoints
+        .iter()
+        .map(|k| {
+            k.as_ref()
+                .map(|k| TrueKeypoint::on(&scene.object, k.position_m))
+        })
+        .collect();
     let mut renderer = Renderer::new();
     let mut hand_renderer = Renderer::new();
     let full = PixelWindow::full(&intrinsics);
@@ -386,7 +396,6 @@ fn write_into(
             .contains(&i)
             .then(|| (i - hand_frames[0]) as f64 / (hand_frames[1] - hand_frames[0]).max(1) as f64);
         let SimulatedFrame {
-            exact_depth_m: exact_depth,
             raw_depth: raw,
             rgb,
         } = simulate_frame(
@@ -400,21 +409,16 @@ fn write_into(
         let (depth_name, rgb_name, rgb_time) =
             write_frame_images(folder, &intrinsics, timestamp_s, &raw, rgb)?;
 
-        // Truth: pixels by the pinhole formula with the true pose; visibility by kpa's
-        // tests against the exact (noise-free) depth, hand included.
-        let clean = crate::model::DepthImage {
-            width_px: intrinsics.width_px,
-            height_px: intrinsics.height_px,
-            depth_m: exact_depth,
-        };
+        // Truth: pixels by the pinhole formula with the true pose; visibility by ray
+        // casts against the true geometry, hand included (none of kpa's tests).
         let label = true_label(
             &prepared,
+            &true_keypoints,
+            &geometry,
             &intrinsics,
-            &camera_from_world,
-            &view,
-            &clean,
+            world_from_camera,
+            hand_progress.map(SyntheticScene::hand_at).as_ref(),
             scene,
-            &params,
         );
         labels.record(i, &rgb_name, &label, &intrinsics, &mut manual_rng);
         rgb_list.push((rgb_time, rgb_name));
@@ -502,10 +506,8 @@ fn write_frame_images(
     Ok((depth_name, rgb_name, rgb_time))
 }
 
-/// What the sensor records of one frame, and the exact depth it measured.
+/// What the sensor records of one frame.
 struct SimulatedFrame {
-    /// Noise-free depth (hand included), metres, 0 where nothing was hit.
-    exact_depth_m: Vec<f32>,
     /// The depth image's raw values (5000 per metre, as TUM's).
     raw_depth: Vec<u16>,
     /// The colour image, RGB bytes row by row.
@@ -560,7 +562,6 @@ fn simulate_frame(
         .map(|d| (f64::from(*d) * 5000.0).round().clamp(0.0, 65_534.0) as u16)
         .collect();
     SimulatedFrame {
-        exact_depth_m: exact_depth,
         raw_depth: raw,
         rgb,
     }
@@ -589,38 +590,28 @@ fn composite(
     }
 }
 
-/// The true label of the object in one frame.
+/// The true label of the object in one frame (see [`crate::synth::truth`]).
 fn true_label(
     object: &PreparedObject,
+    true_keypoints: &[Option<TrueKeypoint>],
+    geometry: &TrueGeometry,
     intrinsics: &Intrinsics,
-    camera_from_world: &DAffine3,
-    scene_view: &RenderedView,
-    clean_depth: &crate::model::DepthImage,
+    world_from_camera: &DAffine3,
+    camera_from_hand: Option<&DAffine3>,
     scene: &SyntheticScene,
-    params: &VisibilityParams,
 ) -> ObjectLabel {
-    let keypoints = object
-        .keypoints
+    let camera_from_world = world_from_camera.inverse();
+    let keypoints = true_keypoints
         .iter()
         .map(|k| {
             let k = k.as_ref()?;
-            let p = camera_from_world.transform_point3(k.position_m);
-            let mut label: KeypointLabel = label_keypoint(
-                k,
-                intrinsics,
-                camera_from_world,
-                scene_view,
-                Some(clean_depth),
-                params,
-            );
-            // The pixel straight from the pinhole model, independent of kpa's projection.
-            label.pixel = (p.z > 0.0).then(|| {
-                [
-                    intrinsics.fx_px * p.x / p.z + intrinsics.cx_px,
-                    intrinsics.fy_px * p.y / p.z + intrinsics.cy_px,
-                ]
-            });
-            Some(label)
+            let (pixel, visibility) =
+                geometry.visibility(k, world_from_camera, intrinsics, camera_from_hand);
+            Some(KeypointLabel {
+                pixel,
+                depth_m: camera_from_world.transform_point3(k.position_m).z,
+                visibility,
+            })
         })
         .collect();
     // The true box: the object's own mesh, projected.

@@ -1,0 +1,229 @@
+//! The surface around a keypoint as its normal test sees it: the distinct directions the
+//! reconstruction faces within a radius of the keypoint. Keypoints sit on corners and
+//! edges, where one normal (the nearest triangle's, or the face a click hit) belongs to
+//! one face only; that face can be edge-on while the corner is in plain view. The paper's
+//! test `v·n > τ` is applied to every direction here, and the keypoint is occluded by its
+//! own surface only when the surface faces away everywhere around it.
+//!
+//! Each triangle (or surfel) whose nearest point lies within the radius contributes its
+//! normal, weighted by its area inside the radius (triangles: the part of the ball's disc
+//! in their plane that they cover, sampled; surfels: their disc area, or 1 without
+//! radii), so that a face merely touching the ball's rim counts for nothing. Normals within
+//! [`CLUSTER_ANGLE_DEG`] of each other form one direction; directions with less than
+//! [`MIN_SHARE`] of the total weight are noise (a reconstruction's rough patch) and are
+//! dropped.
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use crate::geometry::surface_normal::closest_point_on_triangle;
+use crate::model::{Reconstruction, ReconstructionKind};
+
+/// Normals this close in angle are one direction of the surface, degrees.
+pub const CLUSTER_ANGLE_DEG: f64 = 20.0;
+
+/// A direction with less than this share of the surface's weight around the keypoint is
+/// dropped as noise.
+pub const MIN_SHARE: f64 = 0.08;
+
+/// Rings and sectors of the polar grid that measures a triangle's area inside the ball.
+const DISC_RINGS: usize = 4;
+const DISC_SECTORS: usize = 12;
+
+/// The spacing of the reconstruction's surface near `point_m`: the median shortest edge
+/// of the triangles within `radius_m` (meshes; long thin triangles along a flat side do
+/// not make a surface coarse), or the median radius of the surfels there (surfel maps; point clouds without radii give `None`), `None` where nothing is
+/// that near.
+#[must_use]
+pub fn local_resolution_m(
+    reconstruction: &Reconstruction,
+    point_m: DVec3,
+    radius_m: f64,
+) -> Option<f64> {
+    let point = point_m.as_vec3();
+    let radius = radius_m as f32;
+    let p = &reconstruction.positions_m;
+    let mut spacings: Vec<f32> = match reconstruction.kind {
+        ReconstructionKind::Mesh => reconstruction
+            .triangles
+            .par_iter()
+            .with_min_len(8192)
+            .filter_map(|t| {
+                let [a, b, c] = t.map(|i| p[i as usize]);
+                (closest_point_on_triangle(point, a, b, c).distance(point) <= radius)
+                    .then(|| a.distance(b).min(b.distance(c)).min(c.distance(a)))
+            })
+            .collect(),
+        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
+            let radii = reconstruction.radii_m.as_ref()?;
+            p.iter()
+                .zip(radii)
+                .filter(|(q, _)| q.distance(point) <= radius)
+                .map(|(_, r)| *r)
+                .collect()
+        }
+    };
+    if spacings.is_empty() {
+        return None;
+    }
+    spacings.sort_by(f32::total_cmp);
+    Some(f64::from(spacings[spacings.len() / 2]))
+}
+
+/// The radius around a keypoint at `point_m` whose surface the normal test reads: at
+/// least `min_radius_m` (a click's uncertainty); on a finer or coarser surface, twice its
+/// local spacing, but at most twice `min_radius_m` (a coarse mesh's big faces reach the
+/// keypoint whatever the radius).
+#[must_use]
+pub fn normal_radius_m(reconstruction: &Reconstruction, point_m: DVec3, min_radius_m: f64) -> f64 {
+    local_resolution_m(reconstruction, point_m, min_radius_m).map_or(min_radius_m, |r| {
+        (2.0 * r).clamp(min_radius_m, 2.0 * min_radius_m)
+    })
+}
+
+/// The distinct outward directions of the surface within `radius_m` of `point_m`, unit
+/// length, heaviest first; empty when no surface is that near.
+#[must_use]
+pub fn surface_directions_near(
+    reconstruction: &Reconstruction,
+    point_m: DVec3,
+    radius_m: f64,
+) -> Vec<DVec3> {
+    let point = point_m.as_vec3();
+    let radius = radius_m as f32;
+    let weighted: Vec<(f64, DVec3)> = match reconstruction.kind {
+        ReconstructionKind::Mesh => reconstruction
+            .triangles
+            .par_iter()
+            .with_min_len(8192)
+            .filter_map(|t| {
+                let [a, b, c] = t.map(|i| reconstruction.positions_m[i as usize]);
+                if closest_point_on_triangle(point, a, b, c).distance(point) > radius {
+                    return None;
+                }
+                let normal = (b - a).cross(c - a).try_normalize()?;
+                let area = area_inside(point, radius, a, b, c, normal);
+                (area > 0.0).then(|| (area, normal.as_dvec3()))
+            })
+            .collect(),
+        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => reconstruction
+            .positions_m
+            .par_iter()
+            .enumerate()
+            .with_min_len(8192)
+            .filter_map(|(i, p)| {
+                if p.distance(point) > radius {
+                    return None;
+                }
+                let normal = reconstruction.normals.get(i)?.as_dvec3().try_normalize()?;
+                // The disc's area, times about the part of it inside the ball.
+                let disc = reconstruction.radii_m.as_ref().and_then(|r| r.get(i));
+                let weight = disc.map_or(1.0, |disc| {
+                    let disc = f64::from(*disc).max(1e-6);
+                    let inside = ((radius_m - f64::from(p.distance(point))) / (2.0 * disc) + 0.5)
+                        .clamp(0.0, 1.0);
+                    disc * disc * inside
+                });
+                (weight > 0.0).then_some((weight, normal))
+            })
+            .collect(),
+    };
+    cluster(weighted)
+}
+
+/// The area of triangle (a, b, c) inside the ball of `radius` around `point`: the ball
+/// cuts the triangle's plane in a disc, and the disc is sampled on a polar grid (rings
+/// of equal area), each sample counting when it lies in the triangle. Exact in the
+/// limit for any triangle size, small or much larger than the ball.
+fn area_inside(point: Vec3, radius: f32, a: Vec3, b: Vec3, c: Vec3, normal: Vec3) -> f64 {
+    let height = (point - a).dot(normal);
+    let disc_radius_sq = radius * radius - height * height;
+    if disc_radius_sq <= 0.0 {
+        return 0.0;
+    }
+    let disc_radius = disc_radius_sq.sqrt();
+    let centre = point - normal * height;
+    let u = (b - a).normalize_or_zero();
+    let v = normal.cross(u);
+    let (v0, v1) = (b - a, c - a);
+    let (d00, d01, d11) = (v0.dot(v0), v0.dot(v1), v1.dot(v1));
+    let denominator = d00 * d11 - d01 * d01;
+    if denominator <= 0.0 {
+        return 0.0;
+    }
+    let in_triangle = |q: Vec3| {
+        let v2 = q - a;
+        let (d20, d21) = (v2.dot(v0), v2.dot(v1));
+        let beta = (d11 * d20 - d01 * d21) / denominator;
+        let gamma = (d00 * d21 - d01 * d20) / denominator;
+        beta >= 0.0 && gamma >= 0.0 && beta + gamma <= 1.0
+    };
+    let (mut inside, mut total) = (0usize, 0usize);
+    for ring in 0..DISC_RINGS {
+        // Rings of equal area: radius ∝ √((ring + ½) / rings).
+        let r = disc_radius * ((ring as f32 + 0.5) / DISC_RINGS as f32).sqrt();
+        for step in 0..DISC_SECTORS {
+            let angle = std::f32::consts::TAU * (step as f32 + 0.5 * (ring % 2) as f32)
+                / DISC_SECTORS as f32;
+            let q = centre + r * (angle.cos() * u + angle.sin() * v);
+            inside += usize::from(in_triangle(q));
+            total += 1;
+        }
+    }
+    std::f64::consts::PI * f64::from(disc_radius_sq) * inside as f64 / total as f64
+}
+
+/// Groups weighted normals into directions (greedy, heaviest first), drops the light
+/// ones, and returns their unit means, heaviest first.
+fn cluster(mut weighted: Vec<(f64, DVec3)>) -> Vec<DVec3> {
+    weighted.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let cos_limit = CLUSTER_ANGLE_DEG.to_radians().cos();
+    let mut clusters: Vec<(f64, DVec3, DVec3)> = Vec::new(); // weight, first, weighted sum
+    for (weight, normal) in weighted {
+        match clusters
+            .iter_mut()
+            .find(|(_, first, _)| first.dot(normal) >= cos_limit)
+        {
+            Some((w, _, sum)) => {
+                *w += weight;
+                *sum += weight * normal;
+            }
+            None => clusters.push((weight, normal, weight * normal)),
+        }
+    }
+    let total: f64 = clusters.iter().map(|c| c.0).sum();
+    let mut kept: Vec<(f64, DVec3)> = clusters
+        .into_iter()
+        .filter(|(w, ..)| total > 0.0 && *w >= MIN_SHARE * total)
+        .filter_map(|(w, _, sum)| Some((w, sum.try_normalize()?)))
+        .collect();
+    kept.sort_by(|a, b| b.0.total_cmp(&a.0));
+    kept.into_iter().map(|(_, n)| n).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::BoxScene;
+
+    #[test]
+    fn a_box_corner_has_three_directions_an_edge_two_and_a_face_one() {
+        let scene = BoxScene::default();
+        let mesh = scene.mesh(4);
+        let (lo, hi) = (scene.box_min_m, scene.box_max_m);
+        let radius = 0.01;
+        let corner = surface_directions_near(&mesh, hi, radius);
+        assert_eq!(corner.len(), 3, "{corner:?}");
+        for axis in [DVec3::X, DVec3::Y, DVec3::Z] {
+            assert!(corner.iter().any(|n| n.dot(axis) > 0.999), "{corner:?}");
+        }
+        let edge = DVec3::new(f64::midpoint(lo.x, hi.x), hi.y, hi.z);
+        let directions = surface_directions_near(&mesh, edge, radius);
+        assert_eq!(directions.len(), 2, "{directions:?}");
+        let face = DVec3::new(f64::midpoint(lo.x, hi.x), f64::midpoint(lo.y, hi.y), hi.z);
+        let directions = surface_directions_near(&mesh, face, radius);
+        assert_eq!(directions.len(), 1);
+        assert!(directions[0].dot(DVec3::Z) > 0.999);
+        assert!(surface_directions_near(&mesh, hi + DVec3::splat(0.05), radius).is_empty());
+    }
+}

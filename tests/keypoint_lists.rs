@@ -1,0 +1,157 @@
+//! One rule decides an object's keypoint list everywhere; an annotation that departs
+//! from it (keypoint names not in the class's schema, a name placed twice, a schema
+//! keypoint left unplaced) is reported by `kpa info`, and the export refuses such an
+//! object by name (the others go on) unless asked to drop the keypoints.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn kpa(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kpa"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned() + &String::from_utf8_lossy(&output.stderr)
+}
+
+/// Renames keypoints of the sample's gas can as a user with older names would have them,
+/// and adds a second object that matches its schema.
+fn annotate_with_old_names(sequence: &Path) {
+    let path = sequence.join("annotation.json");
+    let mut annotation: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let good = annotation["objects"][0].clone();
+    let keypoints = annotation["objects"][0]["keypoints"]
+        .as_array_mut()
+        .unwrap();
+    keypoints[9]["name"] = "handle_back".into();
+    keypoints[8]["name"] = "spout_cap".into();
+    let mut second = good;
+    second["instance"] = "gas_can-2".into();
+    annotation["objects"].as_array_mut().unwrap().push(second);
+    std::fs::write(&path, annotation.to_string()).unwrap();
+}
+
+#[test]
+fn unknown_names_are_reported_and_their_object_refused_unless_dropping_is_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = common::sample(dir.path(), "gas-can-surfels");
+    annotate_with_old_names(&sequence);
+    let seq = sequence.to_str().unwrap();
+
+    let info = kpa(&["info", seq]);
+    assert!(
+        !info.status.success(),
+        "kpa info must exit non-zero on errors"
+    );
+    let said = text(&info);
+    assert!(
+        said.contains("object \"gas_can-1\": keypoints \"spout_cap\", \"handle_back\" are not in the schema of class \"gas_can\" (assets/classes/gas_can.toml)"),
+        "{said}"
+    );
+    assert!(
+        said.contains("keypoints \"spout_tip\", \"handle_center\" of the schema of class \"gas_can\" (assets/classes/gas_can.toml) are not placed"),
+        "{said}"
+    );
+
+    let out = dir.path().join("out");
+    let export = kpa(&[
+        "--export",
+        seq,
+        "--out",
+        out.to_str().unwrap(),
+        "--refine",
+        "none",
+        "--quiet",
+    ]);
+    assert!(export.status.success(), "{}", text(&export));
+    let said = text(&export);
+    assert!(
+        said.contains("\"gas_can-1\"") && said.contains("object not labelled"),
+        "{said}"
+    );
+    let coco: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("gas-can-surfels/coco.json")).unwrap())
+            .unwrap();
+    let instances: std::collections::BTreeSet<&str> = coco["annotations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["instance"].as_str().unwrap())
+        .collect();
+    assert_eq!(instances.into_iter().collect::<Vec<_>>(), ["gas_can-2"]);
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("gas-can-surfels/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["refused_objects"].as_array().unwrap().len(), 1);
+
+    let allowed = kpa(&[
+        "--export",
+        seq,
+        "--out",
+        out.to_str().unwrap(),
+        "--refine",
+        "none",
+        "--quiet",
+        "--force",
+        "--allow-unknown-keypoints",
+    ]);
+    assert!(allowed.status.success(), "{}", text(&allowed));
+    let coco: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("gas-can-surfels/coco.json")).unwrap())
+            .unwrap();
+    let first = coco["annotations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["instance"] == "gas_can-1")
+        .unwrap();
+    // The two renamed keypoints are the schema's last two: written as not labelled.
+    let keypoints = first["keypoints"].as_array().unwrap();
+    assert_eq!(keypoints.len(), 30);
+    assert!(keypoints[24..].iter().all(|v| v.as_f64() == Some(0.0)));
+}
+
+#[test]
+fn a_name_placed_twice_is_an_error_that_names_the_object_and_stops_the_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = common::sample(dir.path(), "crate-mesh");
+    let path = sequence.join("annotation.json");
+    let mut annotation: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let keypoints = annotation["objects"][0]["keypoints"]
+        .as_array_mut()
+        .unwrap();
+    keypoints[1]["name"] = keypoints[0]["name"].clone();
+    std::fs::write(&path, annotation.to_string()).unwrap();
+    let seq = sequence.to_str().unwrap();
+    let info = kpa(&["info", seq]);
+    assert!(!info.status.success());
+    assert!(
+        text(&info).contains(
+            "annotation.json: object \"crate-1\", keypoint \"bottom_front_left\" is annotated twice"
+        ),
+        "{}",
+        text(&info)
+    );
+    let export = kpa(&[
+        "--export",
+        seq,
+        "--out",
+        dir.path().join("out").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!export.status.success());
+    assert!(
+        text(&export).contains("is annotated twice"),
+        "{}",
+        text(&export)
+    );
+    assert!(!dir.path().join("out/crate-mesh").exists());
+}
