@@ -151,7 +151,7 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
     assert!(
         yaml.contains("kpt_shape: [12, 3]")
             && yaml.contains("flip_idx: [1, 0, 3, 2, 5, 4, 7, 6, 10, 11, 8, 9]")
-            && yaml.contains("0: crate"),
+            && yaml.contains("0: \"crate\""),
         "{yaml}"
     );
     let label_files: Vec<PathBuf> = std::fs::read_dir(labels.join("yolo/labels"))

@@ -23,8 +23,8 @@ pub struct ExportArgs {
     #[arg(long, value_enum, default_value_t = RefineMethod::Icp)]
     pub refine: RefineMethod,
     /// Label every N-th frame.
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub every: usize,
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub every: u64,
     /// Comma-separated formats: coco, yolo, hourglass, bop, frames, shape-model, or all.
     #[arg(
         long,
@@ -70,7 +70,7 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
         annotation: args.annotation.clone(),
         trajectory: args.trajectory.clone(),
         refine: args.refine,
-        every: args.every,
+        every: usize::try_from(args.every).unwrap_or(usize::MAX),
         formats: Formats::of(&args.formats),
         force: args.force,
         allow_unknown_keypoints: args.allow_unknown_keypoints,

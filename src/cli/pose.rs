@@ -44,7 +44,14 @@ fn parse_intrinsics(text: &str) -> Result<[f64; 4], String> {
         .split(',')
         .map(|v| v.trim().parse::<f64>().map_err(|e| e.to_string()))
         .collect::<Result<_, _>>()?;
-    <[f64; 4]>::try_from(values).map_err(|_| "expected fx,fy,cx,cy".to_owned())
+    let [fx, fy, cx, cy] =
+        <[f64; 4]>::try_from(values).map_err(|_| "expected fx,fy,cx,cy".to_owned())?;
+    if ![fx, fy, cx, cy].iter().all(|v| v.is_finite()) || fx <= 0.0 || fy <= 0.0 {
+        return Err(format!(
+            "fx,fy,cx,cy must be finite with positive focal lengths, found {fx},{fy},{cx},{cy}"
+        ));
+    }
+    Ok([fx, fy, cx, cy])
 }
 
 /// The pose of one image.
@@ -77,6 +84,32 @@ fn rows(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
+/// Detections farther than this from the image origin are not pixels, pixels.
+const MAX_PIXEL_COORDINATE: f64 = 1e6;
+
+/// Says why a detection cannot be fitted, if it cannot: too few keypoints with weight, or
+/// all of them at one pixel.
+fn unfittable(detection: &crate::pose::detections::Detection) -> Option<String> {
+    let weighted: Vec<&nalgebra::Vector2<f64>> = detection
+        .pixels
+        .iter()
+        .zip(&detection.weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(p, _)| p)
+        .collect();
+    if weighted.len() < 4 {
+        return Some(format!(
+            "{} keypoints with a positive confidence; a pose needs at least 4",
+            weighted.len()
+        ));
+    }
+    let first = weighted[0];
+    if weighted.iter().all(|p| (*p - first).norm() < 1e-6) {
+        return Some("all keypoints are at one pixel".to_owned());
+    }
+    None
+}
+
 fn intrinsics_of(args: &PoseArgs) -> anyhow::Result<Option<Intrinsics>> {
     if let Some([fx_px, fy_px, cx_px, cy_px]) = args.intrinsics {
         return Ok(Some(Intrinsics {
@@ -103,7 +136,34 @@ fn intrinsics_of(args: &PoseArgs) -> anyhow::Result<Option<Intrinsics>> {
 /// Fits every detection.
 pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
     let model = ShapeModel::read(&args.model)?;
+    if let Some(problem) = model.problem() {
+        anyhow::bail!("{}: {problem}", args.model.display());
+    }
+    if !args.shape_regularisation.is_finite() || args.shape_regularisation < 0.0 {
+        anyhow::bail!(
+            "--shape-regularisation {} must be a finite number ≥ 0",
+            args.shape_regularisation
+        );
+    }
     let detections = read_detections(&args.detections, model.mean_shape_m.len())?;
+    for (i, d) in detections.iter().enumerate() {
+        if let Some(p) = d
+            .pixels
+            .iter()
+            .find(|p| !(p.x.is_finite() && p.y.is_finite()) || p.norm() > MAX_PIXEL_COORDINATE)
+        {
+            anyhow::bail!(
+                "{}: annotation {i} (image {}): keypoint at ({}, {}) is not a pixel",
+                args.detections.display(),
+                d.image_id,
+                p.x,
+                p.y
+            );
+        }
+        if let Some(why) = unfittable(d) {
+            eprintln!("image {}: no pose: {why}", d.image_id);
+        }
+    }
     let intrinsics = intrinsics_of(args)?;
     let params = FitParams {
         shape_regularisation: args.shape_regularisation,
@@ -111,7 +171,7 @@ pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
     };
     Ok(detections
         .iter()
-        .filter(|d| d.weights.iter().filter(|w| **w > 0.0).count() >= 4)
+        .filter(|d| unfittable(d).is_none())
         .map(|d| {
             if let Some(k) = &intrinsics {
                 let fit = fit_full_perspective(&model, &d.pixels, &d.weights, k, &params);
@@ -230,6 +290,15 @@ pub fn run_shape_model(args: &ShapeModelArgs) -> anyhow::Result<ShapeModel> {
     let Some(names) = names else {
         bail!("no instance of class {:?} in the annotations", args.class)
     };
+    if args.modes >= instances.len().max(1) && args.modes > 0 {
+        bail!(
+            "--modes {}: {} instances of {:?} give at most {} deformation modes",
+            args.modes,
+            instances.len(),
+            args.class,
+            instances.len().saturating_sub(1)
+        );
+    }
     let model = ShapeModel::from_instances(&args.class, &names, &instances, args.modes)
         .map_err(anyhow::Error::msg)?;
     let stem = args

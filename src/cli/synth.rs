@@ -36,10 +36,18 @@ fn parse_resolution(text: &str) -> Result<(u32, u32), String> {
     let (w, h) = text
         .split_once('x')
         .ok_or("expected WIDTHxHEIGHT, e.g. 640x480")?;
-    Ok((
+    let (w, h) = (
         w.parse().map_err(|_| "bad width")?,
         h.parse().map_err(|_| "bad height")?,
-    ))
+    );
+    // The renderer holds a few buffers of this size: 4096² is about 1 GB with them.
+    if w > 4096 || h > 4096 {
+        return Err(format!(
+            "{w}x{h}: at most 4096 px a side for synthetic sequences"
+        ));
+    }
+    crate::model::camera::check_image_size(w, h)?;
+    Ok((w, h))
 }
 
 /// Runs the command.

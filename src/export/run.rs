@@ -211,6 +211,14 @@ pub enum ExportError {
         /// The sequence it overlaps (this one or another of the run).
         other: PathBuf,
     },
+    /// The intrinsics the sequence asks for are unusable: labels would be wrong.
+    #[error("{}: {problems}; fix the calibration (kpa info lists it), nothing written", sequence.display())]
+    Intrinsics {
+        /// The sequence.
+        sequence: PathBuf,
+        /// What is wrong, as `kpa info` says it.
+        problems: String,
+    },
     /// Every annotated object was refused (see [`SequenceSummary::refused_objects`]).
     #[error("{}: no object can be labelled: {}; rename the keypoints (the window lists them), or pass --allow-unknown-keypoints to drop them", sequence.display(), reasons.join("; "))]
     NoLabelableObject {
@@ -429,6 +437,7 @@ fn export_sequence(
         sequence, scene, ..
     } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
     summary.frames = sequence.frames.len();
+    check_intrinsics(root, &sequence)?;
     check_instance_files(root, &scene.objects)?;
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());
@@ -648,7 +657,11 @@ fn label_sequence_frame(
     // Frames of a .klg log have no image file: the export writes one, as
     // `images/<frame>.png` in the output folder.
     let (rgb, extracted) = match &frame.rgb {
-        Some(ImageSource::File(path)) => (path.to_string_lossy().into_owned(), None),
+        Some(ImageSource::File(path)) => {
+            check_colour_image(&sequence.root.join(path), &scene.intrinsics)
+                .map_err(|detail| skip(SkipReason::UnreadableColour, detail))?;
+            (path.to_string_lossy().into_owned(), None)
+        }
         Some(ImageSource::Klg(_)) => {
             let image = sequence
                 .load_rgb(index)
@@ -744,4 +757,40 @@ fn check_keypoint_lists(
         !refuse
     });
     annotation
+}
+
+/// The labels refer to the frame's colour image: it must be readable and of the depth
+/// images' size (read from its header, not decoded).
+fn check_colour_image(path: &Path, intrinsics: &crate::model::Intrinsics) -> Result<(), String> {
+    let (width, height) = image::ImageReader::open(path)
+        .and_then(image::ImageReader::with_guessed_format)
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .into_dimensions()
+        .map_err(|e| format!("{}: unreadable image header: {e}", path.display()))?;
+    if (width, height) != (intrinsics.width_px, intrinsics.height_px) {
+        return Err(format!(
+            "{}: the colour image is {width}×{height} px, the depth images {}×{} px",
+            path.display(),
+            intrinsics.width_px,
+            intrinsics.height_px
+        ));
+    }
+    Ok(())
+}
+
+/// Labels made with fallback intrinsics would be wrong: what `kpa info` reports about
+/// them stops the export.
+fn check_intrinsics(root: &Path, sequence: &Sequence) -> Result<(), ExportError> {
+    if sequence.intrinsics_errors.is_empty() {
+        return Ok(());
+    }
+    let words: Vec<String> = sequence
+        .intrinsics_errors
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    Err(ExportError::Intrinsics {
+        sequence: root.to_owned(),
+        problems: words.join("; "),
+    })
 }

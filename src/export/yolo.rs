@@ -40,7 +40,11 @@ impl<'a> YoloWriter<'a> {
             _ => (0..k).collect(),
         };
         let mut yaml = String::from("# Ultralytics YOLO-pose dataset written by kpa export.\n");
-        let _ = writeln!(yaml, "path: {}", self.destination.display());
+        let _ = writeln!(
+            yaml,
+            "path: {}",
+            yaml_string(&self.destination.display().to_string())
+        );
         yaml.push_str("train: images\nval: images\n");
         let _ = writeln!(yaml, "kpt_shape: [{k}, 3]");
         let _ = writeln!(
@@ -53,7 +57,7 @@ impl<'a> YoloWriter<'a> {
         );
         yaml.push_str("names:\n");
         for class in &self.layout.classes {
-            let _ = writeln!(yaml, "  {}: {}", class.id - 1, class.name);
+            let _ = writeln!(yaml, "  {}: {}", class.id - 1, yaml_string(&class.name));
         }
         yaml
     }
@@ -94,6 +98,24 @@ impl LabelWriter for YoloWriter<'_> {
         write_text(&self.folder.join("dataset.yaml"), &self.dataset_yaml())?;
         Ok(())
     }
+}
+
+/// `text` as a YAML double-quoted string (`"`, `\\` and control characters escaped), so
+/// that a path like `run #3` or `a: b` stays one string.
+fn yaml_string(text: &str) -> String {
+    let mut out = String::from("\"");
+    for c in text.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => {
+                let _ = write!(out, "\\u{:04x}", u32::from(c));
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
 }
 
 /// One YOLO-pose row: class, box centre and size, then `x y v` per keypoint, all

@@ -642,7 +642,10 @@ fn parse_body(
             }
             if is_vertex {
                 let p = layout.position.map(|i| values[i]);
-                if p.iter().any(|v| !v.is_finite()) {
+                // Finite in f64 but beyond f32 (1e39) would become infinite.
+                if p.iter()
+                    .any(|v| !(v.is_finite() && v.abs() <= f64::from(f32::MAX)))
+                {
                     return Err(data_error(
                         source,
                         format!("vertex {record} has non-finite coordinates {p:?}"),

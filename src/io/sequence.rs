@@ -181,6 +181,10 @@ pub struct Sequence {
     pub frames: Vec<Frame>,
     /// Camera intrinsics and image size.
     pub intrinsics: Sourced<Intrinsics>,
+    /// What was wrong with the intrinsics the sequence asked for (an invalid or missing
+    /// calibration file, invalid `[intrinsics]`): labels made with the fallback would be
+    /// wrong, so the export refuses the sequence with these words.
+    pub intrinsics_errors: Vec<Problem>,
     /// Raw depth units per metre.
     pub depth_units_per_m: Sourced<f64>,
     /// Median depth of a few sampled frames, metres.
@@ -287,7 +291,13 @@ impl Sequence {
             },
             None => default_units,
         };
+        let before = problems.len();
         let intrinsics = find_intrinsics(root, &config, width_px, height_px, &mut problems);
+        let intrinsics_errors: Vec<Problem> = problems[before..]
+            .iter()
+            .filter(|p| p.severity == crate::model::Severity::Error)
+            .cloned()
+            .collect();
         let trajectory = attach_trajectory(
             root,
             layout,
@@ -303,6 +313,7 @@ impl Sequence {
             layout,
             frames,
             intrinsics,
+            intrinsics_errors,
             depth_units_per_m,
             median_depth_m: None,
             association,
@@ -756,6 +767,12 @@ fn open_klg(
             }
         }
     };
+    crate::model::camera::check_image_size(width_px, height_px).map_err(|message| {
+        crate::io::klg::KlgError::NotALog {
+            path: path.clone(),
+            message: format!("{message} (width_px, height_px in sequence.toml)"),
+        }
+    })?;
     let mut log = KlgLog::open(&path, width_px, height_px)?;
     if let Some(damage) = log.damage.take() {
         let (frame, offset) = match &damage {
@@ -851,6 +868,9 @@ fn find_intrinsics(
                     intrinsics.width_px = width_px;
                     intrinsics.height_px = height_px;
                 }
+                if let Some(warning) = implausible(&intrinsics) {
+                    problems.push(Problem::warning(Some(path.clone()), None, warning));
+                }
                 return Sourced {
                     value: intrinsics,
                     source: path.display().to_string(),
@@ -879,6 +899,30 @@ fn find_intrinsics(
         },
         source: "ElasticFusion default (no calibration file)".to_owned(),
     }
+}
+
+/// Why valid intrinsics are still implausible for their image size, if they are: a focal
+/// length outside 0.2–20 image widths (fields of view beyond about 4°–136°), or a
+/// principal point outside the image.
+fn implausible(k: &Intrinsics) -> Option<String> {
+    let (w, h) = (f64::from(k.width_px), f64::from(k.height_px));
+    let focal_ok = |f: f64| (0.2 * w..=20.0 * w).contains(&f);
+    if !focal_ok(k.fx_px) || !focal_ok(k.fy_px) {
+        return Some(format!(
+            "focal lengths fx {} fy {} px are implausible for {w}×{h} images (expected {:.0}–{:.0} px)",
+            k.fx_px,
+            k.fy_px,
+            0.2 * w,
+            20.0 * w
+        ));
+    }
+    if !(0.0..=w).contains(&k.cx_px) || !(0.0..=h).contains(&k.cy_px) {
+        return Some(format!(
+            "principal point ({}, {}) px lies outside the {w}×{h} image",
+            k.cx_px, k.cy_px
+        ));
+    }
+    None
 }
 
 fn attach_trajectory(

@@ -4,6 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Keypoint coordinates beyond this are not positions in a recording's world, metres.
+pub const MAX_COORDINATE_M: f64 = 1e4;
+
 /// One annotated keypoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AnnotatedKeypoint {
@@ -93,6 +96,16 @@ impl Annotation {
                 if keypoint.position_m.iter().any(|v| !v.is_finite()) {
                     return Err(format!(
                         "{place}: position {:?} is not finite",
+                        keypoint.position_m
+                    ));
+                }
+                if keypoint
+                    .position_m
+                    .iter()
+                    .any(|v| v.abs() > MAX_COORDINATE_M)
+                {
+                    return Err(format!(
+                        "{place}: position {:?} is farther than {MAX_COORDINATE_M} m from the origin; positions are in metres",
                         keypoint.position_m
                     ));
                 }

@@ -105,11 +105,26 @@ impl Intrinsics {
                 self.fx_px, self.fy_px
             ));
         }
-        if self.width_px == 0 || self.height_px == 0 {
-            return Err("image size is zero".to_owned());
-        }
+        check_image_size(self.width_px, self.height_px)?;
         Ok(())
     }
+}
+
+/// The largest image side kpa reads or writes, pixels (beyond any depth camera's).
+pub const MAX_IMAGE_SIDE_PX: u32 = 16_384;
+
+/// Whether an image of `width_px` × `height_px` is one kpa can hold: neither side zero
+/// nor above [`MAX_IMAGE_SIDE_PX`].
+pub fn check_image_size(width_px: u32, height_px: u32) -> Result<(), String> {
+    if width_px == 0 || height_px == 0 {
+        return Err(format!("image size {width_px}×{height_px} is empty"));
+    }
+    if width_px > MAX_IMAGE_SIDE_PX || height_px > MAX_IMAGE_SIDE_PX {
+        return Err(format!(
+            "image size {width_px}×{height_px} is beyond kpa's limit of {MAX_IMAGE_SIDE_PX} px a side"
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

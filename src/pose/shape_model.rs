@@ -219,6 +219,25 @@ impl ShapeModel {
         })
     }
 
+    /// What makes the model unusable for a fit, if anything: coordinates that are not
+    /// finite or beyond a kilometre, or a mean shape with all points at one place.
+    #[must_use]
+    pub fn problem(&self) -> Option<String> {
+        let mut all = self.mean_shape_m.iter().chain(self.modes.iter().flatten());
+        if let Some(p) = all.find(|p| p.iter().any(|v| !v.is_finite() || v.abs() > 1e3)) {
+            return Some(format!("point {p:?} is not a position in metres"));
+        }
+        let first = self.mean_shape_m.first()?;
+        if self
+            .mean_shape_m
+            .iter()
+            .all(|p| p.iter().zip(first).all(|(a, b)| (a - b).abs() < 1e-9))
+        {
+            return Some("every keypoint of the mean shape is at one point".to_owned());
+        }
+        None
+    }
+
     /// Reads a model: JSON (`.json`) or the optimiser's `.dat` (keypoint names then
     /// `kp0`, `kp1`, …, class from the file stem).
     pub fn read(path: &Path) -> Result<Self, ShapeModelError> {

@@ -161,6 +161,28 @@ pub enum ReviewError {
     /// The sequence.
     #[error(transparent)]
     Open(#[from] crate::pipeline::OpenError),
+    /// An annotation of the reference does not fit its category.
+    #[error("{}: annotation {index} (image {image_id}): {message}", reference.display())]
+    Malformed {
+        /// The reference file.
+        reference: PathBuf,
+        /// The annotation's index in the file.
+        index: usize,
+        /// Its image.
+        image_id: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// Nothing of the reference matched the sequence: no distance could be measured.
+    #[error("{}: nothing to compare with {}: {why}", reference.display(), sequence.display())]
+    NothingMatched {
+        /// The reference file.
+        reference: PathBuf,
+        /// The sequence.
+        sequence: PathBuf,
+        /// What did not match.
+        why: String,
+    },
 }
 
 /// Distances and visibility agreement collected for one class and method.
@@ -219,6 +241,65 @@ fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
         .ok_or_else(|| error("no `sequence`".to_owned()))
 }
 
+/// A review that compared nothing is an error, saying what did not match.
+fn check_matched(
+    reference: &Path,
+    root: &Path,
+    images: usize,
+    matched: usize,
+    tallies: &BTreeMap<(String, usize), Tally>,
+) -> Result<(), ReviewError> {
+    if tallies.values().any(|t| t.flagged > 0) {
+        return Ok(());
+    }
+    let why = if matched == 0 {
+        format!(
+            "none of its {images} images is a frame of the sequence with a pose (file names are relative to the sequence folder)"
+        )
+    } else {
+        format!(
+            "{matched} images matched, but no annotation's category (and instance) is an object of the annotation, or none labels a keypoint kpa places"
+        )
+    };
+    Err(ReviewError::NothingMatched {
+        reference: reference.to_owned(),
+        sequence: root.to_owned(),
+        why,
+    })
+}
+
+/// Every annotation must name a category of the file and hold one keypoint per name of
+/// that category.
+fn check_reference(reference: &Path, coco: &CocoDataset) -> Result<(), ReviewError> {
+    for (index, annotation) in coco.annotations.iter().enumerate() {
+        let malformed = |message: String| ReviewError::Malformed {
+            reference: reference.to_owned(),
+            index,
+            image_id: annotation.image_id,
+            message,
+        };
+        let Some(category) = coco
+            .categories
+            .iter()
+            .find(|c| c.id == annotation.category_id)
+        else {
+            return Err(malformed(format!(
+                "category {} is not among the file's categories",
+                annotation.category_id
+            )));
+        };
+        if annotation.keypoints.len() != category.keypoints.len() {
+            return Err(malformed(format!(
+                "{} keypoints, but category {:?} has {}",
+                annotation.keypoints.len(),
+                category.name,
+                category.keypoints.len()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Reviews the labels of `target` (a sequence, or an export folder of one) against
 /// `reference`, computing every refinement method.
 pub fn review(
@@ -228,6 +309,7 @@ pub fn review(
 ) -> Result<Review, ReviewError> {
     let root = sequence_of(target)?;
     let coco: CocoDataset = read_coco(reference)?;
+    check_reference(reference, &coco)?;
     let OpenedSequence {
         sequence,
         annotation,
@@ -336,6 +418,7 @@ pub fn review(
             comparisons.push(comparison);
         }
     }
+    check_matched(reference, &root, coco.images.len(), matched, &tallies)?;
     comparisons.sort_by(|a, b| {
         b.mean_distance_px
             .total_cmp(&a.mean_distance_px)
