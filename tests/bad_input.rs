@@ -339,3 +339,105 @@ fn yolo_dataset_yaml_quotes_paths_that_yaml_would_cut() {
         std::path::absolute(out.join("crate-mesh/yolo")).unwrap()
     );
 }
+
+#[test]
+fn damaged_inputs_are_named_once_and_reported_by_the_export_too() {
+    let dir = tempfile::tempdir().unwrap();
+    // A .klg log cut short: `kpa info` says where it ends (and the export passes its
+    // input errors on, as below for a PNG).
+    let klg = dir.path().join("klg");
+    std::fs::create_dir_all(&klg).unwrap();
+    kpa::synth::SyntheticRecording::box_orbit(common::SMALL_CAMERA, 4)
+        .write_klg_folder(
+            &klg,
+            "log",
+            kpa::io::klg::KlgDepthEncoding::Raw,
+            kpa::io::klg::KlgImageEncoding::Raw,
+        )
+        .unwrap();
+    std::fs::write(
+        klg.join("sequence.toml"),
+        "width_px = 160\nheight_px = 120\n",
+    )
+    .unwrap();
+    let log = klg.join("log.klg");
+    let bytes = std::fs::read(&log).unwrap();
+    std::fs::write(&log, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let info = kpa(&["info", s(&klg)]);
+    assert!(said(&info).contains("the file ends at"), "{}", said(&info));
+    // A depth image that does not decode is named with its frame once.
+    let sequence = common::sample(dir.path(), "crate-mesh");
+    let depth_list = std::fs::read_to_string(sequence.join("depth.txt")).unwrap();
+    let tenth = depth_list
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .nth(10)
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .to_owned();
+    std::fs::write(sequence.join(&tenth), b"not a png").unwrap();
+    let info = kpa(&["info", s(&sequence)]);
+    let text = said(&info);
+    assert!(
+        text.contains("frame 10: ") && !text.contains("frame 10: frame 10"),
+        "{text}"
+    );
+    let out = dir.path().join("out");
+    let export = kpa(&[
+        "--export",
+        s(&sequence),
+        "--out",
+        s(&out),
+        "--refine",
+        "none",
+    ]);
+    assert!(export.status.success(), "{}", said(&export));
+    assert!(
+        said(&export).contains("warning: ") && said(&export).contains(&tenth),
+        "{}",
+        said(&export)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("crate-mesh/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["input_errors"].as_array().unwrap().len(), 1);
+    // A folder that is not there is named as such, not as a missing annotation.
+    let missing = kpa(&["--export", s(&dir.path().join("nowhere")), "--out", s(&out)]);
+    fails_saying(&missing, &["nowhere: not a folder"]);
+}
+
+#[test]
+fn detections_that_are_not_coco_keypoints_are_explained() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("model.json");
+    let out = dir.path().join("labels");
+    let export = kpa(&[
+        "--export",
+        "sample_sequences/crate-mesh",
+        "--out",
+        s(&out),
+        "--quiet",
+        "--formats",
+        "shape-model",
+        "--refine",
+        "none",
+    ]);
+    assert!(export.status.success(), "{}", said(&export));
+    std::fs::copy(out.join("crate-mesh/shape_model/crate-1.json"), &model).unwrap();
+    for (text, words) in [
+        ("{\"images\": []}", "needs an `annotations` list"),
+        (
+            "[{\"image_id\": 1}]",
+            "annotation 0: missing field `keypoints`",
+        ),
+        ("{\"annotations\": [", "line 1, column"),
+        ("42", "expected a COCO dataset"),
+    ] {
+        let detections = dir.path().join("d.json");
+        std::fs::write(&detections, text).unwrap();
+        let run = kpa(&["pose", "--model", s(&model), "--detections", s(&detections)]);
+        fails_saying(&run, &["d.json", words]);
+    }
+}

@@ -95,6 +95,9 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
                         sequence.display()
                     );
                 }
+                for problem in &summary.input_errors {
+                    eprintln!("warning: {}: {problem}", sequence.display());
+                }
                 for warning in &summary.keypoint_warnings {
                     eprintln!("warning: {}: {warning}", sequence.display());
                 }

@@ -132,6 +132,10 @@ pub struct SequenceSummary {
     /// Objects not labelled, with why (unknown or duplicated keypoint names).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub refused_objects: Vec<String>,
+    /// Errors found in the input while opening it (a damaged log, missing images), as
+    /// `kpa info` words them: the run went on without what they concern.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub input_errors: Vec<String>,
     /// Keypoint problems labelled anyway (unplaced keypoints; with
     /// `allow_unknown_keypoints`, the dropped ones), in words.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -163,6 +167,7 @@ impl SequenceSummary {
             labelled: 0,
             skipped: SkipCounts::new(),
             refused_objects: Vec::new(),
+            input_errors: Vec::new(),
             keypoint_warnings: Vec::new(),
             flagged: 0,
             mean_fitness: None,
@@ -408,6 +413,12 @@ fn export_sequence(
     library: &ClassLibrary,
     layout: &ClassLayout,
 ) -> Result<SequenceSummary, ExportError> {
+    if !root.is_dir() {
+        // Before the annotation (whose error would hide this) and before staging, which
+        // would create the output's parent folders.
+        let missing = crate::io::sequence::SequenceError::NotAFolder(root.to_owned());
+        return Err(OpenError::Sequence(missing).into());
+    }
     let annotation = read_annotation(&annotation_path(root, options))?;
     panic_if_asked(root);
     let mut summary = SequenceSummary::empty(root);
@@ -422,11 +433,6 @@ fn export_sequence(
             reasons: summary.refused_objects,
         });
     }
-    if !root.is_dir() {
-        // Before staging, which would create the output's parent folders.
-        let missing = crate::io::sequence::SequenceError::NotAFolder(root.to_owned());
-        return Err(OpenError::Sequence(missing).into());
-    }
     let destination = output_folder(root, options);
     // Fail before any work when the output exists.
     let staging = Staging::new(&destination, options.force)?;
@@ -437,7 +443,7 @@ fn export_sequence(
         sequence, scene, ..
     } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
     summary.frames = sequence.frames.len();
-    check_intrinsics(root, &sequence)?;
+    check_input(root, &sequence, &mut summary)?;
     check_instance_files(root, &scene.objects)?;
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());
@@ -778,9 +784,19 @@ fn check_colour_image(path: &Path, intrinsics: &crate::model::Intrinsics) -> Res
     Ok(())
 }
 
-/// Labels made with fallback intrinsics would be wrong: what `kpa info` reports about
-/// them stops the export.
-fn check_intrinsics(root: &Path, sequence: &Sequence) -> Result<(), ExportError> {
+/// Notes the input's errors in the summary; labels made with fallback intrinsics would be
+/// wrong, so what `kpa info` reports about them stops the export.
+fn check_input(
+    root: &Path,
+    sequence: &Sequence,
+    summary: &mut SequenceSummary,
+) -> Result<(), ExportError> {
+    summary.input_errors = sequence
+        .problems
+        .iter()
+        .filter(|p| p.severity == crate::model::Severity::Error)
+        .map(ToString::to_string)
+        .collect();
     if sequence.intrinsics_errors.is_empty() {
         return Ok(());
     }

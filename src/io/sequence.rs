@@ -422,18 +422,12 @@ impl Sequence {
                 continue;
             }
             if let Err(e) = self.load_depth(index) {
-                problems.push(Problem::error(
-                    None,
-                    Some(Location::Frame(index)),
-                    e.to_string(),
-                ));
+                // The error names the frame already.
+                problems.push(Problem::error(None, None, e.to_string()));
             }
             if let Err(e) = self.load_rgb(index) {
-                problems.push(Problem::error(
-                    None,
-                    Some(Location::Frame(index)),
-                    e.to_string(),
-                ));
+                // The error names the frame already.
+                problems.push(Problem::error(None, None, e.to_string()));
             }
         }
         problems
@@ -461,11 +455,9 @@ impl Sequence {
             match self.load_depth(frame) {
                 Ok(depth) => medians.extend(depth.median_valid_depth_m().map(f64::from)),
                 Err(e) => {
-                    self.problems.push(Problem::error(
-                        None,
-                        Some(Location::Frame(frame)),
-                        e.to_string(),
-                    ));
+                    // The error names the frame already.
+                    self.problems
+                        .push(Problem::error(None, None, e.to_string()));
                     self.frames[frame].unusable =
                         Some(FrameUnusable::UnreadableDepth(e.to_string()));
                 }

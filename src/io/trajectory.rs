@@ -10,6 +10,9 @@ use crate::io::text_table;
 use crate::model::pose::{pose_from_tum, pose_to_tum};
 use crate::model::{Location, Problem};
 
+/// Timestamps closer than this are the same time, seconds (a nanosecond).
+const SAME_TIME_S: f64 = 1e-9;
+
 /// A timestamped `world_from_camera` pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimedPose {
@@ -94,6 +97,30 @@ pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
         ));
         poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
     }
+    // The sort is stable: of poses sharing a timestamp the first in the file comes first,
+    // and association takes it. Say so when they disagree.
+    let conflicting = poses
+        .windows(2)
+        .filter(|w| {
+            (w[1].timestamp_s - w[0].timestamp_s).abs() < SAME_TIME_S
+                && !w[0]
+                    .world_from_camera
+                    .abs_diff_eq(w[1].world_from_camera, 1e-9)
+        })
+        .count();
+    if conflicting > 0 {
+        let first = poses
+            .windows(2)
+            .find(|w| (w[1].timestamp_s - w[0].timestamp_s).abs() < SAME_TIME_S)
+            .map_or(0.0, |w| w[0].timestamp_s);
+        problems.push(Problem::warning(
+            Some(path.to_owned()),
+            None,
+            format!(
+                "{conflicting} timestamps (the first {first:.6} s) carry two different poses; the first in the file is used"
+            ),
+        ));
+    }
     Trajectory {
         path: path.to_owned(),
         poses,
@@ -147,6 +174,20 @@ impl Trajectory {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_timestamp_with_two_different_poses_is_reported_and_the_first_used() {
+        let text = "1.0 0 0 0 0 0 0 1\n1.0 5 0 0 0 0 0 1\n2.0 0 0 0 0 0 0 1\n2.0 0 0 0 0 0 0 1\n";
+        let trajectory = parse_tum_trajectory(Path::new("t.txt"), text);
+        assert_eq!(trajectory.problems.len(), 1, "{:?}", trajectory.problems);
+        let words = trajectory.problems[0].to_string();
+        assert!(
+            words.contains("1 timestamps (the first 1.000000 s) carry two different poses"),
+            "{words}"
+        );
+        assert_eq!(trajectory.poses[0].world_from_camera.translation.x, 0.0);
+    }
+
     use super::*;
 
     #[test]

@@ -28,13 +28,6 @@ struct Entry {
     score: Option<f64>,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum File {
-    Dataset { annotations: Vec<Entry> },
-    Results(Vec<Entry>),
-}
-
 /// The detections file is unusable.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectionsError {
@@ -58,12 +51,38 @@ pub fn read_detections(path: &Path, keypoints: usize) -> Result<Vec<Detection>, 
         path: path.to_owned(),
         message,
     };
-    let entries = match serde_json::from_str::<File>(&text)
-        .map_err(|e| invalid(format!("line {}: not COCO keypoints: {e}", e.line())))?
-    {
-        File::Dataset { annotations } => annotations,
-        File::Results(entries) => entries,
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        invalid(format!(
+            "line {}, column {}: not JSON: {e}",
+            e.line(),
+            e.column()
+        ))
+    })?;
+    // A COCO dataset (an object with `annotations`) or a results list (an array).
+    let list = match &value {
+        serde_json::Value::Array(list) => list,
+        serde_json::Value::Object(object) => match object.get("annotations") {
+            Some(serde_json::Value::Array(list)) => list,
+            _ => {
+                return Err(invalid(
+                    "a COCO dataset needs an `annotations` list".to_owned(),
+                ));
+            }
+        },
+        _ => {
+            return Err(invalid(
+                "expected a COCO dataset (an object with `annotations`) or a results list (an array)"
+                    .to_owned(),
+            ));
+        }
     };
+    let entries: Vec<Entry> = list
+        .iter()
+        .enumerate()
+        .map(|(i, entry)| {
+            Entry::deserialize(entry).map_err(|e| invalid(format!("annotation {i}: {e}")))
+        })
+        .collect::<Result<_, _>>()?;
     let flags = entries.iter().all(|e| {
         e.keypoints
             .chunks(3)
