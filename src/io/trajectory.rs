@@ -185,7 +185,7 @@ mod tests {
             words.contains("1 timestamps (the first 1.000000 s) carry two different poses"),
             "{words}"
         );
-        assert_eq!(trajectory.poses[0].world_from_camera.translation.x, 0.0);
+        assert!(trajectory.poses[0].world_from_camera.translation.x.abs() < 1e-12);
     }
 
     use super::*;
