@@ -200,6 +200,15 @@ pub struct Sequence {
     klg: Option<KlgLog>,
 }
 
+/// A frame's decoding error as a problem located at the frame (the words without their
+/// own "frame N:" prefix, which the location gives).
+fn frame_problem(frame: usize, error: &FrameError) -> Problem {
+    let words = error.to_string();
+    let prefix = format!("frame {frame}: ");
+    let message = words.strip_prefix(&prefix).unwrap_or(&words).to_owned();
+    Problem::error(None, Some(Location::Frame(frame)), message)
+}
+
 fn file_problem(path: &Path, message: impl Into<String>) -> Problem {
     Problem::error(Some(path.to_owned()), None, message)
 }
@@ -422,12 +431,10 @@ impl Sequence {
                 continue;
             }
             if let Err(e) = self.load_depth(index) {
-                // The error names the frame already.
-                problems.push(Problem::error(None, None, e.to_string()));
+                problems.push(frame_problem(index, &e));
             }
             if let Err(e) = self.load_rgb(index) {
-                // The error names the frame already.
-                problems.push(Problem::error(None, None, e.to_string()));
+                problems.push(frame_problem(index, &e));
             }
         }
         problems
@@ -455,9 +462,7 @@ impl Sequence {
             match self.load_depth(frame) {
                 Ok(depth) => medians.extend(depth.median_valid_depth_m().map(f64::from)),
                 Err(e) => {
-                    // The error names the frame already.
-                    self.problems
-                        .push(Problem::error(None, None, e.to_string()));
+                    self.problems.push(frame_problem(frame, &e));
                     self.frames[frame].unusable =
                         Some(FrameUnusable::UnreadableDepth(e.to_string()));
                 }
