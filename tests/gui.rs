@@ -651,3 +651,93 @@ fn a_folder_that_is_no_sequence_is_explained_in_words_and_the_open_one_stays() {
         std::path::absolute(&other).unwrap()
     );
 }
+
+#[test]
+fn a_shift_click_near_a_corner_places_the_keypoint_on_the_corner_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let truth = read_annotation(&sequence.join("annotation.json")).unwrap();
+    std::fs::remove_file(sequence.join("annotation.json")).unwrap();
+    let opened = open_for_labelling(
+        &sample(),
+        None,
+        &OpenOptions::default(),
+        PipelineParams::default(),
+    )
+    .unwrap();
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("class").click();
+    harness.run_steps(3);
+    harness.get_by_label("crate").click();
+    harness.run_steps(3);
+    harness.get_by_label("Add object").click();
+    harness.run_steps(3);
+    wait_until(&mut harness, KpaApp::picker_ready);
+    let (lo, hi) = truth.keypoint_bounds_m().unwrap();
+    {
+        let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
+        view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
+    }
+    harness.run_steps(2);
+    let camera = harness.state().session.as_ref().unwrap().scene_view.camera;
+    let size = scene_view_size(&harness);
+    let mesh = &opened.scene.reconstruction;
+    // A visible point of the surface 5–15 mm from each box corner (not the corner).
+    let mut placed_near = Vec::new();
+    for k in truth.objects[0]
+        .keypoints
+        .iter()
+        .filter(|k| k.name.starts_with("top_") || k.name.starts_with("bottom_"))
+    {
+        let corner = DVec3::from_array(k.position_m);
+        let near = mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| mesh.positions_m[i as usize].as_dvec3()))
+            .flat_map(|[a, b, c]| {
+                [0.2, 0.5, 0.8].map(|w| corner + (a + b + c - 3.0 * corner) / 3.0 * w)
+            })
+            .filter(|p| (0.005..0.015).contains(&(*p - corner).length()))
+            .find(|p| visible_from(&camera, size, &opened.scene, *p));
+        if let Some(point) = near {
+            placed_near.push((k.name.clone(), corner, point));
+        }
+        if placed_near.len() == 3 {
+            break;
+        }
+    }
+    assert!(!placed_near.is_empty(), "no corner is seen");
+    for (name, _, point) in &placed_near {
+        harness.get_by_label_contains(&format!(" {name}")).click();
+        harness.run_steps(2);
+        let pos = harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene_view
+            .screen_position(*point)
+            .unwrap();
+        harness.event(Event::ModifiersChanged(Modifiers::SHIFT));
+        click_at(&mut harness, pos);
+        harness.event(Event::ModifiersChanged(Modifiers::NONE));
+        harness.run_steps(2);
+        harness.get_by_label_contains("snapped to the corner");
+    }
+    let placed = annotation_of(&harness);
+    for (name, corner, _) in &placed_near {
+        let k = placed.objects[0]
+            .keypoints
+            .iter()
+            .find(|k| &k.name == name)
+            .unwrap();
+        let error_m = (DVec3::from_array(k.position_m) - *corner).length();
+        assert!(
+            error_m < 1e-3,
+            "{name}: {:.2} mm from the corner",
+            1e3 * error_m
+        );
+        // At a corner the window saves no one-face normal.
+        assert_eq!(k.normal, None, "{name}");
+    }
+}

@@ -272,7 +272,17 @@ fn apply_to_session(
             session.selected = Some((object, keypoint));
         }
         Command::ArmKeypoint(name) => session.armed = Some(name),
-        Command::PlaceKeypoint { position_m, normal } => {
+        Command::PlaceKeypoint {
+            position_m,
+            normal,
+            snap,
+        } => {
+            let position_m = if snap {
+                session.snap(position_m)
+            } else {
+                session.last_snap = None;
+                position_m
+            };
             session.place_keypoint(library, position_m, normal);
         }
         Command::DragKeypoint {

@@ -56,6 +56,8 @@ pub enum Command {
         position_m: DVec3,
         /// The surface normal there.
         normal: DVec3,
+        /// Snap to the nearest corner, edge or vertex first (Shift held).
+        snap: bool,
     },
     /// Move a keypoint while it is dragged (one undo step per drag).
     DragKeypoint {

@@ -21,7 +21,9 @@ pub fn scene_tab_ui(
     let next = session.next_keypoint(library);
     ui.horizontal(|ui| {
         match (&next, session.active_object) {
-            (Some(name), Some(_)) => ui.label(format!("Click the surface to place “{name}”")),
+            (Some(name), Some(_)) => ui
+                .label(format!("Click the surface to place “{name}”"))
+                .on_hover_text("Shift+click snaps to the nearest corner, edge or vertex"),
             (None, Some(_)) => ui.label("All keypoints of this object are placed"),
             _ => ui.label("Add an object to place keypoints"),
         };
@@ -31,6 +33,9 @@ pub fn scene_tab_ui(
         if session.picker.get().is_none() {
             ui.spinner();
             ui.label("building the picking BVH...");
+        }
+        if let Some(snap) = &session.last_snap {
+            ui.label(snap);
         }
         if show_timings {
             ui.label(format!(
@@ -67,6 +72,7 @@ pub fn scene_tab_ui(
         commands.push(Command::PlaceKeypoint {
             position_m: hit.position_m,
             normal: hit.normal,
+            snap: ui.input(|i| i.modifiers.shift),
         });
     }
     if let Some(((object, keypoint), hit)) = response.dragged_marker {

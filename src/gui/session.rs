@@ -72,6 +72,8 @@ pub struct Session {
     pub selected: Option<(usize, usize)>,
     /// The keypoint to place next when the user picked one out of order.
     pub armed: Option<String>,
+    /// What the last Shift+click snapped to, in words.
+    pub last_snap: Option<String>,
     /// Export in progress.
     pub export: Option<ExportJob>,
     /// What the last export did, in words.
@@ -164,6 +166,7 @@ impl Session {
             active_object: (!annotation.objects.is_empty()).then_some(0),
             selected: None,
             armed: None,
+            last_snap: None,
             export: None,
             export_message: None,
             drift: None,
@@ -269,6 +272,27 @@ impl Session {
         );
         let directions = surface_directions_near(reconstruction, position_m, radius_m);
         (directions.len() <= 1).then(|| hit_normal.to_array())
+    }
+
+    /// The feature a Shift+click at `position_m` snaps to (within twice the normal test's
+    /// radius), saying what it found in `last_snap`; the click itself when nothing is near.
+    pub fn snap(&mut self, position_m: DVec3) -> DVec3 {
+        use crate::geometry::snapping::snap_to_feature;
+        let radius_m = 2.0 * self.scene.params.visibility.min_normal_radius_m;
+        if let Some(snap) = snap_to_feature(&self.scene.reconstruction, position_m, radius_m) {
+            self.last_snap = Some(format!(
+                "snapped to the {} {:.1} mm from the click",
+                snap.kind.words(),
+                1000.0 * snap.distance_m
+            ));
+            snap.position_m
+        } else {
+            self.last_snap = Some(format!(
+                "nothing to snap to within {:.0} mm",
+                1000.0 * radius_m
+            ));
+            position_m
+        }
     }
 
     /// Adds an object of `class` with a fresh instance name; returns its index.
