@@ -4,28 +4,9 @@
 
 mod common;
 
+use common::{fails_saying, kpa, said};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn kpa(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kpa"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn said(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stdout).into_owned() + &String::from_utf8_lossy(&output.stderr)
-}
-
-fn fails_saying(output: &Output, words: &[&str]) {
-    let text = said(output);
-    assert!(!output.status.success(), "succeeded: {text}");
-    assert!(!text.contains("panicked"), "{text}");
-    for w in words {
-        assert!(text.contains(w), "missing {w:?} in {text}");
-    }
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -7,21 +7,12 @@
 
 mod common;
 
+use common::{kpa, said as stderr};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use rand::{Rng as _, SeedableRng as _};
-
-fn kpa(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kpa"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
 
 fn path(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -6,19 +6,9 @@
 
 mod common;
 
+use common::{kpa, said as text};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn kpa(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kpa"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(output: &Output) -> String {
-    String::from_utf8_lossy(&output.stdout).into_owned() + &String::from_utf8_lossy(&output.stderr)
-}
 
 /// Renames keypoints of the sample's gas can as a user with older names would have them,
 /// and adds a second object that matches its schema.

@@ -16,7 +16,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use crate::geometry::surface_normal::closest_point_on_triangle;
+use crate::geometry::surface_normal::map_triangles_near;
 use crate::model::{Reconstruction, ReconstructionKind};
 
 /// Normals this close in angle are one direction of the surface, degrees.
@@ -44,16 +44,11 @@ pub fn local_resolution_m(
     let radius = radius_m as f32;
     let p = &reconstruction.positions_m;
     let mut spacings: Vec<f32> = match reconstruction.kind {
-        ReconstructionKind::Mesh => reconstruction
-            .triangles
-            .par_iter()
-            .with_min_len(8192)
-            .filter_map(|t| {
-                let [a, b, c] = t.map(|i| p[i as usize]);
-                (closest_point_on_triangle(point, a, b, c).distance(point) <= radius)
-                    .then(|| a.distance(b).min(b.distance(c)).min(c.distance(a)))
+        ReconstructionKind::Mesh => {
+            map_triangles_near(reconstruction, point, radius, |_, [a, b, c]| {
+                Some(a.distance(b).min(b.distance(c)).min(c.distance(a)))
             })
-            .collect(),
+        }
         ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
             let radii = reconstruction.radii_m.as_ref()?;
             p.iter()
@@ -92,20 +87,13 @@ pub fn surface_directions_near(
     let point = point_m.as_vec3();
     let radius = radius_m as f32;
     let weighted: Vec<(f64, DVec3)> = match reconstruction.kind {
-        ReconstructionKind::Mesh => reconstruction
-            .triangles
-            .par_iter()
-            .with_min_len(8192)
-            .filter_map(|t| {
-                let [a, b, c] = t.map(|i| reconstruction.positions_m[i as usize]);
-                if closest_point_on_triangle(point, a, b, c).distance(point) > radius {
-                    return None;
-                }
+        ReconstructionKind::Mesh => {
+            map_triangles_near(reconstruction, point, radius, |_, [a, b, c]| {
                 let normal = (b - a).cross(c - a).try_normalize()?;
                 let area = area_inside(point, radius, a, b, c, normal);
                 (area > 0.0).then(|| (area, normal.as_dvec3()))
             })
-            .collect(),
+        }
         ReconstructionKind::Surfels | ReconstructionKind::PointCloud => reconstruction
             .positions_m
             .par_iter()

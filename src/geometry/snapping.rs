@@ -7,9 +7,8 @@
 use std::collections::BTreeMap;
 
 use glam::{DVec3, Vec3};
-use rayon::prelude::*;
 
-use crate::geometry::surface_normal::closest_point_on_triangle;
+use crate::geometry::surface_normal::map_triangles_near;
 use crate::model::{Reconstruction, ReconstructionKind};
 
 /// Faces meeting at more than this angle make a crease (an edge a keypoint can sit on),
@@ -80,17 +79,10 @@ pub fn snap_to_feature(
             .map(|q| snap(*q, SnapKind::Vertex));
     }
     // The triangles near the click, with their unit normals.
-    let near: Vec<([u32; 3], Vec3)> = reconstruction
-        .triangles
-        .par_iter()
-        .with_min_len(8192)
-        .filter_map(|t| {
-            let [a, b, c] = t.map(|i| p[i as usize]);
-            (closest_point_on_triangle(point, a, b, c).distance(point) <= radius)
-                .then(|| (*t, (b - a).cross(c - a).try_normalize()))
-                .and_then(|(t, n)| Some((t, n?)))
-        })
-        .collect();
+    let near: Vec<([u32; 3], Vec3)> =
+        map_triangles_near(reconstruction, point, radius, |t, [a, b, c]| {
+            Some((t, (b - a).cross(c - a).try_normalize()?))
+        });
     let crease_cos = CREASE_ANGLE_DEG.to_radians().cos() as f32;
     // Vertices by position (meshes often repeat a corner's vertex once per face).
     let key = |v: u32| {

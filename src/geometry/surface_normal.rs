@@ -48,6 +48,30 @@ pub fn closest_point_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
     a + ab * (vb * denominator) + ac * (vc * denominator)
 }
 
+/// `f` of each triangle (its index and corners) whose nearest point lies within
+/// `radius_m` of `point_m`, in parallel, in triangle order; the triangles `f` returns
+/// `None` for are left out.
+pub fn map_triangles_near<T: Send>(
+    reconstruction: &Reconstruction,
+    point_m: Vec3,
+    radius_m: f32,
+    f: impl Fn([u32; 3], [Vec3; 3]) -> Option<T> + Sync,
+) -> Vec<T> {
+    let p = &reconstruction.positions_m;
+    reconstruction
+        .triangles
+        .par_iter()
+        .with_min_len(8192)
+        .filter_map(|t| {
+            let [a, b, c] = t.map(|i| p[i as usize]);
+            if closest_point_on_triangle(point_m, a, b, c).distance(point_m) > radius_m {
+                return None;
+            }
+            f(*t, [a, b, c])
+        })
+        .collect()
+}
+
 /// The outward unit normal of the surface nearest to `point_m`, with the distance to that
 /// surface; `None` for an empty reconstruction or one without usable normals there.
 #[must_use]

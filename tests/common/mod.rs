@@ -125,3 +125,26 @@ pub fn sample(dir: &std::path::Path, name: &str) -> PathBuf {
     );
     target
 }
+
+/// Runs the `kpa` binary of this build with `args`.
+pub fn kpa(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_kpa"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// What a run printed, standard output then standard error.
+pub fn said(output: &std::process::Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned() + &String::from_utf8_lossy(&output.stderr)
+}
+
+/// Asserts that the run failed, without a panic, saying each of `words`.
+pub fn fails_saying(output: &std::process::Output, words: &[&str]) {
+    let text = said(output);
+    assert!(!output.status.success(), "succeeded: {text}");
+    assert!(!text.contains("panicked"), "{text}");
+    for w in words {
+        assert!(text.contains(w), "missing {w:?} in {text}");
+    }
+}
