@@ -80,23 +80,40 @@ fn surroundings_of(
 }
 
 /// The objects of `annotation` prepared on `reconstruction`.
+/// The objects of `annotation` prepared on `reconstruction`; keypoints unchanged since
+/// `previous` keep what was found around them (each costs scans of the reconstruction).
 fn prepare_objects(
     reconstruction: &Reconstruction,
     annotation: &Annotation,
     library: &ClassLibrary,
     params: &PipelineParams,
+    previous: &[PreparedObject],
 ) -> Vec<PreparedObject> {
     annotation
         .objects
         .iter()
-        .map(|o| PreparedObject::new(o, library.get(&o.class), reconstruction, &params.visibility))
+        .map(|o| {
+            PreparedObject::new_reusing(
+                o,
+                library.get(&o.class),
+                reconstruction,
+                &params.visibility,
+                previous,
+            )
+        })
         .collect()
 }
 
 impl LabellingScene {
     /// Prepares the objects of an edited annotation again, keeping the reconstruction.
     pub fn set_annotation(&mut self, annotation: &Annotation, library: &ClassLibrary) {
-        self.objects = prepare_objects(&self.reconstruction, annotation, library, &self.params);
+        self.objects = prepare_objects(
+            &self.reconstruction,
+            annotation,
+            library,
+            &self.params,
+            &self.objects,
+        );
         self.surroundings = surroundings_of(&self.reconstruction, &self.objects, &self.params);
     }
 
@@ -110,7 +127,7 @@ impl LabellingScene {
         params: PipelineParams,
     ) -> Self {
         let reconstruction = reconstruction.into();
-        let objects = prepare_objects(&reconstruction, annotation, library, &params);
+        let objects = prepare_objects(&reconstruction, annotation, library, &params, &[]);
         let face_normals = match reconstruction.kind {
             ReconstructionKind::Mesh => reconstruction
                 .triangles

@@ -52,6 +52,7 @@ impl Case {
                 position_m,
                 normal,
                 directions: Vec::new(),
+                annotated_normal: None,
             },
             &CAMERA,
             &camera_from_world,

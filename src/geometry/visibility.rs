@@ -87,6 +87,8 @@ pub struct PreparedKeypoint {
     /// normal, world frame (see [`crate::geometry::keypoint_normals`]); empty: `normal`
     /// alone.
     pub directions: Vec<DVec3>,
+    /// The annotation's normal, when it has one.
+    pub annotated_normal: Option<DVec3>,
 }
 
 impl PreparedKeypoint {
@@ -140,6 +142,21 @@ impl PreparedObject {
         reconstruction: &Reconstruction,
         params: &VisibilityParams,
     ) -> Self {
+        Self::new_reusing(object, schema, reconstruction, params, &[])
+    }
+
+    /// As [`PreparedObject::new`], taking a keypoint's normal and surface directions
+    /// from `previous` objects (prepared on the same reconstruction with the same
+    /// parameters) where a keypoint of the same position and saved normal was: a window
+    /// editing one keypoint does not scan the reconstruction again for the others.
+    #[must_use]
+    pub fn new_reusing(
+        object: &AnnotatedObject,
+        schema: Option<&ClassSchema>,
+        reconstruction: &Reconstruction,
+        params: &VisibilityParams,
+        previous: &[Self],
+    ) -> Self {
         let keypoint_names = KeypointList::of(object, schema).names;
         let keypoints: Vec<Option<PreparedKeypoint>> = keypoint_names
             .iter()
@@ -149,6 +166,13 @@ impl PreparedObject {
                 let annotated_normal = annotated
                     .normal
                     .and_then(|n| DVec3::from_array(n).try_normalize());
+                let unchanged = previous
+                    .iter()
+                    .flat_map(|o| o.keypoints.iter().flatten())
+                    .find(|k| k.position_m == position_m && k.annotated_normal == annotated_normal);
+                if let Some(known) = unchanged {
+                    return Some(known.clone());
+                }
                 let normal = annotated_normal.unwrap_or_else(|| {
                     surface_normal_near(reconstruction, position_m.as_vec3())
                         .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3())
@@ -161,6 +185,7 @@ impl PreparedObject {
                     position_m,
                     normal,
                     directions,
+                    annotated_normal,
                 })
             })
             .collect();
