@@ -359,12 +359,23 @@ fn damaged_inputs_are_named_once_and_reported_by_the_export_too() {
         .unwrap()
         .to_owned();
     std::fs::write(sequence.join(&tenth), b"not a png").unwrap();
+    // The first frame's depth image too: it must not set the size of the good ones.
+    let first = depth_list
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .to_owned();
+    std::fs::write(sequence.join(&first), b"\x89PNG\r\n\x1a\nbroken").unwrap();
     let info = kpa(&["info", s(&sequence)]);
     let text = said(&info);
     assert!(
         text.contains("frame 10: ") && !text.contains("frame 10: frame 10"),
         "{text}"
     );
+    assert!(text.contains("resolution      320x240 px"), "{text}");
     let out = dir.path().join("out");
     let export = kpa(&[
         "--export",
@@ -383,7 +394,8 @@ fn damaged_inputs_are_named_once_and_reported_by_the_export_too() {
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("crate-mesh/summary.json")).unwrap())
             .unwrap();
-    assert_eq!(summary["input_errors"].as_array().unwrap().len(), 1);
+    assert_eq!(summary["labelled"], 48, "{summary}");
+    assert!(!summary["input_errors"].as_array().unwrap().is_empty());
     // A folder that is not there is named as such, not as a missing annotation.
     let missing = kpa(&["--export", s(&dir.path().join("nowhere")), "--out", s(&out)]);
     fails_saying(&missing, &["nowhere: not a folder"]);

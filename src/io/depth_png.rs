@@ -26,6 +26,14 @@ pub enum ImageFileError {
         /// What the decoder said.
         message: String,
     },
+    /// The image could not be written (a full disk, a folder that is gone).
+    #[error("{}: cannot write image: {message}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What the encoder or the system said.
+        message: String,
+    },
     /// Decoded, but not what this kind of file must hold.
     #[error("{}: {message}", path.display())]
     Unexpected {
@@ -125,7 +133,7 @@ pub fn write_depth_png(
                     raw.len()
                 ),
             })?;
-    buffer.save(path).map_err(|e| ImageFileError::Decode {
+    buffer.save(path).map_err(|e| ImageFileError::Write {
         path: path.to_owned(),
         message: e.to_string(),
     })
@@ -148,8 +156,23 @@ pub fn write_rgb(path: &Path, image: &RgbImage) -> Result<(), ImageFileError> {
             path: path.to_owned(),
             message: "pixel buffer does not match the image size".to_owned(),
         })?;
-    buffer.save(path).map_err(|e| ImageFileError::Decode {
+    buffer.save(path).map_err(|e| ImageFileError::Write {
         path: path.to_owned(),
         message: e.to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_write_that_fails_says_it_could_not_write_not_decode() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gone/0.png");
+        let error = write_depth_png(&path, 2, 1, &[1, 2])
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("gone/0.png: cannot write image"), "{error}");
+    }
 }

@@ -692,40 +692,54 @@ fn mark_missing_files(root: &Path, frames: &mut [Frame], problems: &mut Vec<Prob
     }
 }
 
+/// Frames tried for the image size before giving up.
+const SIZE_CANDIDATE_FRAMES: usize = 10;
+
+/// The image size of the first frame whose depth image header reads (one bad file does
+/// not set the size of every good frame; the unreadable ones are reported).
 fn first_image_size(
     root: &Path,
     frames: &[Frame],
     problems: &mut Vec<Problem>,
 ) -> Option<(u32, u32)> {
-    let frame = frames.iter().find(|f| f.unusable.is_none())?;
-    let ImageSource::File(depth) = &frame.depth else {
-        return None;
-    };
-    let depth_path = root.join(depth);
-    let depth_size = image::image_dimensions(&depth_path);
-    let rgb_size = match &frame.rgb {
-        Some(ImageSource::File(rgb)) => image::image_dimensions(root.join(rgb)).ok(),
-        _ => None,
-    };
-    match (depth_size, rgb_size) {
-        (Ok(d), Some(c)) if d != c => {
-            problems.push(Problem::warning(
-                None,
-                None,
-                format!("depth images are {}×{} but RGB images {}×{}; kpa assumes registered images of one size", d.0, d.1, c.0, c.1),
-            ));
-            Some(d)
-        }
-        (Ok(d), _) => Some(d),
-        (Err(e), c) => {
-            problems.push(Problem::error(
-                Some(depth_path),
-                None,
-                format!("cannot read image size: {e}"),
-            ));
-            c
+    let mut rgb_fallback = None;
+    for frame in frames
+        .iter()
+        .filter(|f| f.unusable.is_none())
+        .take(SIZE_CANDIDATE_FRAMES)
+    {
+        let ImageSource::File(depth) = &frame.depth else {
+            return None;
+        };
+        let depth_path = root.join(depth);
+        let rgb_size = match &frame.rgb {
+            Some(ImageSource::File(rgb)) => image::image_dimensions(root.join(rgb)).ok(),
+            _ => None,
+        };
+        match image::image_dimensions(&depth_path) {
+            Ok(d) => {
+                if let Some(c) = rgb_size
+                    && c != d
+                {
+                    problems.push(Problem::warning(
+                        None,
+                        None,
+                        format!("depth images are {}×{} but RGB images {}×{}; kpa assumes registered images of one size", d.0, d.1, c.0, c.1),
+                    ));
+                }
+                return Some(d);
+            }
+            Err(e) => {
+                problems.push(Problem::error(
+                    Some(depth_path),
+                    None,
+                    format!("cannot read image size: {e}"),
+                ));
+                rgb_fallback = rgb_fallback.or(rgb_size);
+            }
         }
     }
+    rgb_fallback
 }
 
 fn open_klg(

@@ -207,11 +207,26 @@ pub fn write_synthetic_sequence(
     for sub in ["rgb", "depth", "synthetic"] {
         std::fs::create_dir_all(staging.join(sub)).map_err(file_error(&staging))?;
     }
-    let facts = write_into(&staging, options, schema, &scene)?;
+    let facts = match write_into(&staging, options, schema, &scene) {
+        Ok(facts) => facts,
+        Err(e) => {
+            // Nothing half-written stays behind (a full disk, say).
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e);
+        }
+    };
+    // Replace by moving the old folder aside first: a kill leaves one of them whole.
+    let aside = folder.with_file_name(format!(".{name}.old-{}", std::process::id()));
     if folder.exists() {
-        std::fs::remove_dir_all(folder).map_err(file_error(folder))?;
+        std::fs::rename(folder, &aside).map_err(file_error(folder))?;
     }
-    std::fs::rename(&staging, folder).map_err(file_error(folder))?;
+    if let Err(e) = std::fs::rename(&staging, folder) {
+        let _ = std::fs::rename(&aside, folder);
+        return Err(file_error(folder)(e).into());
+    }
+    if aside.exists() {
+        std::fs::remove_dir_all(&aside).map_err(file_error(&aside))?;
+    }
     Ok(facts)
 }
 
