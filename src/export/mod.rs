@@ -1,7 +1,9 @@
 //! The headless labelling run (`kpa --export`) and its label writers, one file per format.
 
 pub mod bop;
+pub mod checks;
 pub mod coco;
+pub mod error;
 pub mod format;
 pub mod frame;
 pub mod frames_jsonl;
@@ -14,5 +16,6 @@ pub mod shape_models;
 pub mod skip;
 pub mod staging;
 pub mod streamed;
+pub mod summary;
 pub mod writer;
 pub mod yolo;

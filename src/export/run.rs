@@ -6,16 +6,21 @@
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use serde::Serialize;
 
+use crate::export::checks::{
+    check_colour_image, check_input, check_instance_files, check_keypoint_lists,
+    check_output_location, resolved,
+};
+pub use crate::export::error::ExportError;
 use crate::export::format::Formats;
 use crate::export::frame::{
     FrameRecords, ImageLink, LabelledFrame, OutputPaths, extracted_image_name,
 };
 use crate::export::layout::ClassLayout;
 use crate::export::progress::Progress;
-use crate::export::skip::{FrameSkip, SkipCounts, SkipReason, serialize_counts};
-use crate::export::staging::{Staging, StagingError};
+use crate::export::skip::{FrameSkip, SkipCounts, SkipReason};
+use crate::export::staging::Staging;
+pub use crate::export::summary::{SequenceSummary, describe_skips};
 use crate::export::writer::{
     LabelWriter, WriteError, WriterSetup, create_dir, finish_writers, open_writers,
 };
@@ -109,177 +114,6 @@ impl Default for ExportOptions {
     }
 }
 
-/// What a run did with one sequence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SequenceSummary {
-    /// The sequence folder, as given (`summary.json` stores it absolute, so that a
-    /// review of the labels finds it from any folder).
-    #[serde(serialize_with = "serialize_absolute")]
-    pub sequence: PathBuf,
-    /// Where its labels went (`None` when skipped; not written to `summary.json`, which
-    /// lies in that folder).
-    #[serde(skip)]
-    pub output: Option<PathBuf>,
-    /// Why the whole sequence was passed over, if it was.
-    pub skipped_because: Option<String>,
-    /// Frames in the sequence.
-    pub frames: usize,
-    /// Frames labelled.
-    pub labelled: usize,
-    /// Frames not labelled, by reason.
-    #[serde(serialize_with = "serialize_counts")]
-    pub skipped: SkipCounts,
-    /// Objects not labelled, with why (unknown or duplicated keypoint names).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub refused_objects: Vec<String>,
-    /// Errors found in the input while opening it (a damaged log, missing images), as
-    /// `kpa info` words them: the run went on without what they concern.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub input_errors: Vec<String>,
-    /// Keypoint problems labelled anyway (unplaced keypoints; with
-    /// `allow_unknown_keypoints`, the dropped ones), in words.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub keypoint_warnings: Vec<String>,
-    /// Object-frames whose refinement was flagged (left as projected).
-    pub flagged: usize,
-    /// Mean ICP fitness of the refined object-frames.
-    pub mean_fitness: Option<f64>,
-    /// Frames per second of the labelling (not written to `summary.json`, which must not
-    /// depend on the machine).
-    #[serde(skip)]
-    pub frames_per_second: f64,
-}
-
-fn serialize_absolute<S: serde::Serializer>(path: &Path, serializer: S) -> Result<S::Ok, S::Error> {
-    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
-    serializer.collect_str(&absolute.display())
-}
-
-impl SequenceSummary {
-    /// The summary of `sequence` before anything is labelled.
-    #[must_use]
-    pub fn empty(sequence: &Path) -> Self {
-        Self {
-            sequence: sequence.to_owned(),
-            output: None,
-            skipped_because: None,
-            frames: 0,
-            labelled: 0,
-            skipped: SkipCounts::new(),
-            refused_objects: Vec::new(),
-            input_errors: Vec::new(),
-            keypoint_warnings: Vec::new(),
-            flagged: 0,
-            mean_fitness: None,
-            frames_per_second: 0.0,
-        }
-    }
-}
-
-/// A sequence could not be exported.
-#[derive(Debug, thiserror::Error)]
-pub enum ExportError {
-    /// No annotation.
-    #[error(transparent)]
-    Annotation(#[from] crate::io::annotation::AnnotationError),
-    /// The sequence or its reconstruction could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
-    /// The output folder.
-    #[error(transparent)]
-    Staging(#[from] StagingError),
-    /// A writer.
-    #[error(transparent)]
-    Write(#[from] WriteError),
-    /// The run was cancelled; nothing was written.
-    #[error("{0}: export cancelled, nothing written")]
-    Cancelled(PathBuf),
-    /// No frame could be labelled: the run failed, and labels already there are kept.
-    #[error("{}: no frame was labelled ({}); nothing written, existing labels kept", sequence.display(), describe_skips(skipped, *frames))]
-    NothingLabelled {
-        /// The sequence.
-        sequence: PathBuf,
-        /// Frames in it.
-        frames: usize,
-        /// Why each frame was passed over.
-        skipped: SkipCounts,
-    },
-    /// The output folder would replace, hold or lie among a sequence's own files.
-    #[error("{}: the output folder {} {relation} the sequence {}; choose another --out", sequence.display(), destination.display(), other.display())]
-    OutputOverlapsSequence {
-        /// The sequence exported.
-        sequence: PathBuf,
-        /// Its output folder.
-        destination: PathBuf,
-        /// How they overlap, in words.
-        relation: &'static str,
-        /// The sequence it overlaps (this one or another of the run).
-        other: PathBuf,
-    },
-    /// The intrinsics the sequence asks for are unusable: labels would be wrong.
-    #[error("{}: {problems}; fix the calibration (kpa info lists it), nothing written", sequence.display())]
-    Intrinsics {
-        /// The sequence.
-        sequence: PathBuf,
-        /// What is wrong, as `kpa info` says it.
-        problems: String,
-    },
-    /// Every annotated object was refused (see [`SequenceSummary::refused_objects`]).
-    #[error("{}: no object can be labelled: {}; rename the keypoints (the window lists them), or pass --allow-unknown-keypoints to drop them", sequence.display(), reasons.join("; "))]
-    NoLabelableObject {
-        /// The sequence.
-        sequence: PathBuf,
-        /// Why each object was refused.
-        reasons: Vec<String>,
-    },
-    /// Two sequences of the run would write the same output folder.
-    #[error("{}: its output folder {} is also that of {}; export them to different --out folders", sequence.display(), destination.display(), other.display())]
-    SameOutput {
-        /// The sequence.
-        sequence: PathBuf,
-        /// The shared output folder.
-        destination: PathBuf,
-        /// The other sequence.
-        other: PathBuf,
-    },
-    /// Two objects would write the same shape model file.
-    #[error("{}: instances {first:?} and {second:?} would both write shape_model/{file}; rename one in the annotation", sequence.display())]
-    SameShapeModelFile {
-        /// The sequence.
-        sequence: PathBuf,
-        /// One instance.
-        first: String,
-        /// The other.
-        second: String,
-        /// The file both would write.
-        file: String,
-    },
-    /// kpa hit a bug while exporting this sequence; the other sequences go on.
-    #[error("{}: internal error, nothing written for this sequence (please report it): {message}", sequence.display())]
-    Panicked {
-        /// The sequence.
-        sequence: PathBuf,
-        /// The panic's message.
-        message: String,
-    },
-}
-
-/// Skip counts in words (`25 no pose, 3 missing image`), or why there was nothing.
-#[must_use]
-pub fn describe_skips(skipped: &SkipCounts, frames: usize) -> String {
-    if frames == 0 {
-        return "the sequence has no frames".to_owned();
-    }
-    if skipped.is_empty() {
-        return "none skipped".to_owned();
-    }
-    let reasons: Vec<String> = skipped
-        .iter()
-        .map(|(why, n)| format!("{n} {}", why.words()))
-        .collect();
-    format!("skipped: {}", reasons.join(", "))
-}
-
 /// In debug builds, a sequence whose path this environment variable names panics when
 /// exported (for the tests of one sequence's failure staying its own).
 pub const PANIC_HOOK_VARIABLE: &str = "KPA_TEST_PANIC_IN_SEQUENCE";
@@ -350,63 +184,6 @@ pub fn export_sequences(
         .collect()
 }
 
-/// `path` made absolute, with the part that exists resolved (symbolic links, `..`).
-fn resolved(path: &Path) -> PathBuf {
-    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
-    let mut existing = absolute.as_path();
-    let mut rest = Vec::new();
-    loop {
-        if let Ok(canonical) = std::fs::canonicalize(existing) {
-            let mut out = canonical;
-            for part in rest.iter().rev() {
-                if *part == std::ffi::OsStr::new("..") {
-                    out.pop();
-                } else if *part != std::ffi::OsStr::new(".") {
-                    out.push(part);
-                }
-            }
-            return out;
-        }
-        match (existing.parent(), existing.file_name()) {
-            (Some(parent), Some(name)) => {
-                rest.push(name.to_owned());
-                existing = parent;
-            }
-            _ => return absolute,
-        }
-    }
-}
-
-/// The output of `sequence` must not be, hold or lie inside any sequence of the run,
-/// except in a sequence's own `labels/` folder.
-fn check_output_location(
-    sequence: &Path,
-    destination: &Path,
-    sequences: &[PathBuf],
-) -> Result<(), ExportError> {
-    for other in sequences.iter().filter(|s| s.is_dir()) {
-        let root = resolved(other);
-        let relation = if root == destination {
-            Some("is")
-        } else if root.starts_with(destination) {
-            Some("holds")
-        } else if destination.starts_with(&root) && !destination.starts_with(root.join("labels")) {
-            Some("lies inside")
-        } else {
-            None
-        };
-        if let Some(relation) = relation {
-            return Err(ExportError::OutputOverlapsSequence {
-                sequence: sequence.to_owned(),
-                destination: destination.to_owned(),
-                relation,
-                other: other.clone(),
-            });
-        }
-    }
-    Ok(())
-}
-
 fn export_sequence(
     root: &Path,
     options: &ExportOptions,
@@ -426,13 +203,8 @@ fn export_sequence(
         summary.skipped_because = Some(skip_words(&annotation));
         return Ok(summary);
     }
-    let annotation = check_keypoint_lists(annotation, library, options, &mut summary);
-    if annotation.objects.is_empty() && !summary.refused_objects.is_empty() {
-        return Err(ExportError::NoLabelableObject {
-            sequence: root.to_owned(),
-            reasons: summary.refused_objects,
-        });
-    }
+    let allow_unknown = options.allow_unknown_keypoints;
+    let annotation = check_keypoint_lists(root, annotation, library, allow_unknown, &mut summary)?;
     let destination = output_folder(root, options);
     // Fail before any work when the output exists.
     let staging = Staging::new(&destination, options.force)?;
@@ -694,26 +466,6 @@ fn label_sequence_frame(
     })
 }
 
-/// Instances must write distinct shape model files (`a/b` and `a_b` would not).
-fn check_instance_files(
-    root: &Path,
-    objects: &[crate::geometry::visibility::PreparedObject],
-) -> Result<(), ExportError> {
-    let mut seen: std::collections::BTreeMap<String, &str> = std::collections::BTreeMap::new();
-    for object in objects {
-        let stem = crate::pose::shape_model::instance_file_stem(&object.instance);
-        if let Some(first) = seen.insert(stem.clone(), &object.instance) {
-            return Err(ExportError::SameShapeModelFile {
-                sequence: root.to_owned(),
-                first: first.to_owned(),
-                second: object.instance.clone(),
-                file: format!("{stem}.json"),
-            });
-        }
-    }
-    Ok(())
-}
-
 /// The test hook of [`PANIC_HOOK_VARIABLE`] (debug builds only): a bug in one sequence
 /// must not stop the others.
 fn panic_if_asked(root: &Path) {
@@ -734,79 +486,4 @@ fn skip_words(annotation: &Annotation) -> String {
             .map(|r| format!(": {r}"))
             .unwrap_or_default()
     )
-}
-
-/// Keeps the objects whose keypoints match their class's list; the others are refused
-/// (or, with `allow_unknown_keypoints`, labelled without the keypoints that do not fit),
-/// and the summary says so.
-fn check_keypoint_lists(
-    mut annotation: Annotation,
-    library: &ClassLibrary,
-    options: &ExportOptions,
-    summary: &mut SequenceSummary,
-) -> Annotation {
-    annotation.objects.retain(|object| {
-        let list =
-            crate::model::keypoint_list::KeypointList::of(object, library.get(&object.class));
-        let source = library
-            .source_of(&object.class)
-            .map(|p| p.display().to_string());
-        let problems = list.problems(object, source.as_deref());
-        let refuse = !list.is_labelable() && !options.allow_unknown_keypoints;
-        for (error, words) in problems {
-            if error && refuse {
-                summary.refused_objects.push(words);
-            } else {
-                summary.keypoint_warnings.push(words);
-            }
-        }
-        !refuse
-    });
-    annotation
-}
-
-/// The labels refer to the frame's colour image: it must be readable and of the depth
-/// images' size (read from its header, not decoded).
-fn check_colour_image(path: &Path, intrinsics: &crate::model::Intrinsics) -> Result<(), String> {
-    let (width, height) = image::ImageReader::open(path)
-        .and_then(image::ImageReader::with_guessed_format)
-        .map_err(|e| format!("{}: {e}", path.display()))?
-        .into_dimensions()
-        .map_err(|e| format!("{}: unreadable image header: {e}", path.display()))?;
-    if (width, height) != (intrinsics.width_px, intrinsics.height_px) {
-        return Err(format!(
-            "{}: the colour image is {width}×{height} px, the depth images {}×{} px",
-            path.display(),
-            intrinsics.width_px,
-            intrinsics.height_px
-        ));
-    }
-    Ok(())
-}
-
-/// Notes the input's errors in the summary; labels made with fallback intrinsics would be
-/// wrong, so what `kpa info` reports about them stops the export.
-fn check_input(
-    root: &Path,
-    sequence: &Sequence,
-    summary: &mut SequenceSummary,
-) -> Result<(), ExportError> {
-    summary.input_errors = sequence
-        .problems
-        .iter()
-        .filter(|p| p.severity == crate::model::Severity::Error)
-        .map(ToString::to_string)
-        .collect();
-    if sequence.intrinsics_errors.is_empty() {
-        return Ok(());
-    }
-    let words: Vec<String> = sequence
-        .intrinsics_errors
-        .iter()
-        .map(ToString::to_string)
-        .collect();
-    Err(ExportError::Intrinsics {
-        sequence: root.to_owned(),
-        problems: words.join("; "),
-    })
 }
