@@ -174,9 +174,15 @@ pub enum OpenError {
     /// The annotation.
     #[error(transparent)]
     Annotation(#[from] crate::io::annotation::AnnotationError),
-    /// The sequence has no reconstruction.
-    #[error("{}: no reconstruction to label with", .0.display())]
-    NoReconstruction(std::path::PathBuf),
+    /// The sequence has no usable reconstruction.
+    #[error("{}: no reconstruction to label with{}", folder.display(), if why.is_empty() { String::new() } else { format!(" ({})", why.join("; ")) })]
+    NoReconstruction {
+        /// The sequence folder.
+        folder: std::path::PathBuf,
+        /// Why the candidates found were not usable (unreadable PLY headers, a file
+        /// `sequence.toml` names that does not exist).
+        why: Vec<String>,
+    },
     /// The reconstruction is unreadable.
     #[error(transparent)]
     Reconstruction(#[from] crate::io::reconstruction::ReconstructionError),
@@ -207,9 +213,24 @@ pub fn prepare_for_labelling(
     params: PipelineParams,
 ) -> Result<OpenedSequence, OpenError> {
     let sequence = crate::io::sequence::Sequence::open(root, options)?;
-    let (reconstruction, _) = sequence
-        .load_reconstruction()
-        .ok_or_else(|| OpenError::NoReconstruction(root.to_owned()))??;
+    let (reconstruction, _) =
+        sequence
+            .load_reconstruction()
+            .ok_or_else(|| OpenError::NoReconstruction {
+                folder: root.to_owned(),
+                why: sequence
+                    .problems
+                    .iter()
+                    .filter(|p| {
+                        p.file.as_ref().is_some_and(|f| {
+                            f.extension().is_some_and(|e| {
+                                e.eq_ignore_ascii_case("ply") || e.eq_ignore_ascii_case("obj")
+                            })
+                        })
+                    })
+                    .map(|p| p.message.clone())
+                    .collect(),
+            })??;
     let scene = LabellingScene::new(
         reconstruction,
         &annotation,

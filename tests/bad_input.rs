@@ -434,3 +434,31 @@ fn detections_that_are_not_coco_keypoints_are_explained() {
         fails_saying(&run, &["d.json", words]);
     }
 }
+
+#[test]
+fn an_unreadable_reconstruction_is_named_with_its_reason_by_the_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = common::sample(dir.path(), "crate-mesh");
+    std::fs::write(
+        sequence.join("mesh.ply"),
+        "ply\nformat ascii 1.0\nelement vertex abc\nend_header\n",
+    )
+    .unwrap();
+    let run = kpa(&[
+        "--export",
+        s(&sequence),
+        "--out",
+        s(&dir.path().join("out")),
+    ]);
+    fails_saying(
+        &run,
+        &[
+            "no reconstruction to label with",
+            "mesh.ply",
+            "header line 3",
+        ],
+    );
+    let text = said(&run);
+    let name = s(&sequence);
+    assert_eq!(text.matches(&format!("{name}: ")).count(), 1, "{text}");
+}

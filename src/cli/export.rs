@@ -105,7 +105,14 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
             }
             Err(error) => {
                 ok = false;
-                eprintln!("error: {}: {}", sequence.display(), describe_error(&error));
+                // Most errors name the sequence themselves; say it once.
+                let words = describe_error(&error);
+                let prefix = format!("{}: ", sequence.display());
+                if words.starts_with(&prefix) {
+                    eprintln!("error: {words}");
+                } else {
+                    eprintln!("error: {prefix}{words}");
+                }
             }
         }
     }
