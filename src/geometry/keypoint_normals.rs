@@ -16,7 +16,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use crate::geometry::surface_normal::map_triangles_near;
+use crate::geometry::surface_normal::{closest_point_on_triangle, map_triangles_near};
 use crate::model::{Reconstruction, ReconstructionKind};
 
 /// Normals this close in angle are one direction of the surface, degrees.
@@ -30,34 +30,63 @@ pub const MIN_SHARE: f64 = 0.08;
 const DISC_RINGS: usize = 4;
 const DISC_SECTORS: usize = 12;
 
-/// The spacing of the reconstruction's surface near `point_m`: the median shortest edge
-/// of the triangles within `radius_m` (meshes; long thin triangles along a flat side do
-/// not make a surface coarse), or the median radius of the surfels there (surfel maps; point clouds without radii give `None`), `None` where nothing is
-/// that near.
-#[must_use]
-pub fn local_resolution_m(
-    reconstruction: &Reconstruction,
-    point_m: DVec3,
-    radius_m: f64,
-) -> Option<f64> {
-    let point = point_m.as_vec3();
-    let radius = radius_m as f32;
-    let p = &reconstruction.positions_m;
-    let mut spacings: Vec<f32> = match reconstruction.kind {
+/// A primitive of the reconstruction near a point, with its distance to the point.
+enum Near {
+    /// A triangle's corners.
+    Triangle([Vec3; 3]),
+    /// A surfel (or point): its normal and its radius, when known.
+    Surfel { normal: Vec3, radius_m: Option<f32> },
+}
+
+/// The primitives within `radius_m` of `point`, with their distances, in one scan of the
+/// reconstruction.
+fn gather(reconstruction: &Reconstruction, point: Vec3, radius_m: f32) -> Vec<(f32, Near)> {
+    match reconstruction.kind {
         ReconstructionKind::Mesh => {
-            map_triangles_near(reconstruction, point, radius, |_, [a, b, c]| {
-                Some(a.distance(b).min(b.distance(c)).min(c.distance(a)))
+            map_triangles_near(reconstruction, point, radius_m, |_, corners| {
+                let [a, b, c] = corners;
+                let distance = closest_point_on_triangle(point, a, b, c).distance(point);
+                Some((distance, Near::Triangle(corners)))
             })
         }
-        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
-            let radii = reconstruction.radii_m.as_ref()?;
-            p.iter()
-                .zip(radii)
-                .filter(|(q, _)| q.distance(point) <= radius)
-                .map(|(_, r)| *r)
-                .collect()
-        }
-    };
+        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => reconstruction
+            .positions_m
+            .par_iter()
+            .enumerate()
+            .with_min_len(8192)
+            .filter_map(|(i, centre)| {
+                let distance = centre.distance(point);
+                (distance <= radius_m).then(|| {
+                    let surfel = Near::Surfel {
+                        normal: reconstruction.normals.get(i).copied().unwrap_or(Vec3::ZERO),
+                        radius_m: reconstruction
+                            .radii_m
+                            .as_ref()
+                            .and_then(|r| r.get(i))
+                            .copied(),
+                    };
+                    (distance, surfel)
+                })
+            })
+            .collect(),
+    }
+}
+
+/// The spacing of the surface among `near` within `radius_m`: the median shortest edge
+/// of the triangles (long thin triangles along a flat side do not make a surface
+/// coarse), or the median surfel radius; `None` where nothing is that near, or for
+/// points without radii.
+fn resolution_m(near: &[(f32, Near)], radius_m: f32) -> Option<f64> {
+    let mut spacings: Vec<f32> = near
+        .iter()
+        .filter(|(d, _)| *d <= radius_m)
+        .filter_map(|(_, primitive)| match primitive {
+            Near::Triangle([a, b, c]) => {
+                Some(a.distance(*b).min(b.distance(*c)).min(c.distance(*a)))
+            }
+            Near::Surfel { radius_m, .. } => *radius_m,
+        })
+        .collect();
     if spacings.is_empty() {
         return None;
     }
@@ -65,15 +94,36 @@ pub fn local_resolution_m(
     Some(f64::from(spacings[spacings.len() / 2]))
 }
 
-/// The radius around a keypoint at `point_m` whose surface the normal test reads: at
-/// least `min_radius_m` (a click's uncertainty); on a finer or coarser surface, twice its
-/// local spacing, but at most twice `min_radius_m` (a coarse mesh's big faces reach the
-/// keypoint whatever the radius).
-#[must_use]
-pub fn normal_radius_m(reconstruction: &Reconstruction, point_m: DVec3, min_radius_m: f64) -> f64 {
-    local_resolution_m(reconstruction, point_m, min_radius_m).map_or(min_radius_m, |r| {
-        (2.0 * r).clamp(min_radius_m, 2.0 * min_radius_m)
-    })
+/// The distinct directions of the surface among `near` within `radius_m` of `point`.
+fn directions(near: &[(f32, Near)], point: Vec3, radius_m: f64) -> Vec<DVec3> {
+    let radius = radius_m as f32;
+    let weighted: Vec<(f64, DVec3)> = near
+        .iter()
+        .filter(|(d, _)| *d <= radius)
+        .filter_map(|(distance, primitive)| match primitive {
+            Near::Triangle([a, b, c]) => {
+                let normal = (*b - *a).cross(*c - *a).try_normalize()?;
+                let area = area_inside(point, radius, *a, *b, *c, normal);
+                (area > 0.0).then(|| (area, normal.as_dvec3()))
+            }
+            Near::Surfel {
+                normal,
+                radius_m: disc,
+                ..
+            } => {
+                let normal = normal.as_dvec3().try_normalize()?;
+                // The disc's area, times about the part of it inside the ball.
+                let weight = disc.map_or(1.0, |disc| {
+                    let disc = f64::from(disc).max(1e-6);
+                    let inside =
+                        ((radius_m - f64::from(*distance)) / (2.0 * disc) + 0.5).clamp(0.0, 1.0);
+                    disc * disc * inside
+                });
+                (weight > 0.0).then_some((weight, normal))
+            }
+        })
+        .collect();
+    cluster(weighted)
 }
 
 /// The distinct outward directions of the surface within `radius_m` of `point_m`, unit
@@ -85,38 +135,30 @@ pub fn surface_directions_near(
     radius_m: f64,
 ) -> Vec<DVec3> {
     let point = point_m.as_vec3();
-    let radius = radius_m as f32;
-    let weighted: Vec<(f64, DVec3)> = match reconstruction.kind {
-        ReconstructionKind::Mesh => {
-            map_triangles_near(reconstruction, point, radius, |_, [a, b, c]| {
-                let normal = (b - a).cross(c - a).try_normalize()?;
-                let area = area_inside(point, radius, a, b, c, normal);
-                (area > 0.0).then(|| (area, normal.as_dvec3()))
-            })
-        }
-        ReconstructionKind::Surfels | ReconstructionKind::PointCloud => reconstruction
-            .positions_m
-            .par_iter()
-            .enumerate()
-            .with_min_len(8192)
-            .filter_map(|(i, p)| {
-                if p.distance(point) > radius {
-                    return None;
-                }
-                let normal = reconstruction.normals.get(i)?.as_dvec3().try_normalize()?;
-                // The disc's area, times about the part of it inside the ball.
-                let disc = reconstruction.radii_m.as_ref().and_then(|r| r.get(i));
-                let weight = disc.map_or(1.0, |disc| {
-                    let disc = f64::from(*disc).max(1e-6);
-                    let inside = ((radius_m - f64::from(p.distance(point))) / (2.0 * disc) + 0.5)
-                        .clamp(0.0, 1.0);
-                    disc * disc * inside
-                });
-                (weight > 0.0).then_some((weight, normal))
-            })
-            .collect(),
-    };
-    cluster(weighted)
+    directions(
+        &gather(reconstruction, point, radius_m as f32),
+        point,
+        radius_m,
+    )
+}
+
+/// The directions the normal test of a keypoint at `point_m` reads, from one scan of the
+/// reconstruction. The radius is at least `min_radius_m` (a click's offset from the
+/// corner it meant); on a coarser surface twice its local spacing there (the median
+/// shortest edge or surfel radius within `min_radius_m`), at most twice `min_radius_m`
+/// (a coarse mesh's big faces reach the keypoint whatever the radius).
+#[must_use]
+pub fn keypoint_directions(
+    reconstruction: &Reconstruction,
+    point_m: DVec3,
+    min_radius_m: f64,
+) -> Vec<DVec3> {
+    let point = point_m.as_vec3();
+    let near = gather(reconstruction, point, (2.0 * min_radius_m) as f32);
+    let radius_m = resolution_m(&near, min_radius_m as f32).map_or(min_radius_m, |r| {
+        (2.0 * r).clamp(min_radius_m, 2.0 * min_radius_m)
+    });
+    directions(&near, point, radius_m)
 }
 
 /// The area of triangle (a, b, c) inside the ball of `radius` around `point`: the ball

@@ -22,7 +22,7 @@
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::keypoint_normals::{normal_radius_m, surface_directions_near};
+use crate::geometry::keypoint_normals::keypoint_directions;
 use crate::geometry::render::{PixelWindow, RenderedDepth};
 use crate::geometry::surface_normal::surface_normal_near;
 use crate::model::annotation::AnnotatedObject;
@@ -177,9 +177,8 @@ impl PreparedObject {
                     surface_normal_near(reconstruction, position_m.as_vec3())
                         .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3())
                 });
-                let radius_m =
-                    normal_radius_m(reconstruction, position_m, params.min_normal_radius_m);
-                let mut directions = surface_directions_near(reconstruction, position_m, radius_m);
+                let mut directions =
+                    keypoint_directions(reconstruction, position_m, params.min_normal_radius_m);
                 directions.extend(annotated_normal);
                 Some(PreparedKeypoint {
                     position_m,

@@ -291,19 +291,18 @@ fn apply_to_session(
             position_m,
             normal,
         } => {
-            let normal = session.keypoint_normal(position_m, normal);
-            session.document.update_gesture(|a| {
-                if let Some(k) = a
-                    .objects
-                    .get_mut(object)
-                    .and_then(|o| o.keypoints.get_mut(keypoint))
-                {
-                    k.position_m = position_m.to_array();
-                    k.normal = normal;
-                }
-            });
+            // Which normal describes the keypoint is decided once, when the drag ends.
+            session.dragged = Some((object, keypoint, position_m, normal));
+            session.move_dragged(position_m, Some(normal.to_array()));
         }
-        Command::EndDrag => session.document.end_gesture(),
+        Command::EndDrag => {
+            if let Some((_, _, position_m, normal)) = session.dragged {
+                let normal = session.keypoint_normal(position_m, normal);
+                session.move_dragged(position_m, normal);
+            }
+            session.dragged = None;
+            session.document.end_gesture();
+        }
         Command::RenameKeypoint {
             object,
             keypoint,

@@ -74,6 +74,8 @@ pub struct Session {
     pub armed: Option<String>,
     /// What the last Shift+click snapped to, in words.
     pub last_snap: Option<String>,
+    /// The keypoint being dragged: (object, keypoint, where, the surface normal there).
+    pub dragged: Option<(usize, usize, DVec3, DVec3)>,
     /// Export in progress.
     pub export: Option<ExportJob>,
     /// What the last export did, in words.
@@ -167,6 +169,7 @@ impl Session {
             selected: None,
             armed: None,
             last_snap: None,
+            dragged: None,
             export: None,
             export_message: None,
             drift: None,
@@ -263,15 +266,30 @@ impl Session {
     /// normal would not describe the keypoint (the labels then read every face there).
     #[must_use]
     pub fn keypoint_normal(&self, position_m: DVec3, hit_normal: DVec3) -> Option<[f64; 3]> {
-        use crate::geometry::keypoint_normals::{normal_radius_m, surface_directions_near};
-        let reconstruction = &self.scene.reconstruction;
-        let radius_m = normal_radius_m(
-            reconstruction,
+        let directions = crate::geometry::keypoint_normals::keypoint_directions(
+            &self.scene.reconstruction,
             position_m,
             self.scene.params.visibility.min_normal_radius_m,
         );
-        let directions = surface_directions_near(reconstruction, position_m, radius_m);
         (directions.len() <= 1).then(|| hit_normal.to_array())
+    }
+
+    /// Moves the keypoint being dragged to `position_m` with `normal`, within the drag's
+    /// undo step.
+    pub fn move_dragged(&mut self, position_m: DVec3, normal: Option<[f64; 3]>) {
+        let Some((object, keypoint, ..)) = self.dragged else {
+            return;
+        };
+        self.document.update_gesture(|a| {
+            if let Some(k) = a
+                .objects
+                .get_mut(object)
+                .and_then(|o| o.keypoints.get_mut(keypoint))
+            {
+                k.position_m = position_m.to_array();
+                k.normal = normal;
+            }
+        });
     }
 
     /// The feature a Shift+click at `position_m` snaps to (within twice the normal test's
