@@ -129,16 +129,7 @@ pub fn describe(summary: &SequenceSummary) -> String {
     if let Some(reason) = &summary.skipped_because {
         return format!("{}: skipped: {reason}", summary.sequence.display());
     }
-    let skipped: Vec<String> = summary
-        .skipped
-        .iter()
-        .map(|(why, n)| format!("{n} {why}"))
-        .collect();
-    let skipped = if skipped.is_empty() {
-        "none".to_owned()
-    } else {
-        skipped.join(", ")
-    };
+    let skipped = crate::export::summary::skip_list(&summary.skipped);
     let fitness = summary
         .mean_fitness
         .map_or_else(|| "n/a".to_owned(), |f| format!("{f:.2}"));

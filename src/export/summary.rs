@@ -74,18 +74,26 @@ impl SequenceSummary {
     }
 }
 
-/// Skip counts in words (`25 no pose, 3 missing image`), or why there was nothing.
+/// Skip counts as the summary line lists them (`3 missing image, 25 no pose`), or
+/// `none`.
 #[must_use]
-pub fn describe_skips(skipped: &SkipCounts, frames: usize) -> String {
-    if frames == 0 {
-        return "the sequence has no frames".to_owned();
-    }
+pub fn skip_list(skipped: &SkipCounts) -> String {
     if skipped.is_empty() {
-        return "none skipped".to_owned();
+        return "none".to_owned();
     }
     let reasons: Vec<String> = skipped
         .iter()
         .map(|(why, n)| format!("{n} {}", why.words()))
         .collect();
-    format!("skipped: {}", reasons.join(", "))
+    reasons.join(", ")
+}
+
+/// Why a run labelled nothing, in words (`skipped: 25 no pose`), or that there was
+/// nothing to label.
+#[must_use]
+pub fn describe_skips(skipped: &SkipCounts, frames: usize) -> String {
+    if frames == 0 {
+        return "the sequence has no frames".to_owned();
+    }
+    format!("skipped: {}", skip_list(skipped))
 }
