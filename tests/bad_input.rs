@@ -12,6 +12,22 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// Exports the bundled crate sample to `out` in `formats`, without refinement.
+fn export_crate_sample(out: &Path, formats: &str) {
+    let export = kpa(&[
+        "--export",
+        "sample_sequences/crate-mesh",
+        "--out",
+        s(out),
+        "--quiet",
+        "--formats",
+        formats,
+        "--refine",
+        "none",
+    ]);
+    assert!(export.status.success(), "{}", said(&export));
+}
+
 #[test]
 fn an_invalid_calibration_stops_the_export_with_the_words_kpa_info_uses() {
     let dir = tempfile::tempdir().unwrap();
@@ -123,18 +139,7 @@ fn impossible_image_sizes_are_refused_before_anything_is_allocated() {
 fn bad_numbers_never_reach_the_pose_fit() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("labels");
-    let export = kpa(&[
-        "--export",
-        "sample_sequences/crate-mesh",
-        "--out",
-        s(&out),
-        "--quiet",
-        "--formats",
-        "coco,shape-model",
-        "--refine",
-        "none",
-    ]);
-    assert!(export.status.success(), "{}", said(&export));
+    export_crate_sample(&out, "coco,shape-model");
     let model = out.join("crate-mesh/shape_model/crate-1.json");
     let detections = out.join("crate-mesh/coco.json");
     for intrinsics in ["0,0,0,0", "nan,nan,1,1", "-528,528,320,240"] {
@@ -299,18 +304,7 @@ fn a_ply_coordinate_beyond_single_precision_is_refused_and_empty_options_are_err
 fn yolo_dataset_yaml_quotes_paths_that_yaml_would_cut() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run #3: final");
-    let export = kpa(&[
-        "--export",
-        "sample_sequences/crate-mesh",
-        "--out",
-        s(&out),
-        "--quiet",
-        "--formats",
-        "yolo",
-        "--refine",
-        "none",
-    ]);
-    assert!(export.status.success(), "{}", said(&export));
+    export_crate_sample(&out, "yolo");
     let yaml = std::fs::read_to_string(out.join("crate-mesh/yolo/dataset.yaml")).unwrap();
     let path_line = yaml.lines().find(|l| l.starts_with("path: ")).unwrap();
     let quoted = path_line.trim_start_matches("path: ");
@@ -406,18 +400,7 @@ fn detections_that_are_not_coco_keypoints_are_explained() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("model.json");
     let out = dir.path().join("labels");
-    let export = kpa(&[
-        "--export",
-        "sample_sequences/crate-mesh",
-        "--out",
-        s(&out),
-        "--quiet",
-        "--formats",
-        "shape-model",
-        "--refine",
-        "none",
-    ]);
-    assert!(export.status.success(), "{}", said(&export));
+    export_crate_sample(&out, "shape-model");
     std::fs::copy(out.join("crate-mesh/shape_model/crate-1.json"), &model).unwrap();
     for (text, words) in [
         ("{\"images\": []}", "needs an `annotations` list"),

@@ -89,6 +89,26 @@ fn click_at(harness: &mut Harness<'static, KpaApp>, pos: Pos2) {
     harness.run_steps(2);
 }
 
+/// Adds an object of class crate from the side panel, as a user does.
+fn add_crate(harness: &mut Harness<'static, KpaApp>) {
+    harness.get_by_label("class").click();
+    harness.run_steps(3);
+    harness.get_by_label("crate").click();
+    harness.run_steps(3);
+    harness.get_by_label("Add object").click();
+    harness.run_steps(3);
+}
+
+/// Points the 3D view at the keypoints of `truth`.
+fn frame_keypoints(harness: &mut Harness<'static, KpaApp>, truth: &Annotation) {
+    let (lo, hi) = truth.keypoint_bounds_m().unwrap();
+    {
+        let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
+        view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
+    }
+    harness.run_steps(2);
+}
+
 fn annotation_of(harness: &Harness<'static, KpaApp>) -> Annotation {
     harness
         .state()
@@ -152,21 +172,11 @@ fn keypoints_clicked_on_the_reconstruction_land_where_the_cursor_ray_meets_it() 
     .unwrap();
 
     let mut harness = harness(&sequence, dir.path(), false);
-    harness.get_by_label("class").click();
-    harness.run_steps(3);
-    harness.get_by_label("crate").click();
-    harness.run_steps(3);
-    harness.get_by_label("Add object").click();
-    harness.run_steps(3);
+    add_crate(&mut harness);
     assert_eq!(annotation_of(&harness).objects.len(), 1);
 
     // Zoom onto the object, as a user would before clicking.
-    let (lo, hi) = truth.keypoint_bounds_m().unwrap();
-    {
-        let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
-        view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
-    }
-    harness.run_steps(2);
+    frame_keypoints(&mut harness, &truth);
     let camera = harness.state().session.as_ref().unwrap().scene_view.camera;
     let scene_size = scene_view_size(&harness);
     // Known surface points: for each true keypoint, the centroid of the nearest
@@ -666,19 +676,9 @@ fn a_shift_click_near_a_corner_places_the_keypoint_on_the_corner_and_says_so() {
     )
     .unwrap();
     let mut harness = harness(&sequence, dir.path(), false);
-    harness.get_by_label("class").click();
-    harness.run_steps(3);
-    harness.get_by_label("crate").click();
-    harness.run_steps(3);
-    harness.get_by_label("Add object").click();
-    harness.run_steps(3);
+    add_crate(&mut harness);
     wait_until(&mut harness, KpaApp::picker_ready);
-    let (lo, hi) = truth.keypoint_bounds_m().unwrap();
-    {
-        let view = &mut harness.state_mut().session.as_mut().unwrap().scene_view;
-        view.camera = OrbitCamera::framing(lo, hi, view.camera.up);
-    }
-    harness.run_steps(2);
+    frame_keypoints(&mut harness, &truth);
     let camera = harness.state().session.as_ref().unwrap().scene_view.camera;
     let size = scene_view_size(&harness);
     let mesh = &opened.scene.reconstruction;

@@ -47,7 +47,7 @@ pub struct VisibilityParams {
     pub normal_rule: NormalRule,
     /// The surface within this radius of a keypoint is what its normal test reads
     /// (grown to twice the reconstruction's resolution where that is coarser), metres:
-    /// clicks on a corner land up to about 1.3 cm from it.
+    /// it covers a click's offset from the corner it meant.
     pub min_normal_radius_m: f64,
 }
 
