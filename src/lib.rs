@@ -24,6 +24,7 @@ pub mod io;
 pub mod model;
 pub mod pipeline;
 pub mod pose;
+pub mod reconstruct;
 pub mod refine;
 pub mod review;
 pub mod synth;

@@ -1,7 +1,7 @@
 //! The `kpa` binary.
 
 use clap::Parser as _;
-use kpa::cli::{Cli, Command, export, info, pose, review, synth};
+use kpa::cli::{Cli, Command, export, info, pose, reconstruct, review, synth};
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
@@ -66,6 +66,7 @@ fn main() -> anyhow::Result<()> {
                 }
             );
         }
+        Command::Reconstruct(args) => println!("{}", reconstruct::run(&args)?),
         Command::Synth(args) => {
             let facts = synth::run(&args)?;
             println!(

@@ -4,6 +4,7 @@
 pub mod export;
 pub mod info;
 pub mod pose;
+pub mod reconstruct;
 pub mod review;
 pub mod synth;
 
@@ -74,6 +75,9 @@ pub enum Command {
     Review(review::ReviewArgs),
     /// Build a keypoint shape model (mean shape and PCA modes) from annotated instances.
     ShapeModel(pose::ShapeModelArgs),
+    /// Fuse a recording's depth frames at its trajectory's poses (TSDF, marching cubes)
+    /// into `reconstruction.ply`, the mesh the sequence then opens with.
+    Reconstruct(reconstruct::ReconstructArgs),
 }
 
 /// Options shared by commands that open a sequence.

@@ -1,0 +1,293 @@
+//! `kpa reconstruct`: a recording's depth frames fused at its trajectory's poses into a
+//! truncated signed distance volume ([`tsdf`]), meshed by marching cubes
+//! ([`marching_cubes`]), with small disconnected fragments removed ([`fragments`]) and
+//! per-vertex normals from the faces: the mesh kpa's labelling then renders.
+
+pub mod fragments;
+pub mod marching_cubes;
+pub mod tsdf;
+
+use std::path::{Path, PathBuf};
+
+use crate::io::sequence::Sequence;
+use crate::model::reconstruction::NormalSource;
+use crate::model::{Reconstruction, ReconstructionKind};
+use crate::reconstruct::marching_cubes::extract_mesh;
+use crate::reconstruct::tsdf::{TsdfParams, TsdfVolume};
+
+/// The file `kpa reconstruct` writes, and the sequence then opens.
+pub const RECONSTRUCTION_FILE: &str = "reconstruction.ply";
+
+/// How to fuse.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReconstructOptions {
+    /// Voxel edge, metres.
+    pub voxel_m: f64,
+    /// Depth beyond which measurements are not fused, metres.
+    pub max_depth_m: f64,
+    /// Disconnected pieces with less surface than this are removed, square metres.
+    pub min_fragment_area_m2: f64,
+    /// Only voxels fused from at least this many frames are meshed: one frame's outliers
+    /// (flying pixels at depth edges) leave no surface.
+    pub min_observations: f32,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        Self {
+            voxel_m: 0.004,
+            max_depth_m: 3.0,
+            min_fragment_area_m2: 5e-4,
+            min_observations: 3.0,
+        }
+    }
+}
+
+/// What fusion did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReconstructSummary {
+    /// Frames fused.
+    pub fused_frames: usize,
+    /// Frames without a pose (not fused).
+    pub frames_without_pose: usize,
+    /// Frames whose depth could not be read, with why (not fused).
+    pub unreadable_frames: Vec<String>,
+    /// Voxel blocks allocated.
+    pub blocks: usize,
+    /// Bytes of voxel storage.
+    pub voxel_bytes: usize,
+    /// Triangles before removing fragments.
+    pub triangles_before_cleanup: usize,
+    /// Fragments removed.
+    pub fragments_removed: usize,
+}
+
+/// Why fusion could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconstructError {
+    /// The recording has no trajectory.
+    #[error(
+        "{0}: no trajectory: kpa fuses depth frames at known poses (give one with \
+         --trajectory FILE)"
+    )]
+    NoTrajectory(PathBuf),
+    /// No frame could be fused.
+    #[error("{path}: no frame could be fused ({reason})")]
+    NothingFused {
+        /// The sequence.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The parameters make no sense.
+    #[error("{0}")]
+    BadOption(String),
+    /// The fused surface is empty.
+    #[error("{0}: the fused volume holds no surface (are the depth scale and range right?)")]
+    EmptySurface(PathBuf),
+}
+
+/// Fuses every frame of `sequence` that has a pose and readable depth; `progress` is called
+/// after each frame with (done, total).
+pub fn reconstruct(
+    sequence: &Sequence,
+    options: &ReconstructOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<(Reconstruction, ReconstructSummary), ReconstructError> {
+    if !(options.voxel_m >= 5e-4 && options.voxel_m <= 0.1) {
+        return Err(ReconstructError::BadOption(format!(
+            "--voxel-m {}: expected 0.0005 to 0.1 m",
+            options.voxel_m
+        )));
+    }
+    if !(options.max_depth_m > 0.2 && options.max_depth_m <= 20.0) {
+        return Err(ReconstructError::BadOption(format!(
+            "--max-depth-m {}: expected more than 0.2 and at most 20 m",
+            options.max_depth_m
+        )));
+    }
+    if sequence.trajectory.is_none() {
+        return Err(ReconstructError::NoTrajectory(sequence.root.clone()));
+    }
+    let mut volume = TsdfVolume::new(TsdfParams::new(options.voxel_m, options.max_depth_m));
+    let intrinsics = sequence.intrinsics.value;
+    let mut summary = ReconstructSummary {
+        fused_frames: 0,
+        frames_without_pose: 0,
+        unreadable_frames: Vec::new(),
+        blocks: 0,
+        voxel_bytes: 0,
+        triangles_before_cleanup: 0,
+        fragments_removed: 0,
+    };
+    let total = sequence.frames.len();
+    for (i, frame) in sequence.frames.iter().enumerate() {
+        let Some(pose) = frame.world_from_camera else {
+            summary.frames_without_pose += 1;
+            progress(i + 1, total);
+            continue;
+        };
+        match sequence.load_depth(i) {
+            Ok(depth) => {
+                // A colour image that cannot be read only costs the colours.
+                let rgb = sequence.load_rgb(i).ok().flatten();
+                volume.integrate(&depth, rgb.as_ref(), &intrinsics, &pose);
+                summary.fused_frames += 1;
+            }
+            Err(error) => summary.unreadable_frames.push(error.to_string()),
+        }
+        progress(i + 1, total);
+    }
+    if summary.fused_frames == 0 {
+        let reason = summary
+            .unreadable_frames
+            .first()
+            .cloned()
+            .unwrap_or_else(|| format!("none of the {total} frames has a pose in the trajectory"));
+        return Err(ReconstructError::NothingFused {
+            path: sequence.root.clone(),
+            reason,
+        });
+    }
+    summary.blocks = volume.block_count();
+    summary.voxel_bytes = volume.voxel_bytes();
+    let mesh = extract_mesh(&volume, options.min_observations);
+    summary.triangles_before_cleanup = mesh.triangles.len();
+    let (mesh, removed) = fragments::remove_small_fragments(&mesh, options.min_fragment_area_m2);
+    summary.fragments_removed = removed;
+    if mesh.triangles.is_empty() {
+        return Err(ReconstructError::EmptySurface(sequence.root.clone()));
+    }
+    let normals =
+        crate::geometry::normals::vertex_normals_from_faces(&mesh.positions_m, &mesh.triangles);
+    Ok((
+        Reconstruction {
+            kind: ReconstructionKind::Mesh,
+            positions_m: mesh.positions_m,
+            normals,
+            normal_source: NormalSource::ComputedFromFaces,
+            colors_rgb: Some(mesh.colors_rgb),
+            radii_m: None,
+            triangles: mesh.triangles,
+        },
+        summary,
+    ))
+}
+
+/// Where `kpa reconstruct` writes for sequence folder `sequence` and `--out`.
+#[must_use]
+pub fn output_path(sequence: &Path, out: Option<&Path>) -> PathBuf {
+    out.unwrap_or(sequence).join(RECONSTRUCTION_FILE)
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::{DAffine3, DVec2, DVec3};
+
+    use super::marching_cubes::extract_mesh;
+    use super::tsdf::{TsdfParams, TsdfVolume};
+    use crate::model::{DepthImage, Intrinsics};
+
+    /// The depth image of a sphere seen from `world_from_camera` (ray casting).
+    fn sphere_depth(
+        k: &Intrinsics,
+        world_from_camera: &DAffine3,
+        centre: DVec3,
+        r: f64,
+    ) -> DepthImage {
+        let camera_from_world = world_from_camera.inverse();
+        let c = camera_from_world.transform_point3(centre);
+        let mut depth_m = vec![0.0_f32; (k.width_px * k.height_px) as usize];
+        for v in 0..k.height_px {
+            for u in 0..k.width_px {
+                let ray = k.unproject(DVec2::new(f64::from(u), f64::from(v)), 1.0);
+                let dir = ray.normalize();
+                let b = dir.dot(c);
+                let disc = b * b - (c.length_squared() - r * r);
+                if disc > 0.0 {
+                    let t = b - disc.sqrt();
+                    depth_m[(v * k.width_px + u) as usize] = (t * dir.z) as f32;
+                }
+            }
+        }
+        DepthImage {
+            width_px: k.width_px,
+            height_px: k.height_px,
+            depth_m,
+        }
+    }
+
+    #[test]
+    fn a_sphere_seen_from_all_sides_meshes_closed_on_its_surface_facing_out() {
+        let k = Intrinsics {
+            fx_px: 300.0,
+            fy_px: 300.0,
+            cx_px: 159.5,
+            cy_px: 119.5,
+            width_px: 320,
+            height_px: 240,
+        };
+        let (centre, r) = (DVec3::new(0.05, -0.02, 0.03), 0.1);
+        let mut volume = TsdfVolume::new(TsdfParams::new(0.004, 3.0));
+        let eyes = [
+            DVec3::X,
+            -DVec3::X,
+            DVec3::Y,
+            -DVec3::Y,
+            DVec3::Z,
+            -DVec3::Z,
+            DVec3::new(1.0, 1.0, 1.0).normalize(),
+            DVec3::new(-1.0, -1.0, 1.0).normalize(),
+            DVec3::new(1.0, -1.0, -1.0).normalize(),
+            DVec3::new(-1.0, 1.0, -1.0).normalize(),
+        ];
+        for eye in eyes {
+            let up = if eye.z.abs() > 0.9 {
+                DVec3::X
+            } else {
+                DVec3::Z
+            };
+            let forward = -eye;
+            let right = forward.cross(up).normalize();
+            let down = forward.cross(right);
+            let pose = DAffine3::from_mat3_translation(
+                glam::DMat3::from_cols(right, down, forward),
+                centre + 0.6 * eye,
+            );
+            volume.integrate(&sphere_depth(&k, &pose, centre, r), None, &k, &pose);
+        }
+        let mesh = extract_mesh(&volume, 1.0);
+        assert!(mesh.triangles.len() > 1000, "{}", mesh.triangles.len());
+        // Projective distances (along the camera's z, not to the nearest surface point)
+        // overstate the distance near a silhouette: within a voxel at worst.
+        let mut errors: Vec<f64> = mesh
+            .positions_m
+            .iter()
+            .map(|p| (p.as_dvec3().distance(centre) - r).abs())
+            .collect();
+        errors.sort_by(f64::total_cmp);
+        let (median, worst) = (errors[errors.len() / 2], errors[errors.len() - 1]);
+        assert!(
+            median < 5e-4 && worst < 3e-3,
+            "median {median} worst {worst}"
+        );
+        let mut outward = 0;
+        let mut edges = std::collections::HashMap::new();
+        for t in &mesh.triangles {
+            let [a, b, c] = t.map(|i| mesh.positions_m[i as usize].as_dvec3());
+            let normal = (b - a).cross(c - a);
+            outward += usize::from(normal.dot((a + b + c) / 3.0 - centre) > 0.0);
+            for (x, y) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                *edges.entry((x.min(y), x.max(y))).or_insert(0) += 1;
+            }
+        }
+        assert_eq!(outward, mesh.triangles.len());
+        let open = edges.values().filter(|n| **n != 2).count();
+        assert_eq!(
+            open,
+            0,
+            "{open} of {} edges not shared by two triangles",
+            edges.len()
+        );
+    }
+}
