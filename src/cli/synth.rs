@@ -9,7 +9,7 @@ use crate::synth::sequence::{SceneFacts, SynthError, SynthOptions, write_synthet
 pub struct SynthArgs {
     /// Output folder (absent or empty, unless --force).
     pub out: PathBuf,
-    /// Object class: barrel, barrier, crate, gas_can, czech_hedgehog, robot or car.
+    /// Object class: barrel, barrier, crate, gas_can, czech_hedgehog, robot, car or keyboard.
     #[arg(long, default_value = "crate")]
     pub class: String,
     /// Number of frames (30 per second of the camera loop).

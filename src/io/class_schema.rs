@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::model::class_schema::ClassSchema;
 
-const BUILT_IN: [(&str, &str); 7] = [
+const BUILT_IN: [(&str, &str); 8] = [
     (
         "barrel.toml",
         include_str!("../../assets/classes/barrel.toml"),
@@ -33,6 +33,10 @@ const BUILT_IN: [(&str, &str); 7] = [
         include_str!("../../assets/classes/robot.toml"),
     ),
     ("car.toml", include_str!("../../assets/classes/car.toml")),
+    (
+        "keyboard.toml",
+        include_str!("../../assets/classes/keyboard.toml"),
+    ),
 ];
 
 /// A schema file is unusable.
@@ -169,6 +173,7 @@ mod tests {
                 ("crate", 12),
                 ("czech_hedgehog", 6),
                 ("gas_can", 10),
+                ("keyboard", 8),
                 ("robot", 11)
             ]
         );

@@ -8,9 +8,12 @@
 //! with its face normals. Each iteration moves the source points by the current estimate,
 //! projects them into the rendered view and pairs each with the surface seen at that pixel.
 //! The residual is `(T·p − q)·n`; each step solves the 6×6 normal equations
-//! `JᵀWJ ξ = −JᵀW r` with `J = [p × n, n]` and Huber weights `W`, only along the
-//! directions the geometry constrains (see [`constrained_step`]): sliding along a plane or
-//! turning about a cylinder's axis keeps the trajectory's value instead of noise.
+//! `JᵀWJ ξ = −JᵀW r` with `J = [((p − c) × n) / L, n]` (rotations about the measured
+//! points' centroid `c`, scaled by their lever arm `L`) and Huber weights `W`, only along
+//! the directions the geometry constrains ([`crate::refine::degeneracy`]): sliding along a
+//! plane or a plane with a few small bumps, or turning about a cylinder's axis, keeps the
+//! trajectory's value instead of fitting the small differences between the measured and
+//! the reconstructed surface.
 //!
 //! The result `T` maps the true camera frame to the estimated one, so
 //! `world_from_camera_corrected = world_from_camera_estimated · T`.
@@ -21,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::render::{NO_FACE, PixelWindow, RenderedView};
 use crate::model::{DepthImage, Intrinsics};
+use crate::refine::degeneracy::{Constraints, DirectionStatus};
 
 /// ICP parameters (metres and degrees).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -40,7 +44,8 @@ pub struct IcpParams {
     /// At most about this many measured points are aligned (the window is sampled on a
     /// regular grid coarse enough to stay under it).
     pub max_source_points: usize,
-    /// Stop when a step moves less than this, metres (and radians).
+    /// Stop when a step moves less than this, metres (a rotation counting as the
+    /// displacement it causes at the measured points' lever arm).
     pub convergence: f64,
     /// Fewer correspondences than this: failure.
     pub min_correspondences: usize,
@@ -52,9 +57,20 @@ pub struct IcpParams {
     pub max_correction_deg: f64,
     /// An inlier RMSE above this: failure, metres.
     pub max_rmse_m: f64,
-    /// A least-constrained direction weaker than this (see [`IcpResult::conditioning`]):
-    /// failure, since that part of the drift cannot be measured.
-    pub min_conditioning: f64,
+    /// A direction of the update with a strength below this is left as the trajectory has
+    /// it (see [`crate::refine::degeneracy`]): 0.01 is a surface whose normals tilt about
+    /// 6° RMS along it, twice the normal noise of a fused flat surface (a few degrees);
+    /// when no direction reaches it, ICP fails.
+    pub min_direction_strength: f64,
+    /// A correction that moves the keypoints by more than this, pixels, is checked by
+    /// aligning each half of the measured points on its own (split across the points'
+    /// longest extent, each started from the whole's answer): when the halves put the
+    /// keypoints more than this apart, the correction must be at least
+    /// `1 / max_half_disagreement` times larger than their disagreement.
+    pub max_half_spread_px: f64,
+    /// See `max_half_spread_px`: the largest disagreement between the halves, as a
+    /// fraction of the correction, that still counts as agreement.
+    pub max_half_disagreement: f64,
     /// The target is rendered with one pixel per `target_pixel_step`² image pixels
     /// ([`crate::model::Intrinsics::coarser`]): 2 draws a quarter of the pixels, and a
     /// point-to-plane residual hardly changes when its partner moves along the surface
@@ -77,7 +93,9 @@ impl Default for IcpParams {
             max_correction_m: 0.1,
             max_correction_deg: 10.0,
             max_rmse_m: 0.012,
-            min_conditioning: 1e-6,
+            min_direction_strength: 0.01,
+            max_half_spread_px: 1.0,
+            max_half_disagreement: 0.5,
             target_pixel_step: 1,
         }
     }
@@ -99,9 +117,18 @@ pub struct IcpResult {
     pub correspondences: usize,
     /// Source points used.
     pub source_points: usize,
-    /// How well the geometry constrains the least constrained direction (see
-    /// [`IcpFailure::Degenerate`]).
+    /// Whether the trajectory's pose was kept because it fits the measured surface at
+    /// least as well as ICP's answer ([`truncated_cost`]); `estimated_from_true` is then
+    /// the identity.
+    pub kept_trajectory_pose: bool,
+    /// Weakest over strongest direction strength of the last iteration (1: every
+    /// direction constrained alike).
     pub conditioning: f64,
+    /// How many of the six directions were corrected (the others keep the trajectory's
+    /// pose).
+    pub corrected_directions: usize,
+    /// The six directions of the update, strongest first, and which were corrected.
+    pub directions: [DirectionStatus; 6],
 }
 
 /// Why ICP gave up; the frame keeps its estimated pose.
@@ -132,15 +159,31 @@ pub enum IcpFailure {
         /// Rotation.
         rotation_deg: f64,
     },
-    /// The geometry leaves a direction free (only parallel planes in view, say): the
-    /// drift along it cannot be measured, and correcting the rest alone can move the
-    /// keypoints farther from the truth than leaving the frame as it was.
-    #[error("degenerate geometry: conditioning {conditioning:.1e} below {minimum:.0e}")]
+    /// The geometry constrains no direction of the drift well enough to correct it.
+    #[error(
+        "degenerate geometry: the best-constrained direction has strength {strongest:.3}, \
+         below {minimum}"
+    )]
     Degenerate {
-        /// Reached.
-        conditioning: f64,
+        /// The strongest direction's strength.
+        strongest: f64,
         /// Required.
         minimum: f64,
+    },
+    /// The two halves of the object's region, aligned on their own, move the keypoints
+    /// differently by more than the correction can be trusted with: the measured surface
+    /// differs from the reconstruction by more than a rigid motion (sensor distortion, a
+    /// model that smears several poses, a periodic pattern), and the correction would fit
+    /// that difference rather than the drift.
+    #[error(
+        "the region's halves disagree: they move the keypoints {spread_px:.1} px apart, \
+         for a correction of {correction_px:.1} px"
+    )]
+    Inconsistent {
+        /// Mean distance between the keypoints as each half moves them, pixels.
+        spread_px: f64,
+        /// Mean keypoint move of the whole region's correction, pixels.
+        correction_px: f64,
     },
     /// The surfaces do not fit after alignment.
     #[error("inlier RMSE {rmse_m:.4} m above {maximum_m} m")]
@@ -192,11 +235,12 @@ pub fn source_points(
     points
 }
 
-/// The spread of the source points about their centroid, metres: converts rotations to
-/// displacements so that the six directions of a step are comparable.
-fn lever_arm(source: &[DVec3]) -> f64 {
+/// The centroid of the source points and their RMS distance from it, metres (at least
+/// 1 cm): the pivot of the update's rotations and the lever arm that converts them to
+/// displacements, so that the six directions of a step are comparable.
+fn pivot_and_lever_arm(source: &[DVec3]) -> (DVec3, f64) {
     if source.is_empty() {
-        return 1.0;
+        return (DVec3::ZERO, 1.0);
     }
     let centroid = source.iter().copied().sum::<DVec3>() / source.len() as f64;
     let spread = source
@@ -204,75 +248,130 @@ fn lever_arm(source: &[DVec3]) -> f64 {
         .map(|p| p.distance_squared(centroid))
         .sum::<f64>()
         / source.len() as f64;
-    spread.sqrt().max(0.01)
+    (centroid, spread.sqrt().max(0.01))
 }
 
-/// The normal matrix in units where a rotation counts as the displacement it causes at
-/// the lever arm (so that its six directions are comparable), with its eigen-decomposition
-/// and the scaling that gets back.
-fn scaled_eigen(
-    normal_matrix: &nalgebra::Matrix6<f64>,
-    lever_arm_m: f64,
-) -> (
-    nalgebra::SymmetricEigen<f64, nalgebra::U6>,
-    nalgebra::Matrix6<f64>,
-) {
-    let r = 1.0 / lever_arm_m;
-    let scaling = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(r, r, r, 1.0, 1.0, 1.0));
-    (
-        nalgebra::SymmetricEigen::new(scaling * normal_matrix * scaling),
-        scaling,
-    )
-}
-
-/// Smallest over largest eigenvalue of the scaled normal matrix: 1 when every direction
-/// is constrained alike, near 0 when the geometry leaves one free.
-fn conditioning(normal_matrix: &nalgebra::Matrix6<f64>, lever_arm_m: f64) -> f64 {
-    let (eigen, _) = scaled_eigen(normal_matrix, lever_arm_m);
-    let largest = eigen.eigenvalues.max();
-    if largest > 0.0 {
-        eigen.eigenvalues.min().max(0.0) / largest
-    } else {
-        0.0
+/// The source points split in two at the median of their longest extent (the principal
+/// axis of their spread): two halves that see different parts of the surface.
+#[must_use]
+pub fn split_halves(source: &[DVec3]) -> (Vec<DVec3>, Vec<DVec3>) {
+    let (centroid, _) = pivot_and_lever_arm(source);
+    let mut covariance = DMat3::ZERO;
+    for p in source {
+        let d = *p - centroid;
+        covariance += DMat3::from_cols(d * d.x, d * d.y, d * d.z);
     }
-}
-
-/// Solves the normal equations only along the directions the geometry constrains: in
-/// the scaled units of [`scaled_eigen`], the eigen-directions with eigenvalues under
-/// [`DEGENERACY_RATIO`] of the largest are left at zero (numerically free directions),
-/// the rest solved exactly.
-fn constrained_step(
-    normal_matrix: &nalgebra::Matrix6<f64>,
-    rhs: &nalgebra::Vector6<f64>,
-    lever_arm_m: f64,
-) -> Option<nalgebra::Vector6<f64>> {
-    let (eigen, scaling) = scaled_eigen(normal_matrix, lever_arm_m);
-    let scaled_rhs = scaling * rhs;
-    let largest = eigen.eigenvalues.max();
-    if largest.is_nan() || largest <= 0.0 {
-        return None;
-    }
-    let mut step = nalgebra::Vector6::zeros();
-    for i in 0..6 {
-        let value = eigen.eigenvalues[i];
-        if value > DEGENERACY_RATIO * largest {
-            let direction = eigen.eigenvectors.column(i);
-            step += direction * (direction.dot(&scaled_rhs) / value);
+    let m = nalgebra::Matrix3::from_fn(|r, c| covariance.col(c)[r]);
+    let eigen = nalgebra::SymmetricEigen::new(m);
+    let largest = eigen.eigenvalues.imax();
+    let axis = eigen.eigenvectors.column(largest);
+    let axis = DVec3::new(axis[0], axis[1], axis[2]);
+    let mut along: Vec<f64> = source.iter().map(|p| (*p - centroid).dot(axis)).collect();
+    let mut sorted = along.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let (mut low, mut high) = (Vec::new(), Vec::new());
+    for (p, a) in source.iter().zip(along.drain(..)) {
+        if a < median {
+            low.push(*p);
+        } else {
+            high.push(*p);
         }
     }
-    Some(scaling * step)
+    (low, high)
 }
 
-/// Normal matrix, right-hand side, correspondences and squared residuals of one pass.
-type Sums = (nalgebra::Matrix6<f64>, nalgebra::Vector6<f64>, usize, f64);
+/// Normal matrix, right-hand side, correspondences, squared residuals and weights of one
+/// pass (scaled units, see [`crate::refine::degeneracy`]).
+type Sums = (
+    nalgebra::Matrix6<f64>,
+    nalgebra::Vector6<f64>,
+    usize,
+    f64,
+    f64,
+);
 
-/// Directions constrained less than this fraction of the best one are not moved.
-pub const DEGENERACY_RATIO: f64 = 1e-9;
-
-fn exp_se3(xi: [f64; 6]) -> DAffine3 {
-    let omega = DVec3::new(xi[0], xi[1], xi[2]);
+/// The rigid motion of a scaled update `xi` (rotation part times the lever arm, then the
+/// translation) about `pivot`: `x ↦ R (x − pivot) + pivot + t`.
+fn motion(xi: &nalgebra::Vector6<f64>, pivot: DVec3, lever_arm_m: f64) -> DAffine3 {
+    let omega = DVec3::new(xi[0], xi[1], xi[2]) / lever_arm_m;
     let rotation = DMat3::from_quat(glam::DQuat::from_scaled_axis(omega));
-    DAffine3::from_mat3_translation(rotation, DVec3::new(xi[3], xi[4], xi[5]))
+    let t = DVec3::new(xi[3], xi[4], xi[5]);
+    DAffine3::from_mat3_translation(rotation, pivot + t - rotation * pivot)
+}
+
+/// The scaled update of `transform` about `pivot` (the inverse of [`motion`]).
+fn update_of(transform: &DAffine3, pivot: DVec3, lever_arm_m: f64) -> nalgebra::Vector6<f64> {
+    let omega = glam::DQuat::from_mat3(&transform.matrix3).to_scaled_axis() * lever_arm_m;
+    let t = transform.transform_point3(pivot) - pivot;
+    nalgebra::Vector6::new(omega.x, omega.y, omega.z, t.x, t.y, t.z)
+}
+
+/// The surface seen in the rendered view where point `q` (estimated camera frame)
+/// projects: its normal and the point-to-plane residual, when it lies within
+/// `max_distance_m` of `q` and inside the object's region.
+fn partner(
+    q: DVec3,
+    intrinsics: &Intrinsics,
+    target: &IcpTarget<'_>,
+    max_distance_m: f64,
+) -> Option<(DVec3, f64)> {
+    let view = target.view;
+    let window = view.window;
+    let pixel = intrinsics.project(q)?;
+    let (u, v) = (pixel.x.round(), pixel.y.round());
+    if u < f64::from(window.u0) || v < f64::from(window.v0) {
+        return None;
+    }
+    let (u, v) = (u as u32, v as u32);
+    if u >= window.u0 + window.width || v >= window.v0 + window.height {
+        return None;
+    }
+    let index = ((v - window.v0) * window.width + (u - window.u0)) as usize;
+    let face = view.face_ids[index];
+    let depth = view.depth_m[index];
+    if face == NO_FACE || depth <= 0.0 {
+        return None;
+    }
+    let on_model = intrinsics.unproject(
+        glam::DVec2::new(f64::from(u), f64::from(v)),
+        f64::from(depth),
+    );
+    if (q - on_model).length() > max_distance_m || !(target.in_region)(on_model) {
+        return None;
+    }
+    let normal = (target.face_normals_in_camera)(face).as_dvec3();
+    Some((normal, (q - on_model).dot(normal)))
+}
+
+/// How badly `source` moved by `estimated_from_true` fits the target: the mean over all
+/// source points of the squared point-to-plane residual, truncated at `limit_m` (a point
+/// without a partner within `limit_m` counts as `limit_m`²). Unlike ICP's own sums it
+/// compares poses fairly, whatever they pair.
+#[must_use]
+pub fn truncated_cost(
+    source: &[DVec3],
+    intrinsics: &Intrinsics,
+    target: &IcpTarget<'_>,
+    estimated_from_true: &DAffine3,
+    limit_m: f64,
+) -> f64 {
+    let cap = limit_m * limit_m;
+    let sum: f64 = source
+        .par_chunks(512)
+        .map(|chunk| {
+            chunk
+                .iter()
+                .map(|p| {
+                    let q = estimated_from_true.transform_point3(*p);
+                    partner(q, intrinsics, target, limit_m).map_or(cap, |(_, r)| (r * r).min(cap))
+                })
+                .sum::<f64>()
+        })
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum();
+    sum / source.len().max(1) as f64
 }
 
 /// Aligns `source` (measured, true camera frame) to the rendered target; `intrinsics`
@@ -283,13 +382,24 @@ pub fn align(
     target: &IcpTarget<'_>,
     params: &IcpParams,
 ) -> Result<IcpResult, IcpFailure> {
-    let view = target.view;
-    let window = view.window;
-    let mut estimated_from_true = DAffine3::IDENTITY;
+    align_from(source, intrinsics, target, params, DAffine3::IDENTITY)
+}
+
+/// [`align`] started from `start` (an `estimated_from_true` found before) instead of
+/// the estimated pose; only the change from `start` is limited to the constrained
+/// directions.
+pub fn align_from(
+    source: &[DVec3],
+    intrinsics: &Intrinsics,
+    target: &IcpTarget<'_>,
+    params: &IcpParams,
+    start: DAffine3,
+) -> Result<IcpResult, IcpFailure> {
+    let mut estimated_from_true = start;
     let mut iterations = 0;
     let mut last = (0usize, 0.0f64);
-    let lever_arm_m = lever_arm(source);
-    let mut last_conditioning = 0.0;
+    let (pivot, lever_arm_m) = pivot_and_lever_arm(source);
+    let mut constraints = None;
     for iteration in 0..params.max_iterations {
         // Coarse to fine: far pairs help the first steps, then only near ones count.
         let max_distance = (params.max_correspondence_m * 0.9_f64.powi(iteration as i32))
@@ -298,36 +408,13 @@ pub fn align(
         let transform = estimated_from_true;
         let pair = |p: &DVec3| -> Option<(nalgebra::Vector6<f64>, f64, f64)> {
             let q = transform.transform_point3(*p);
-            let pixel = intrinsics.project(q)?;
-            let (u, v) = (pixel.x.round(), pixel.y.round());
-            if u < f64::from(window.u0) || v < f64::from(window.v0) {
-                return None;
-            }
-            let (u, v) = (u as u32, v as u32);
-            if u >= window.u0 + window.width || v >= window.v0 + window.height {
-                return None;
-            }
-            let index = ((v - window.v0) * window.width + (u - window.u0)) as usize;
-            let face = view.face_ids[index];
-            let depth = view.depth_m[index];
-            if face == NO_FACE || depth <= 0.0 {
-                return None;
-            }
-            let on_model = intrinsics.unproject(
-                glam::DVec2::new(f64::from(u), f64::from(v)),
-                f64::from(depth),
-            );
-            if (q - on_model).length() > max_distance || !(target.in_region)(on_model) {
-                return None;
-            }
-            let normal = (target.face_normals_in_camera)(face).as_dvec3();
-            let residual = (q - on_model).dot(normal);
+            let (normal, residual) = partner(q, intrinsics, target, max_distance)?;
             let weight = if residual.abs() <= params.huber_m {
                 1.0
             } else {
                 params.huber_m / residual.abs()
             };
-            let moment = q.cross(normal);
+            let moment = (q - pivot).cross(normal) / lever_arm_m;
             Some((
                 nalgebra::Vector6::new(moment.x, moment.y, moment.z, normal.x, normal.y, normal.z),
                 residual,
@@ -339,6 +426,7 @@ pub fn align(
                 nalgebra::Matrix6::zeros(),
                 nalgebra::Vector6::zeros(),
                 0,
+                0.0,
                 0.0,
             )
         };
@@ -353,35 +441,53 @@ pub fn align(
                         sums.1 -= weight * residual * jacobian;
                         sums.2 += 1;
                         sums.3 += residual * residual;
+                        sums.4 += weight;
                     }
                     sums
                 })
             })
             .collect();
-        let (normal_matrix, rhs, count, squared) = partial
-            .into_iter()
-            .fold(zero(), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
+        let (normal_matrix, rhs, count, squared, weight_sum) =
+            partial.into_iter().fold(zero(), |a, b| {
+                (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3, a.4 + b.4)
+            });
         last = (count, squared);
-        if count < params.min_correspondences {
-            return Err(IcpFailure::TooFewPoints {
-                found: count,
-                needed: params.min_correspondences,
-            });
-        }
-        last_conditioning = conditioning(&normal_matrix, lever_arm_m);
-        let Some(step) = constrained_step(&normal_matrix, &rhs, lever_arm_m) else {
-            return Err(IcpFailure::TooFewPoints {
-                found: count,
-                needed: params.min_correspondences,
-            });
+        let too_few = IcpFailure::TooFewPoints {
+            found: count,
+            needed: params.min_correspondences,
         };
-        let xi = [step[0], step[1], step[2], step[3], step[4], step[5]];
-        estimated_from_true = exp_se3(xi) * estimated_from_true;
-        let size = xi.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if size < params.convergence {
+        if count < params.min_correspondences {
+            return Err(too_few);
+        }
+        let Some(found) =
+            Constraints::new(&normal_matrix, weight_sum, params.min_direction_strength)
+        else {
+            return Err(too_few);
+        };
+        let step = found.step(&rhs);
+        constraints = Some(found);
+        estimated_from_true = motion(&step, pivot, lever_arm_m) * estimated_from_true;
+        if step.norm() < params.convergence {
             break;
         }
     }
+    let Some(constraints) = constraints else {
+        return Err(IcpFailure::TooFewPoints {
+            found: 0,
+            needed: params.min_correspondences,
+        });
+    };
+    if constraints.constrained_count() == 0 {
+        return Err(IcpFailure::Degenerate {
+            strongest: constraints.strongest(),
+            minimum: params.min_direction_strength,
+        });
+    }
+    // The steps moved only along the directions each iteration found constrained; the
+    // last iteration's judgement has the final say over the whole correction.
+    let change = estimated_from_true * start.inverse();
+    let kept = constraints.project(&update_of(&change, pivot, lever_arm_m));
+    estimated_from_true = motion(&kept, pivot, lever_arm_m) * start;
     let (count, squared) = last;
     let fitness = count as f64 / source.len().max(1) as f64;
     let inlier_rmse_m = (squared / count.max(1) as f64).sqrt();
@@ -401,12 +507,6 @@ pub fn align(
             minimum: params.min_fitness,
         });
     }
-    if last_conditioning < params.min_conditioning {
-        return Err(IcpFailure::Degenerate {
-            conditioning: last_conditioning,
-            minimum: params.min_conditioning,
-        });
-    }
     if inlier_rmse_m > params.max_rmse_m {
         return Err(IcpFailure::HighRmse {
             rmse_m: inlier_rmse_m,
@@ -414,7 +514,10 @@ pub fn align(
         });
     }
     Ok(IcpResult {
-        conditioning: last_conditioning,
+        kept_trajectory_pose: false,
+        conditioning: constraints.conditioning(),
+        corrected_directions: constraints.constrained_count(),
+        directions: constraints.statuses(),
         estimated_from_true,
         fitness,
         inlier_rmse_m,

@@ -12,6 +12,7 @@
 //! [`keypoint_level::refine_keypoints`].
 
 pub mod context;
+pub mod degeneracy;
 pub mod flag;
 pub mod fpfh;
 pub mod icp;

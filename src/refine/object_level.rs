@@ -5,9 +5,13 @@
 use glam::{DAffine3, DVec3};
 
 use crate::geometry::render::Renderer;
+use crate::model::Intrinsics;
 use crate::refine::context::RefineContext;
 use crate::refine::flag::RefineFlag;
-use crate::refine::icp::{IcpResult, IcpTarget, align, source_points};
+use crate::refine::icp::{
+    IcpFailure, IcpResult, IcpTarget, align, align_from, source_points, split_halves,
+    truncated_cost,
+};
 
 /// A frame's pose corrected by ICP for one object.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,9 +51,138 @@ pub fn refine_object(
         window.image_window,
         params.max_source_points,
     );
-    let icp = align(&source, &window.intrinsics, &target, params).map_err(RefineFlag::IcpFailed)?;
+    let global = align(&source, &window.intrinsics, &target, params);
+    let cost = |t: &DAffine3| {
+        truncated_cost(
+            &source,
+            &window.intrinsics,
+            &target,
+            t,
+            params.min_correspondence_m,
+        )
+    };
+    // Coarse-to-fine association can jump a surface with a repeating pattern (a
+    // keyboard's keys) by one period. The minimum nearest the trajectory's pose, found
+    // with the tight association only, wins unless the wide search fits strictly better:
+    // drift is small more often than not.
+    let mut local_params = *params;
+    local_params.max_correspondence_m = params.min_correspondence_m;
+    let local = align(&source, &window.intrinsics, &target, &local_params);
+    let icp = match (global, local) {
+        (Ok(g), Ok(l)) => {
+            if cost(&g.estimated_from_true) < cost(&l.estimated_from_true) {
+                g
+            } else {
+                l
+            }
+        }
+        (Ok(one), Err(_)) | (Err(_), Ok(one)) => one,
+        (Err(failure), Err(_)) => return Err(RefineFlag::IcpFailed(failure)),
+    };
+    let (trajectory, corrected) = (cost(&DAffine3::IDENTITY), cost(&icp.estimated_from_true));
+    if corrected >= trajectory {
+        // The trajectory's pose fits the measured surface at least as well as anything
+        // ICP found: keep it, unflagged (a pose that is already right stays put).
+        let kept = IcpResult {
+            estimated_from_true: DAffine3::IDENTITY,
+            kept_trajectory_pose: true,
+            ..icp
+        };
+        return Ok(ObjectCorrection {
+            world_from_camera: *context.world_from_camera,
+            icp: kept,
+        });
+    }
+    check_halves(context, &source, &window.intrinsics, &target, &icp)
+        .map_err(RefineFlag::IcpFailed)?;
     Ok(ObjectCorrection {
         world_from_camera: *context.world_from_camera * icp.estimated_from_true,
         icp,
     })
+}
+
+/// Each keypoint's pixel at the estimated pose moved by `estimated_from_true` (the
+/// corrected labels), for the keypoints in front of the camera.
+fn keypoint_pixels(
+    context: &RefineContext<'_>,
+    estimated_from_true: &DAffine3,
+) -> Vec<Option<[f64; 2]>> {
+    let camera_from_corrected = estimated_from_true.inverse();
+    context
+        .object
+        .keypoints
+        .iter()
+        .map(|k| {
+            let in_camera = context
+                .camera_from_world
+                .transform_point3(k.as_ref()?.position_m);
+            let pixel = context
+                .intrinsics
+                .project(camera_from_corrected.transform_point3(in_camera))?;
+            Some([pixel.x, pixel.y])
+        })
+        .collect()
+}
+
+/// Mean pixel distance between two labellings of the same keypoints.
+fn mean_distance_px(a: &[Option<[f64; 2]>], b: &[Option<[f64; 2]>]) -> f64 {
+    let distances: Vec<f64> = a
+        .iter()
+        .zip(b)
+        .filter_map(|(a, b)| {
+            let (a, b) = ((*a)?, (*b)?);
+            Some((a[0] - b[0]).hypot(a[1] - b[1]))
+        })
+        .collect();
+    distances.iter().sum::<f64>() / distances.len().max(1) as f64
+}
+
+/// Aligns each half of the measured points on its own and refuses the correction when
+/// the halves disagree about where the keypoints go by more than the correction moves
+/// them (see [`crate::refine::icp::IcpParams::max_half_spread_px`]). A half that cannot be
+/// aligned at all counts as disagreeing only through the whole's numbers: it is skipped.
+fn check_halves(
+    context: &RefineContext<'_>,
+    source: &[DVec3],
+    intrinsics: &Intrinsics,
+    target: &IcpTarget<'_>,
+    whole: &IcpResult,
+) -> Result<(), IcpFailure> {
+    let params = context.params.icp;
+    let (low, high) = split_halves(source);
+    let mut half_params = *params;
+    half_params.min_correspondences = params.min_correspondences / 2;
+    let start = keypoint_pixels(context, &DAffine3::IDENTITY);
+    let corrected = keypoint_pixels(context, &whole.estimated_from_true);
+    let correction_px = mean_distance_px(&start, &corrected);
+    if correction_px <= params.max_half_spread_px {
+        return Ok(());
+    }
+    let halves: Vec<Vec<Option<[f64; 2]>>> = [low, high]
+        .iter()
+        .map(|half| {
+            align_from(
+                half,
+                intrinsics,
+                target,
+                &half_params,
+                whole.estimated_from_true,
+            )
+            .map_or_else(
+                |_| corrected.clone(),
+                |r| keypoint_pixels(context, &r.estimated_from_true),
+            )
+        })
+        .collect();
+    let spread_px = mean_distance_px(&halves[0], &halves[1]);
+    if spread_px <= params.max_half_spread_px
+        || spread_px <= params.max_half_disagreement * correction_px
+    {
+        Ok(())
+    } else {
+        Err(IcpFailure::Inconsistent {
+            spread_px,
+            correction_px,
+        })
+    }
 }

@@ -151,7 +151,7 @@ pub fn evaluate_synthetic(
                 .zip(&baseline_frame_error)
                 .zip(&frame_flagged[m])
                 .filter(|((e, b), flagged)| {
-                    !**flagged && matches!((e, b), (Some(e), Some(b)) if *e > *b + 1.0)
+                    !**flagged && matches!((e, b), (Some(e), Some(b)) if *e > *b + crate::review::reference_check::WORSE_MARGIN_PX)
                 })
                 .count();
             MethodAccuracy {

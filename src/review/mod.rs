@@ -11,6 +11,7 @@
 
 pub mod accuracy;
 pub mod draw;
+pub mod reference_check;
 pub mod report;
 
 use std::collections::BTreeMap;

@@ -18,7 +18,7 @@ pub struct SyntheticObject {
 }
 
 /// Classes `synthetic_object` can build.
-pub const SYNTHETIC_CLASSES: [&str; 7] = [
+pub const SYNTHETIC_CLASSES: [&str; 8] = [
     "barrel",
     "barrier",
     "crate",
@@ -26,6 +26,7 @@ pub const SYNTHETIC_CLASSES: [&str; 7] = [
     "czech_hedgehog",
     "robot",
     "car",
+    "keyboard",
 ];
 
 fn named(points: &[(&str, Vec3)]) -> Vec<(String, Vec3)> {
@@ -70,6 +71,7 @@ pub fn synthetic_object(class: &str) -> Option<SyntheticObject> {
         "czech_hedgehog" => build_czech_hedgehog(&mut mesh),
         "robot" => build_robot(&mut mesh),
         "car" => build_car(&mut mesh),
+        "keyboard" => build_keyboard(&mut mesh),
         _ => return None,
     };
     Some(SyntheticObject {
@@ -117,6 +119,27 @@ fn build_barrel(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
         ("bottom_rim_left", Vec3::new(-r, 0.0, 0.0)),
         ("bottom_rim_right", Vec3::new(r, 0.0, 0.0)),
     ])
+}
+
+/// The keyboard's mesh (added to `mesh`) and its keypoints: a 44 × 15 × 1.8 cm slab with
+/// five rows of keys 6 mm high on a 19 mm pitch (flat but for small bumps).
+fn build_keyboard(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
+    let (min, max) = (Vec3::new(-0.22, -0.075, 0.0), Vec3::new(0.22, 0.075, 0.018));
+    mesh.aligned_box(min, max, [225, 225, 220], 4);
+    let (pitch, key, height) = (0.019, 0.015, 0.006);
+    for row in 0..5 {
+        let y = -0.05 + pitch * row as f32;
+        for column in 0..21 {
+            let x = -0.19 + pitch * column as f32;
+            mesh.aligned_box(
+                Vec3::new(x - key / 2.0, y - key / 2.0, max.z),
+                Vec3::new(x + key / 2.0, y + key / 2.0, max.z + height),
+                [200, 200, 195],
+                1,
+            );
+        }
+    }
+    named(&box_corner_keypoints(&corners(min, max)))
 }
 
 /// The barrier's mesh (added to `mesh`) and its keypoints.

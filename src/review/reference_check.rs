@@ -1,0 +1,132 @@
+//! How a refinement treats frames whose pose is known: a synthetic sequence's true
+//! trajectory, or a real recording's motion-capture or recorded poses. Started at the known
+//! pose a correction should leave the labels where they are; started from a seeded drift
+//! away from it, it should never end farther from the known pose's labels than the drifted
+//! projection without flagging the frame.
+//!
+//! Distances are between a keypoint's pixel and the same keypoint projected at the known
+//! pose, over every keypoint the known pose places in the image (visible or not); a frame's
+//! distance is the mean over its keypoints.
+
+use glam::DAffine3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::render::Renderer;
+use crate::io::sequence::Sequence;
+use crate::model::labels::ObjectLabel;
+use crate::pipeline::{LabellingScene, ObjectResult, label_frame};
+use crate::refine::RefineMethod;
+use crate::review::DistanceStats;
+
+/// A frame counts as made worse when it ends more than this farther from the known
+/// pose's labels than its projection was, pixels (the synthetic accuracy table's rule).
+pub const WORSE_MARGIN_PX: f64 = 1.0;
+
+/// A frame started at its known pose counts as moved beyond this, pixels.
+pub const MOVED_PX: f64 = 1.0;
+
+/// One object's outcome over a sequence.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ReferenceCheck {
+    /// Frames with a known pose, measured depth and the object in view.
+    pub frames: usize,
+    /// Started at the known pose: frames the refinement flagged.
+    pub flagged_at_reference: usize,
+    /// Started at the known pose: per unflagged frame, the mean keypoint move.
+    pub moves_at_reference: DistanceStats,
+    /// Started at the known pose: unflagged frames moved by more than [`MOVED_PX`].
+    pub moved_unflagged: usize,
+    /// Started from the drift: the projection's per-frame distance.
+    pub drifted_projection: DistanceStats,
+    /// Started from the drift: the refined per-frame distance (the projection's where
+    /// flagged).
+    pub drifted_refined: DistanceStats,
+    /// Started from the drift: frames the refinement flagged.
+    pub flagged_from_drift: usize,
+    /// Started from the drift: unflagged frames more than [`WORSE_MARGIN_PX`] farther
+    /// than their projection.
+    pub worse_unflagged: usize,
+}
+
+/// The mean pixel distance between the keypoints of `labels` and of `reference` that
+/// both place in the image; `None` when none does.
+fn mean_distance_px(labels: &ObjectLabel, reference: &ObjectLabel) -> Option<f64> {
+    let distances: Vec<f64> = labels
+        .keypoints
+        .iter()
+        .zip(&reference.keypoints)
+        .filter_map(|(a, b)| {
+            let (a, b) = (a.as_ref()?.pixel?, b.as_ref()?.pixel?);
+            Some((a[0] - b[0]).hypot(a[1] - b[1]))
+        })
+        .collect();
+    (!distances.is_empty()).then(|| distances.iter().sum::<f64>() / distances.len() as f64)
+}
+
+/// One frame's distances: (reference labels' move or `None` when flagged at the
+/// reference, drifted projection, refined from the drift, flagged from the drift).
+type FrameOutcome = (Option<f64>, f64, f64, bool);
+
+fn first(results: Vec<ObjectResult>, object: usize) -> Option<ObjectResult> {
+    results.into_iter().nth(object)
+}
+
+/// Checks `method` on object `object` of `scene`: `reference[i]` is frame `i`'s known
+/// pose and `drift[i]` the camera-frame error put on it (`reference · drift`).
+#[must_use]
+pub fn check_against_reference(
+    scene: &LabellingScene,
+    sequence: &Sequence,
+    object: usize,
+    reference: &[Option<DAffine3>],
+    drift: &[DAffine3],
+    method: RefineMethod,
+) -> ReferenceCheck {
+    let outcomes: Vec<FrameOutcome> = (0..sequence.frames.len())
+        .into_par_iter()
+        .map_init(Renderer::new, |renderer, i| -> Option<FrameOutcome> {
+            let known = reference.get(i).copied().flatten()?;
+            let measured = sequence.load_depth(i).ok()?;
+            let truth = first(
+                label_frame(scene, renderer, &known, None, RefineMethod::None),
+                object,
+            )?;
+            let at_reference = first(
+                label_frame(scene, renderer, &known, Some(&measured), method),
+                object,
+            )?;
+            let drifted_pose = known * drift.get(i).copied().unwrap_or(DAffine3::IDENTITY);
+            let drifted = first(
+                label_frame(scene, renderer, &drifted_pose, Some(&measured), method),
+                object,
+            )?;
+            let moved = mean_distance_px(&at_reference.refined, &truth.refined);
+            let projection = mean_distance_px(&drifted.projected, &truth.refined)?;
+            let refined = mean_distance_px(&drifted.refined, &truth.refined)?;
+            Some((
+                moved.filter(|_| at_reference.flags.is_empty()),
+                projection,
+                refined,
+                !drifted.flags.is_empty(),
+            ))
+        })
+        .flatten()
+        .collect();
+    let moves: Vec<f64> = outcomes.iter().filter_map(|o| o.0).collect();
+    let projection: Vec<f64> = outcomes.iter().map(|o| o.1).collect();
+    let refined: Vec<f64> = outcomes.iter().map(|o| o.2).collect();
+    ReferenceCheck {
+        frames: outcomes.len(),
+        flagged_at_reference: outcomes.len() - moves.len(),
+        moves_at_reference: DistanceStats::of(&moves),
+        moved_unflagged: moves.iter().filter(|m| **m > MOVED_PX).count(),
+        drifted_projection: DistanceStats::of(&projection),
+        drifted_refined: DistanceStats::of(&refined),
+        flagged_from_drift: outcomes.iter().filter(|o| o.3).count(),
+        worse_unflagged: outcomes
+            .iter()
+            .filter(|o| !o.3 && o.2 > o.1 + WORSE_MARGIN_PX)
+            .count(),
+    }
+}
