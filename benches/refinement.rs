@@ -19,6 +19,85 @@ use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
 
 const FRAMES: usize = 60;
 
+#[path = "../tests/common/real_regions.rs"]
+mod real_regions;
+
+/// ICP started at each frame's known pose and from a seeded drift away from it, on the
+/// real recordings in ../shared/data (regions of their first frame) when present.
+fn reference_checks() {
+    use kpa::review::reference_check::{check_against_reference, region_annotation, region_seen_m};
+    println!(
+        "\nICP started at the known pose (recorded or motion-capture) and from a seeded drift \
+         (seed 99) away from it; pixel distances to the known pose's labels, per frame:\n"
+    );
+    println!(
+        "| recording | region | frames | at known pose: flagged | median move | moved > 1 px unflagged | drifted: projection median | ICP median | flagged | worse unflagged |"
+    );
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    let mut recordings = Vec::new();
+    let realsense = root.join("apc-tabletop-realsense");
+    if realsense.is_dir() {
+        let sequence = Sequence::open(&realsense, &OpenOptions::default()).expect("open");
+        let (mesh, _) = sequence.load_reconstruction().expect("mesh").expect("read");
+        recordings.push((
+            "RealSense tabletop",
+            sequence,
+            std::sync::Arc::new(mesh),
+            &real_regions::REALSENSE_OBJECTS[..],
+        ));
+    }
+    let tum = root.join("tum-fr1-rpy-first200");
+    if tum.is_dir() {
+        let (sequence, mesh) = real_regions::tum_with_reconstruction(&tum);
+        recordings.push((
+            "TUM fr1/rpy (kpa reconstruct)",
+            sequence,
+            mesh,
+            &real_regions::TUM_OBJECTS[..],
+        ));
+    }
+    for (recording, sequence, mesh, regions) in &recordings {
+        let reference: Vec<_> = sequence
+            .frames
+            .iter()
+            .map(|f| f.world_from_camera)
+            .collect();
+        let drift = kpa::synth::drift::drift(
+            sequence.frames.len(),
+            &mut kpa::synth::random::stream(99, 3),
+        );
+        for (name, rect) in *regions {
+            let Some((lo, hi)) = region_seen_m(sequence, 0, *rect) else {
+                continue;
+            };
+            let scene = LabellingScene::new(
+                std::sync::Arc::clone(mesh),
+                &region_annotation(name, lo, hi),
+                &ClassLibrary::built_in(),
+                sequence.intrinsics.value,
+                PipelineParams::default(),
+            );
+            let c =
+                check_against_reference(&scene, sequence, 0, &reference, &drift, RefineMethod::Icp);
+            println!(
+                "| {recording} | {name} | {} | {} | {:.2} | {} | {:.2} | {:.2} | {} | {} |",
+                c.frames,
+                c.flagged_at_reference,
+                c.moves_at_reference.median_px,
+                c.moved_unflagged,
+                c.drifted_projection.median_px,
+                c.drifted_refined.median_px,
+                c.flagged_from_drift,
+                c.worse_unflagged
+            );
+        }
+    }
+    if recordings.is_empty() {
+        println!("(no ../shared/data beside the repository: no real recordings measured)");
+    }
+}
+
 fn main() {
     let dir = std::env::temp_dir().join(format!("kpa-refinement-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -57,6 +136,8 @@ fn main() {
             );
         }
     }
+
+    reference_checks();
 
     // Timing on the crate sequence: every frame, each method, decode excluded.
     let folder = dir.join("crate");

@@ -8,12 +8,13 @@
 //! pose, over every keypoint the known pose places in the image (visible or not); a frame's
 //! distance is the mean over its keypoints.
 
-use glam::DAffine3;
+use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::geometry::render::Renderer;
 use crate::io::sequence::Sequence;
+use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
 use crate::model::labels::ObjectLabel;
 use crate::pipeline::{LabellingScene, ObjectResult, label_frame};
 use crate::refine::RefineMethod;
@@ -129,4 +130,71 @@ pub fn check_against_reference(
             .filter(|o| !o.3 && o.2 > o.1 + WORSE_MARGIN_PX)
             .count(),
     }
+}
+
+/// An annotation whose one object's region is the box `lo_m..hi_m` (world frame): its
+/// eight corners as keypoints, without saved normals, in a class of its own
+/// (`region_NAME`, not a built-in one). For measuring refinement on a part of a real
+/// recording nobody annotated.
+#[must_use]
+pub fn region_annotation(name: &str, lo_m: DVec3, hi_m: DVec3) -> Annotation {
+    let keypoints = (0..8)
+        .map(|i| {
+            let pick = |bit: usize, a: f64, b: f64| if i & bit == 0 { a } else { b };
+            AnnotatedKeypoint {
+                name: format!("corner_{i}"),
+                position_m: [
+                    pick(1, lo_m.x, hi_m.x),
+                    pick(2, lo_m.y, hi_m.y),
+                    pick(4, lo_m.z, hi_m.z),
+                ],
+                normal: None,
+                extra: serde_json::Map::new(),
+            }
+        })
+        .collect();
+    Annotation {
+        objects: vec![AnnotatedObject {
+            class: format!("region_{name}"),
+            instance: name.to_owned(),
+            keypoints,
+            extra: serde_json::Map::new(),
+        }],
+        ..Annotation::default()
+    }
+}
+
+/// The world box around what frame `frame` of `sequence` measures inside the pixel
+/// rectangle `[u0, u1, v0, v1]`, between the 10th and 90th depth percentiles (so that
+/// the background seen past an object's edge stays out); `None` when the frame has no
+/// pose, no readable depth or no measurement there.
+#[must_use]
+pub fn region_seen_m(sequence: &Sequence, frame: usize, rect: [u32; 4]) -> Option<(DVec3, DVec3)> {
+    let depth = sequence.load_depth(frame).ok()?;
+    let k = sequence.intrinsics.value;
+    let pose = sequence.frames.get(frame)?.world_from_camera?;
+    let mut samples = Vec::new();
+    for v in rect[2]..rect[3] {
+        for u in rect[0]..rect[1] {
+            if let Some(d) = depth.at(u, v) {
+                samples.push((u, v, f64::from(d)));
+            }
+        }
+    }
+    let mut depths: Vec<f64> = samples.iter().map(|s| s.2).collect();
+    depths.sort_by(f64::total_cmp);
+    let (near, far) = (
+        *depths.get(depths.len() / 10)?,
+        *depths.get(depths.len() * 9 / 10)?,
+    );
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for (u, v, d) in samples {
+        if (near..=far).contains(&d) {
+            let pixel = glam::DVec2::new(f64::from(u), f64::from(v));
+            let p = pose.transform_point3(k.unproject(pixel, d));
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+    }
+    Some((lo, hi))
 }

@@ -1,0 +1,54 @@
+//! Regions of the real recordings in ../shared/data that refinement is measured on (no one
+//! annotated them: each is the box around what the first frame measures inside a pixel
+//! rectangle), shared by tests/icp_reference.rs and benches/refinement.rs.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use kpa::io::sequence::{OpenOptions, Sequence};
+use kpa::model::Reconstruction;
+
+/// Objects of the real RealSense recording, by their pixels in its first frame.
+pub const REALSENSE_OBJECTS: [(&str, [u32; 4]); 5] = [
+    ("book_face_on", [340, 490, 100, 270]),
+    ("cracker_box", [505, 635, 150, 235]),
+    ("glue_bottle", [268, 335, 90, 310]),
+    ("box_side_wall", [0, 140, 60, 460]),
+    ("open_box", [0, 500, 40, 470]),
+];
+
+/// The freiburg1 Kinect's intrinsics as the TUM benchmark publishes them.
+pub fn tum_fr1_intrinsics() -> kpa::model::Intrinsics {
+    kpa::model::Intrinsics {
+        fx_px: 517.3,
+        fy_px: 516.5,
+        cx_px: 318.6,
+        cy_px: 255.3,
+        width_px: 640,
+        height_px: 480,
+    }
+}
+
+/// Objects of the TUM fr1/rpy frames, by their pixels in the first frame: flat things
+/// on a desk, as the recording had.
+pub const TUM_OBJECTS: [(&str, [u32; 4]); 4] = [
+    ("keyboard", [0, 200, 255, 390]),
+    ("paper_on_desk", [200, 380, 300, 470]),
+    ("monitor", [210, 430, 85, 280]),
+    ("blue_book", [370, 460, 290, 380]),
+];
+
+/// The TUM frames at `path` with the benchmark's intrinsics, and a reconstruction fused
+/// from them at their motion-capture poses (`kpa reconstruct`, 5 mm voxels, up to 2 m).
+pub fn tum_with_reconstruction(path: &Path) -> (Sequence, Arc<Reconstruction>) {
+    let mut sequence = Sequence::open(path, &OpenOptions::default()).expect("open TUM");
+    sequence.intrinsics.value = tum_fr1_intrinsics();
+    let options = kpa::reconstruct::ReconstructOptions {
+        voxel_m: 0.005,
+        max_depth_m: 2.0,
+        ..kpa::reconstruct::ReconstructOptions::default()
+    };
+    let (mesh, _) =
+        kpa::reconstruct::reconstruct(&sequence, &options, |_, _| {}).expect("fuse TUM");
+    (sequence, Arc::new(mesh))
+}
