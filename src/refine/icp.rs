@@ -58,9 +58,10 @@ pub struct IcpParams {
     /// An inlier RMSE above this: failure, metres.
     pub max_rmse_m: f64,
     /// A direction of the update with a strength below this is left as the trajectory has
-    /// it (see [`crate::refine::degeneracy`]): 0.01 is a surface whose normals tilt about
-    /// 6° RMS along it, twice the normal noise of a fused flat surface (a few degrees);
-    /// when no direction reaches it, ICP fails.
+    /// it (see [`crate::refine::degeneracy`]): 0.001 is a surface whose normals tilt about
+    /// 1.8° RMS along it. (0.01 froze directions the barrel and the crate constrain: their
+    /// medians grew by 0.17 and 0.03 px, and no real recording gained.) When no direction
+    /// reaches it, ICP fails.
     pub min_direction_strength: f64,
     /// A correction that moves the keypoints by more than this, pixels, is checked by
     /// aligning each half of the measured points on its own (split across the points'
@@ -93,7 +94,7 @@ impl Default for IcpParams {
             max_correction_m: 0.1,
             max_correction_deg: 10.0,
             max_rmse_m: 0.012,
-            min_direction_strength: 0.01,
+            min_direction_strength: 0.001,
             max_half_spread_px: 1.0,
             max_half_disagreement: 0.5,
             target_pixel_step: 1,
