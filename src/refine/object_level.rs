@@ -1,6 +1,11 @@
 //! Object-level refinement: point-to-plane ICP of the object's region in the frame's
 //! measured depth against its surroundings rendered at the trajectory's pose. All
 //! keypoints then move rigidly with the corrected pose (the pipeline labels them there).
+//!
+//! ICP's answer is then checked: the tightly associated run wins over the wide search
+//! unless the wide one fits strictly better; a correction that fits no better than the
+//! trajectory's pose is not applied; and one the two halves of the region disagree about
+//! is flagged ([`crate::refine::icp::IcpFailure::Inconsistent`]).
 
 use glam::{DAffine3, DVec3};
 
@@ -139,8 +144,8 @@ fn mean_distance_px(a: &[Option<[f64; 2]>], b: &[Option<[f64; 2]>]) -> f64 {
 
 /// Aligns each half of the measured points on its own and refuses the correction when
 /// the halves disagree about where the keypoints go by more than the correction moves
-/// them (see [`crate::refine::icp::IcpParams::max_half_spread_px`]). A half that cannot be
-/// aligned at all counts as disagreeing only through the whole's numbers: it is skipped.
+/// them (see [`crate::refine::icp::IcpParams::max_half_spread_px`]). A half too small to
+/// be aligned on its own counts as agreeing with the whole.
 fn check_halves(
     context: &RefineContext<'_>,
     source: &[DVec3],
