@@ -25,7 +25,7 @@ mod real_regions;
 /// ICP started at each frame's known pose and from a seeded drift away from it, on the
 /// real recordings in ../shared/data (regions of their first frame) when present.
 fn reference_checks() {
-    use kpa::review::reference_check::{check_against_reference, region_annotation, region_seen_m};
+    use kpa::review::reference_check::{check_with_seeded_drift, region_annotation, region_seen_m};
     println!(
         "\nICP started at the known pose (recorded or motion-capture) and from a seeded drift \
          (seed 99) away from it; pixel distances to the known pose's labels, per frame:\n"
@@ -58,15 +58,6 @@ fn reference_checks() {
         ));
     }
     for (recording, sequence, mesh, regions) in &recordings {
-        let reference: Vec<_> = sequence
-            .frames
-            .iter()
-            .map(|f| f.world_from_camera)
-            .collect();
-        let drift = kpa::synth::drift::drift(
-            sequence.frames.len(),
-            &mut kpa::synth::random::stream(99, 3),
-        );
         for (name, rect) in *regions {
             let Some((lo, hi)) = region_seen_m(sequence, 0, *rect) else {
                 continue;
@@ -78,8 +69,7 @@ fn reference_checks() {
                 sequence.intrinsics.value,
                 PipelineParams::default(),
             );
-            let c =
-                check_against_reference(&scene, sequence, 0, &reference, &drift, RefineMethod::Icp);
+            let c = check_with_seeded_drift(&scene, sequence, 0, 99, RefineMethod::Icp);
             println!(
                 "| {recording} | {name} | {} | {} | {:.2} | {} | {:.2} | {:.2} | {} | {} |",
                 c.frames,

@@ -11,14 +11,13 @@ mod real_regions;
 
 use std::sync::Arc;
 
-use glam::DAffine3;
 use kpa::io::class_schema::ClassLibrary;
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::model::annotation::Annotation;
 use kpa::pipeline::{LabellingScene, PipelineParams};
 use kpa::refine::RefineMethod;
 use kpa::review::reference_check::{
-    ReferenceCheck, check_against_reference, region_annotation, region_seen_m,
+    ReferenceCheck, check_with_seeded_drift, region_annotation, region_seen_m,
 };
 
 fn check(
@@ -35,16 +34,7 @@ fn check(
         sequence.intrinsics.value,
         params,
     );
-    let reference: Vec<Option<DAffine3>> = sequence
-        .frames
-        .iter()
-        .map(|f| f.world_from_camera)
-        .collect();
-    let drift = kpa::synth::drift::drift(
-        sequence.frames.len(),
-        &mut kpa::synth::random::stream(drift_seed, 3),
-    );
-    check_against_reference(&scene, sequence, 0, &reference, &drift, RefineMethod::Icp)
+    check_with_seeded_drift(&scene, sequence, 0, drift_seed, RefineMethod::Icp)
 }
 
 fn report(name: &str, c: &ReferenceCheck) {
@@ -115,7 +105,7 @@ fn icp_keeps_the_motion_capture_poses_of_the_real_tum_frames() {
         report(name, &c);
         assert!(c.frames >= 100, "{name}: {} frames", c.frames);
         // Measured, not the goal: over these frames the depth fits the fused
-        // model best at poses up to 30 px from the motion-capture ones (see the README),
+        // model best at poses 6–21 px (median) from the motion-capture ones (README),
         // and ICP follows the depth. The bounds only catch a regression from today.
         assert!(
             c.worse_unflagged * 5 <= c.frames,
@@ -184,4 +174,33 @@ fn icp_keeps_the_true_poses_of_synthetic_flat_objects_and_never_worsens_drifted_
         worse <= 12,
         "{worse} keyboard frames made worse without a flag"
     );
+}
+
+#[test]
+fn the_tum_motion_capture_poses_agree_with_the_depth_to_millimetres_only() {
+    let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
+        return;
+    };
+    let mut sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
+    sequence.intrinsics.value = real_regions::tum_fr1_intrinsics();
+    // Each sampled frame's depth reprojected into the frame `gap` later with the
+    // motion-capture poses (the README quotes these two medians).
+    let mut medians_mm = Vec::new();
+    for gap in [1, 10] {
+        let mut medians = Vec::new();
+        for i in (0..sequence.frames.len() - gap).step_by(10) {
+            let errors = common::reprojection_depth_errors_m(&sequence, i, i + gap);
+            if errors.len() > 1000 {
+                medians.push(common::median(&errors));
+            }
+        }
+        let m = common::median(&medians) * 1e3;
+        println!("motion-capture poses, frames {gap} apart: median depth disagreement {m:.1} mm");
+        medians_mm.push(m);
+    }
+    // The conventions agree (a wrong quaternion order or depth scale gives centimetres
+    // between neighbours), yet the disagreement grows with the gap, unlike the RealSense
+    // recording's 1.5 mm.
+    assert!(medians_mm[0] < 6.0, "{medians_mm:?}");
+    assert!(medians_mm[1] > medians_mm[0], "{medians_mm:?}");
 }

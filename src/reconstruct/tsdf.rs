@@ -40,6 +40,8 @@ pub struct Voxel {
 }
 
 struct Block {
+    /// Block coordinates (global voxel of its first voxel / 8).
+    coordinate: IVec3,
     voxels: Vec<Voxel>,
     /// The last frame that reached the block.
     stamp: u32,
@@ -149,14 +151,9 @@ impl TsdfVolume {
     /// Every block: its coordinates (global voxel of its first voxel / 8) and voxels, in
     /// the order they were allocated.
     pub fn blocks(&self) -> impl Iterator<Item = (IVec3, &[Voxel])> {
-        let mut coordinates = vec![IVec3::ZERO; self.blocks.len()];
-        for (c, &i) in &self.index {
-            coordinates[i] = *c;
-        }
-        coordinates
-            .into_iter()
-            .zip(&self.blocks)
-            .map(|(c, b)| (c, b.voxels.as_slice()))
+        self.blocks
+            .iter()
+            .map(|b| (b.coordinate, b.voxels.as_slice()))
     }
 
     /// Fuses one depth frame (and its colour, registered to it) taken at
@@ -197,24 +194,20 @@ impl TsdfVolume {
             let at = *self.index.entry(block).or_insert(next);
             if at == next {
                 self.blocks.push(Block {
+                    coordinate: block,
                     voxels: vec![Voxel::default(); BLOCK_VOXELS],
                     stamp: 0,
                 });
             }
             self.blocks[at].stamp = stamp;
         }
-        let mut coordinates = vec![IVec3::ZERO; self.blocks.len()];
-        for (c, &i) in &self.index {
-            coordinates[i] = *c;
-        }
         let camera_from_world = world_from_camera.inverse();
         let voxel_m = p.voxel_m;
         self.blocks
             .par_iter_mut()
-            .zip(coordinates.par_iter())
-            .filter(|(block, _)| block.stamp == stamp)
-            .for_each(|(block, &coordinate)| {
-                let origin = coordinate * BLOCK_SIDE;
+            .filter(|block| block.stamp == stamp)
+            .for_each(|block| {
+                let origin = block.coordinate * BLOCK_SIDE;
                 for (i, voxel) in block.voxels.iter_mut().enumerate() {
                     let i = i as i32;
                     let local = IVec3::new(

@@ -73,9 +73,10 @@ pub fn refine_object(
     let mut local_params = *params;
     local_params.max_correspondence_m = params.min_correspondence_m;
     let local = align(&source, &window.intrinsics, &target, &local_params);
-    let icp = match (global, local) {
+    let with_cost = |r: IcpResult| (cost(&r.estimated_from_true), r);
+    let (corrected, icp) = match (global.map(with_cost), local.map(with_cost)) {
         (Ok(g), Ok(l)) => {
-            if cost(&g.estimated_from_true) < cost(&l.estimated_from_true) {
+            if g.0 < l.0 {
                 g
             } else {
                 l
@@ -84,7 +85,7 @@ pub fn refine_object(
         (Ok(one), Err(_)) | (Err(_), Ok(one)) => one,
         (Err(failure), Err(_)) => return Err(RefineFlag::IcpFailed(failure)),
     };
-    let (trajectory, corrected) = (cost(&DAffine3::IDENTITY), cost(&icp.estimated_from_true));
+    let trajectory = cost(&DAffine3::IDENTITY);
     if corrected >= trajectory {
         // The trajectory's pose fits the measured surface at least as well as anything
         // ICP found: keep it, unflagged (a pose that is already right stays put).

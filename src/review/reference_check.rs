@@ -132,6 +132,28 @@ pub fn check_against_reference(
     }
 }
 
+/// [`check_against_reference`] with every frame's trajectory pose as the known one and
+/// the drift of [`crate::synth::drift::drift`] drawn from `drift_seed`.
+#[must_use]
+pub fn check_with_seeded_drift(
+    scene: &LabellingScene,
+    sequence: &Sequence,
+    object: usize,
+    drift_seed: u64,
+    method: RefineMethod,
+) -> ReferenceCheck {
+    let reference: Vec<Option<DAffine3>> = sequence
+        .frames
+        .iter()
+        .map(|f| f.world_from_camera)
+        .collect();
+    let drift = crate::synth::drift::drift(
+        sequence.frames.len(),
+        &mut crate::synth::random::stream(drift_seed, 3),
+    );
+    check_against_reference(scene, sequence, object, &reference, &drift, method)
+}
+
 /// An annotation whose one object's region is the box `lo_m..hi_m` (world frame): its
 /// eight corners as keypoints, without saved normals, in a class of its own
 /// (`region_NAME`, not a built-in one). For measuring refinement on a part of a real
