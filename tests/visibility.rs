@@ -53,6 +53,7 @@ impl Case {
                 normal,
                 directions: Vec::new(),
                 annotated_normal: None,
+                own_surfels: Vec::new(),
             },
             &CAMERA,
             &camera_from_world,
@@ -179,4 +180,91 @@ fn a_keypoint_beside_the_view_is_outside_the_image() {
     let label = case.label(aside, DVec3::Z, None);
     assert_eq!(label.visibility, Visibility::OutsideImage);
     assert!(label.pixel.unwrap()[0] > 319.5);
+}
+
+/// A surfel map of three discs near the origin: one of its own surface reaching it, one
+/// whose disc reaches into the normal test's radius from outside it, and one far off.
+fn three_surfels() -> kpa::model::Reconstruction {
+    use glam::Vec3;
+    kpa::model::Reconstruction {
+        kind: kpa::model::ReconstructionKind::Surfels,
+        positions_m: vec![
+            Vec3::new(0.0, 0.0, 0.004),
+            Vec3::new(0.0, 0.019, 0.0),
+            Vec3::new(0.0, 0.025, 0.0),
+        ],
+        normals: vec![Vec3::Z, Vec3::NEG_Y, Vec3::NEG_Y],
+        normal_source: kpa::model::reconstruction::NormalSource::File,
+        colors_rgb: None,
+        radii_m: Some(vec![0.005, 0.006, 0.006]),
+        triangles: Vec::new(),
+    }
+}
+
+#[test]
+fn a_keypoints_own_surfels_are_the_discs_reaching_into_its_normal_radius() {
+    let surface =
+        kpa::geometry::keypoint_normals::keypoint_surface(&three_surfels(), DVec3::ZERO, 0.015);
+    assert!((surface.radius_m - 0.015).abs() < 1e-9);
+    // 19 mm away with a 6 mm radius reaches to 13 mm; 25 mm away only to 19 mm.
+    assert_eq!(surface.own_surfels, vec![0, 1]);
+}
+
+#[test]
+fn a_disc_of_the_keypoints_own_surface_in_front_of_it_does_not_hide_it() {
+    // The 2 × 2 pixels around the keypoint all show a surfel 1.5 cm nearer than it, as
+    // a disc overhanging an edge just in front of the keypoint does at a grazing angle.
+    let case = Case::front();
+    let camera_from_world = case.world_from_camera.inverse();
+    let position_m = TOP_FRONT_LEFT;
+    let in_camera = camera_from_world.transform_point3(position_m);
+    let pixel = CAMERA.project(in_camera).unwrap();
+    let (u0, v0) = (pixel.x.floor() as u32, pixel.y.floor() as u32);
+    let view = kpa::geometry::render::RenderedView {
+        window: PixelWindow {
+            u0,
+            v0,
+            width: 2,
+            height: 2,
+        },
+        depth_m: vec![(in_camera.z - 0.015) as f32; 4],
+        face_ids: vec![7; 4],
+        normals: None,
+        colors: None,
+    };
+    let towards_camera = DVec3::new(0.0, -1.0, 1.0).normalize();
+    let label = |own_surfels: Vec<u32>, normal: DVec3| {
+        let keypoint = PreparedKeypoint {
+            position_m,
+            normal,
+            directions: Vec::new(),
+            annotated_normal: None,
+            own_surfels,
+        };
+        label_keypoint(
+            &keypoint,
+            &CAMERA,
+            &camera_from_world,
+            &view,
+            None,
+            &VisibilityParams::default(),
+        )
+        .visibility
+    };
+    // A face of the keypoint faces the camera: its own surface, convex there, cannot be
+    // in front of it, so the disc is an overhang.
+    assert_eq!(label(vec![3, 7, 9], towards_camera), Visibility::Visible);
+    // Not one of its own discs, or none of its faces towards the camera: an occluder.
+    assert_eq!(
+        label(vec![3, 9], towards_camera),
+        Visibility::OccludedByModel
+    );
+    assert_eq!(
+        label(Vec::new(), towards_camera),
+        Visibility::OccludedByModel
+    );
+    assert_eq!(
+        label(vec![3, 7, 9], -towards_camera),
+        Visibility::OccludedByModel
+    );
 }

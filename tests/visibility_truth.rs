@@ -56,14 +56,7 @@ fn visibility_agrees_with_ray_cast_truth_on_every_class_for_meshes_and_surfels()
                 now.occluded_called_visible
             );
             assert!(now.slots > 100);
-            // The hedgehog's surfel discs overhang its thin beams' ends: seen at a grazing
-            // angle they hide an end face's centre by more than the z-buffer's tolerance
-            // (the z-buffer test, not the normal test; see the README's table).
-            let goal = if class == "czech_hedgehog" && surfels {
-                0.9
-            } else {
-                0.97
-            };
+            let goal = 0.97;
             assert!(
                 now.fraction() >= goal,
                 "{class} surfels={surfels}: {}",

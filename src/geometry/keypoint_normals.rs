@@ -34,8 +34,12 @@ const DISC_SECTORS: usize = 12;
 enum Near {
     /// A triangle's corners.
     Triangle([Vec3; 3]),
-    /// A surfel (or point): its normal and its radius, when known.
-    Surfel { normal: Vec3, radius_m: Option<f32> },
+    /// A surfel (or point): its index, its normal and its radius, when known.
+    Surfel {
+        index: u32,
+        normal: Vec3,
+        radius_m: Option<f32>,
+    },
 }
 
 /// The primitives within `radius_m` of `point`, with their distances, in one scan of the
@@ -58,6 +62,7 @@ fn gather(reconstruction: &Reconstruction, point: Vec3, radius_m: f32) -> Vec<(f
                 let distance = centre.distance(point);
                 (distance <= radius_m).then(|| {
                     let surfel = Near::Surfel {
+                        index: i as u32,
                         normal: reconstruction.normals.get(i).copied().unwrap_or(Vec3::ZERO),
                         radius_m: reconstruction
                             .radii_m
@@ -142,23 +147,56 @@ pub fn surface_directions_near(
     )
 }
 
-/// The directions the normal test of a keypoint at `point_m` reads, from one scan of the
-/// reconstruction. The radius is at least `min_radius_m` (a click's offset from the
-/// corner it meant); on a coarser surface twice its local spacing there (the median
-/// shortest edge or surfel radius within `min_radius_m`), at most twice `min_radius_m`
-/// (a coarse mesh's big faces reach the keypoint whatever the radius).
+/// The surface around a keypoint as the visibility tests read it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeypointSurface {
+    /// The distinct outward directions the surface faces around the keypoint, unit
+    /// length, heaviest first (see [`keypoint_surface`]).
+    pub directions: Vec<DVec3>,
+    /// The surfels of a surfel map whose discs come within the directions' radius of
+    /// the keypoint (centre distance minus disc radius), sorted: the keypoint's own
+    /// surface. Its discs overhang the surface's edges by up to their radius and, seen at
+    /// a grazing angle, cover a keypoint just behind an edge by as much as the distance
+    /// to that edge (see [`crate::geometry::visibility::PreparedKeypoint::overhangs`]).
+    /// Empty for meshes, whose triangles end where the surface does.
+    pub own_surfels: Vec<u32>,
+    /// The radius the directions were gathered within, metres.
+    pub radius_m: f64,
+}
+
+/// The surface the tests of a keypoint at `point_m` read, from one scan of the
+/// reconstruction. The directions' radius is at least `min_radius_m` (a click's offset
+/// from the corner it meant); on a coarser surface twice its local spacing there (the
+/// median shortest edge or surfel radius within `min_radius_m`), at most twice
+/// `min_radius_m` (a coarse mesh's big faces reach the keypoint whatever the radius).
 #[must_use]
-pub fn keypoint_directions(
+pub fn keypoint_surface(
     reconstruction: &Reconstruction,
     point_m: DVec3,
     min_radius_m: f64,
-) -> Vec<DVec3> {
+) -> KeypointSurface {
     let point = point_m.as_vec3();
     let near = gather(reconstruction, point, (2.0 * min_radius_m) as f32);
     let radius_m = resolution_m(&near, min_radius_m as f32).map_or(min_radius_m, |r| {
         (2.0 * r).clamp(min_radius_m, 2.0 * min_radius_m)
     });
-    directions(&near, point, radius_m)
+    let mut own_surfels: Vec<u32> = near
+        .iter()
+        .filter_map(|(distance, primitive)| match primitive {
+            Near::Surfel {
+                index,
+                radius_m: disc,
+                ..
+            } => (f64::from(*distance - disc.unwrap_or(0.0)) <= radius_m).then_some(*index),
+            Near::Triangle(_) => None,
+        })
+        .collect();
+    own_surfels.sort_unstable();
+    KeypointSurface {
+        directions: directions(&near, point, radius_m),
+        own_surfels,
+        radius_m,
+    }
 }
 
 /// The area of triangle (a, b, c) inside the ball of `radius` around `point`: the ball

@@ -103,6 +103,20 @@ impl RenderedView {
         let depth = self.depth_m[((v - w.v0) * w.width + (u - w.u0)) as usize];
         (depth > 0.0).then_some(depth)
     }
+
+    /// The triangle (or surfel) seen at image pixel (u, v), if inside the window and
+    /// something is seen there.
+    #[must_use]
+    pub fn face_at(&self, u: u32, v: u32) -> Option<u32> {
+        let w = self.window;
+        if !w.contains(u, v) {
+            return None;
+        }
+        let face = *self
+            .face_ids
+            .get(((v - w.v0) * w.width + (u - w.u0)) as usize)?;
+        (face != NO_FACE).then_some(face)
+    }
 }
 
 /// The camera model in window coordinates, in f32 for the inner loops.
@@ -396,11 +410,17 @@ fn draw_primitive(
 pub trait RenderedDepth {
     /// Depth at image pixel (u, v), if rendered there and something is seen.
     fn depth_at(&self, u: u32, v: u32) -> Option<f32>;
+    /// The triangle (or surfel) seen at image pixel (u, v), if any.
+    fn face_at(&self, u: u32, v: u32) -> Option<u32>;
 }
 
 impl RenderedDepth for RenderedView {
     fn depth_at(&self, u: u32, v: u32) -> Option<f32> {
         RenderedView::depth_at(self, u, v)
+    }
+
+    fn face_at(&self, u: u32, v: u32) -> Option<u32> {
+        RenderedView::face_at(self, u, v)
     }
 }
 
@@ -418,6 +438,13 @@ impl RenderedDepth for RenderedTiles {
             .iter()
             .find(|t| t.window.contains(u, v))
             .and_then(|t| t.depth_at(u, v))
+    }
+
+    fn face_at(&self, u: u32, v: u32) -> Option<u32> {
+        self.tiles
+            .iter()
+            .find(|t| t.window.contains(u, v))
+            .and_then(|t| t.face_at(u, v))
     }
 }
 

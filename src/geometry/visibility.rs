@@ -6,7 +6,11 @@
 //!    sub-pixel position the rendered reconstruction is nearer than the keypoint by more
 //!    than `model_tolerance_m` (one pixel seeing the keypoint's own surface is enough to
 //!    call it visible, so sub-pixel placement on slanted surfaces never counts as
-//!    occlusion);
+//!    occlusion). On a surfel map, a pixel showing a disc of the keypoint's own surface
+//!    (within the normal test's radius) at a point in front of one of the keypoint's
+//!    face planes sees the keypoint: that is a disc overhanging an edge, which at a
+//!    grazing angle covers a keypoint just behind the edge
+//!    ([`PreparedKeypoint::overhangs`]);
 //! 4. occluded by its own surface: the paper's normal test, `v·n > τ` with `v` the
 //!    camera's unit principal axis and `n` an outward normal in the camera frame,
 //!    τ = `normal_threshold` (−0.15). With [`NormalRule::Neighbourhood`] (the default)
@@ -22,7 +26,7 @@
 use glam::{DAffine3, DVec2, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::keypoint_normals::keypoint_directions;
+use crate::geometry::keypoint_normals::keypoint_surface;
 use crate::geometry::render::{PixelWindow, RenderedDepth};
 use crate::geometry::surface_normal::surface_normal_near;
 use crate::model::annotation::AnnotatedObject;
@@ -89,9 +93,49 @@ pub struct PreparedKeypoint {
     pub directions: Vec<DVec3>,
     /// The annotation's normal, when it has one.
     pub annotated_normal: Option<DVec3>,
+    /// The surfels of the keypoint's own surface, sorted, whose overhang past an edge
+    /// the z-buffer test does not count as an occluder (see [`Self::overhangs`] and
+    /// [`crate::geometry::keypoint_normals::KeypointSurface::own_surfels`]); empty for
+    /// meshes.
+    pub own_surfels: Vec<u32>,
 }
 
+/// How far in front of one of a keypoint's face planes a point of a disc of its own
+/// surface must lie to count as the disc's overhang past an edge, metres: more than the
+/// float noise of points in the plane itself.
+pub const OVERHANG_MARGIN_M: f64 = 0.001;
+
 impl PreparedKeypoint {
+    /// Whether surfel `id`, seen at `seen_in_camera`, is a disc of the keypoint's own
+    /// surface overhanging one of its faces' edges: one of [`Self::own_surfels`], seen at
+    /// a point in front of the plane of one of the faces around the keypoint by more
+    /// than [`OVERHANG_MARGIN_M`]. Where the surface around the keypoint is convex it
+    /// lies behind each of its faces' planes, so a point of it in front of one is a
+    /// disc's overhang; a point in front of the keypoint on its ray is in front of every
+    /// face that faces the camera. (In a concave corner a wall can hide the keypoint from
+    /// in front of another's plane: the z-buffer test then misses it.)
+    #[must_use]
+    pub fn overhangs(
+        &self,
+        id: u32,
+        seen_in_camera: DVec3,
+        keypoint_in_camera: DVec3,
+        camera_from_world: &DAffine3,
+    ) -> bool {
+        if self.own_surfels.binary_search(&id).is_err() {
+            return false;
+        }
+        let offset = seen_in_camera - keypoint_in_camera;
+        let faces = if self.directions.is_empty() {
+            std::slice::from_ref(&self.normal)
+        } else {
+            self.directions.as_slice()
+        };
+        faces
+            .iter()
+            .any(|n| offset.dot(camera_from_world.transform_vector3(*n)) > OVERHANG_MARGIN_M)
+    }
+
     /// Whether the keypoint's own surface turns away from a camera looking along
     /// `camera_from_world`'s principal axis, by `rule` with threshold `threshold`.
     #[must_use]
@@ -177,14 +221,16 @@ impl PreparedObject {
                     surface_normal_near(reconstruction, position_m.as_vec3())
                         .map_or(DVec3::ZERO, |(n, _)| n.as_dvec3())
                 });
-                let mut directions =
-                    keypoint_directions(reconstruction, position_m, params.min_normal_radius_m);
+                let surface =
+                    keypoint_surface(reconstruction, position_m, params.min_normal_radius_m);
+                let mut directions = surface.directions;
                 directions.extend(annotated_normal);
                 Some(PreparedKeypoint {
                     position_m,
                     normal,
                     directions,
                     annotated_normal,
+                    own_surfels: surface.own_surfels,
                 })
             })
             .collect();
@@ -370,9 +416,14 @@ pub fn label_keypoint(
     }
     let neighbours: Vec<(u32, u32)> = pixels_around(pixel, intrinsics).collect();
     let sees_keypoint = neighbours.iter().any(|&(u, v)| {
-        rendered
-            .depth_at(u, v)
-            .is_none_or(|d| f64::from(d) >= depth_m - params.model_tolerance_m)
+        rendered.depth_at(u, v).is_none_or(|d| {
+            f64::from(d) >= depth_m - params.model_tolerance_m
+                || rendered.face_at(u, v).is_some_and(|id| {
+                    let seen =
+                        intrinsics.unproject(DVec2::new(f64::from(u), f64::from(v)), f64::from(d));
+                    keypoint.overhangs(id, seen, in_camera, camera_from_world)
+                })
+        })
     });
     if !sees_keypoint {
         return label(Visibility::OccludedByModel);

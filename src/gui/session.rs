@@ -266,12 +266,12 @@ impl Session {
     /// normal would not describe the keypoint (the labels then read every face there).
     #[must_use]
     pub fn keypoint_normal(&self, position_m: DVec3, hit_normal: DVec3) -> Option<[f64; 3]> {
-        let directions = crate::geometry::keypoint_normals::keypoint_directions(
+        let surface = crate::geometry::keypoint_normals::keypoint_surface(
             &self.scene.reconstruction,
             position_m,
             self.scene.params.visibility.min_normal_radius_m,
         );
-        (directions.len() <= 1).then(|| hit_normal.to_array())
+        (surface.directions.len() <= 1).then(|| hit_normal.to_array())
     }
 
     /// Moves the keypoint being dragged to `position_m` with `normal`, within the drag's
