@@ -181,8 +181,7 @@ fn the_tum_motion_capture_poses_agree_with_the_depth_to_millimetres_only() {
     let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
         return;
     };
-    let mut sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
-    sequence.intrinsics.value = real_regions::tum_fr1_intrinsics();
+    let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     // Each sampled frame's depth reprojected into the frame `gap` later with the
     // motion-capture poses (the README quotes these two medians).
     let mut medians_mm = Vec::new();

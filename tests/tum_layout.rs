@@ -300,6 +300,50 @@ fn without_calibration_the_elastic_fusion_defaults_are_used_with_a_warning() {
 }
 
 #[test]
+fn without_calibration_the_camera_named_in_the_lists_header_gives_the_intrinsics() {
+    let (dir, _) = tum_folder(2);
+    std::fs::remove_file(dir.path().join("calibration.txt")).unwrap();
+    let depth_list = dir.path().join("depth.txt");
+    let text = std::fs::read_to_string(&depth_list).unwrap();
+    let header = "# depth maps\n# file: 'rgbd_dataset_freiburg3_long_office_household.bag'\n";
+    std::fs::write(&depth_list, format!("{header}{text}")).unwrap();
+    let sequence = open(dir.path());
+    let k = sequence.intrinsics.value;
+    assert_eq!(
+        (k.fx_px, k.fy_px, k.cx_px, k.cy_px),
+        (535.4, 539.2, 320.1, 247.6)
+    );
+    assert_eq!((k.width_px, k.height_px), (160, 120));
+    assert!(sequence.intrinsics.source.contains("freiburg3"));
+    let messages: Vec<&str> = sequence
+        .problems
+        .iter()
+        .map(|p| p.message.as_str())
+        .collect();
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("benchmark's freiburg3 camera")),
+        "{messages:?}"
+    );
+    assert!(messages.iter().any(|m| m.contains("are for 640×480")));
+    assert!(!messages.iter().any(|m| m.contains("ElasticFusion's defaults")));
+}
+
+#[test]
+fn the_shared_tum_frames_open_with_the_freiburg1_intrinsics() {
+    let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
+        return;
+    };
+    let sequence = open(&path);
+    let k = sequence.intrinsics.value;
+    assert_eq!(
+        (k.fx_px, k.fy_px, k.cx_px, k.cy_px, k.width_px, k.height_px),
+        (517.3, 516.5, 318.6, 255.3, 640, 480)
+    );
+}
+
+#[test]
 fn a_folder_without_a_recording_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let error = Sequence::open(dir.path(), &OpenOptions::default())

@@ -14,6 +14,7 @@ pub mod sequence;
 pub mod sequence_config;
 pub mod text_table;
 pub mod trajectory;
+pub mod tum_camera;
 pub mod tum_lists;
 
 use std::path::{Path, PathBuf};

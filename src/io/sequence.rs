@@ -13,6 +13,7 @@ use crate::io::klg::{KLG_DEPTH_UNITS_PER_M, KlgError, KlgLog};
 use crate::io::reconstruction::{ReconstructionError, find_reconstructions, read_reconstruction};
 use crate::io::sequence_config::{Layout, SequenceConfig, SequenceConfigError};
 use crate::io::trajectory::{Trajectory, read_tum_trajectory};
+use crate::io::tum_camera::TumCamera;
 use crate::io::{calibration, pose_matrix, tum_lists};
 use crate::model::{DepthImage, Intrinsics, Location, Problem, Reconstruction, RgbImage};
 
@@ -231,10 +232,16 @@ impl Sequence {
         let mut problems = Vec::new();
         let mut association = None;
         let mut klg = None;
+        let mut tum_camera = None;
         let (mut frames, default_units, size) = match layout {
             Layout::Tum => {
                 let (frames, summary) = tum_frames(root, &config, &mut problems)?;
                 association = Some(summary);
+                tum_camera = ["depth.txt", "rgb.txt"].iter().find_map(|name| {
+                    crate::io::read_text(&root.join(name))
+                        .ok()
+                        .and_then(|text| TumCamera::from_list_header(&text))
+                });
                 let size = first_image_size(root, &frames, &mut problems);
                 (
                     frames,
@@ -301,7 +308,13 @@ impl Sequence {
             None => default_units,
         };
         let before = problems.len();
-        let intrinsics = find_intrinsics(root, &config, width_px, height_px, &mut problems);
+        let intrinsics = find_intrinsics(
+            root,
+            &config,
+            (width_px, height_px),
+            tum_camera,
+            &mut problems,
+        );
         let intrinsics_errors: Vec<Problem> = problems[before..]
             .iter()
             .filter(|p| p.severity == crate::model::Severity::Error)
@@ -808,11 +821,13 @@ fn open_klg(
     Ok(log)
 }
 
+/// The sequence's intrinsics: `sequence.toml`'s, a calibration file's, the TUM
+/// benchmark's published ones for the camera its lists name, or ElasticFusion's defaults.
 fn find_intrinsics(
     root: &Path,
     config: &SequenceConfig,
-    width_px: u32,
-    height_px: u32,
+    (width_px, height_px): (u32, u32),
+    tum_camera: Option<TumCamera>,
     problems: &mut Vec<Problem>,
 ) -> Sourced<Intrinsics> {
     if let Some(k) = config.intrinsics {
@@ -889,6 +904,36 @@ fn find_intrinsics(
             }
             Err(e) => problems.push(file_problem(&path, e.to_string())),
         }
+    }
+    if let Some(camera) = tum_camera {
+        let k = camera.intrinsics();
+        problems.push(Problem::warning(
+            None,
+            None,
+            format!(
+                "no calibration file: the TUM lists name the benchmark's {} camera, so its published intrinsics are used (fx = {}, fy = {}, cx = {}, cy = {}; lens distortion not modelled)",
+                camera.name(),
+                k.fx_px,
+                k.fy_px,
+                k.cx_px,
+                k.cy_px
+            ),
+        ));
+        if (width_px, height_px) != (k.width_px, k.height_px) {
+            problems.push(Problem::warning(
+                None,
+                None,
+                format!("the TUM {} intrinsics are for 640×480, the images are {width_px}×{height_px}: projections will be wrong", camera.name()),
+            ));
+        }
+        return Sourced {
+            value: Intrinsics {
+                width_px,
+                height_px,
+                ..k
+            },
+            source: format!("TUM RGB-D {}, named in the lists' header", camera.name()),
+        };
     }
     problems.push(Problem::warning(
         None,

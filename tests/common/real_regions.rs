@@ -17,18 +17,6 @@ pub const REALSENSE_OBJECTS: [(&str, [u32; 4]); 5] = [
     ("open_box", [0, 500, 40, 470]),
 ];
 
-/// The freiburg1 Kinect's intrinsics as the TUM benchmark publishes them.
-pub fn tum_fr1_intrinsics() -> kpa::model::Intrinsics {
-    kpa::model::Intrinsics {
-        fx_px: 517.3,
-        fy_px: 516.5,
-        cx_px: 318.6,
-        cy_px: 255.3,
-        width_px: 640,
-        height_px: 480,
-    }
-}
-
 /// Objects of the TUM fr1/rpy frames, by their pixels in the first frame: flat things
 /// on a desk, as the recording had.
 pub const TUM_OBJECTS: [(&str, [u32; 4]); 4] = [
@@ -38,11 +26,12 @@ pub const TUM_OBJECTS: [(&str, [u32; 4]); 4] = [
     ("blue_book", [370, 460, 290, 380]),
 ];
 
-/// The TUM frames at `path` with the benchmark's intrinsics, and a reconstruction fused
+/// The TUM frames at `path` (opened with the benchmark's freiburg1 intrinsics, which their
+/// lists' header names), and a reconstruction fused
 /// from them at their motion-capture poses (`kpa reconstruct`, 5 mm voxels, up to 2 m).
 pub fn tum_with_reconstruction(path: &Path) -> (Sequence, Arc<Reconstruction>) {
-    let mut sequence = Sequence::open(path, &OpenOptions::default()).expect("open TUM");
-    sequence.intrinsics.value = tum_fr1_intrinsics();
+    let sequence = Sequence::open(path, &OpenOptions::default()).expect("open TUM");
+    assert!((sequence.intrinsics.value.fx_px - 517.3).abs() < 1e-9);
     let options = kpa::reconstruct::ReconstructOptions {
         voxel_m: 0.005,
         max_depth_m: 2.0,
