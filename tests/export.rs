@@ -186,6 +186,7 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
 
     // The hourglass trainer's layout: h5 shapes, image lists, images.
     let mut rows = 0;
+    let mut frames_of_split = Vec::new();
     for split in ["train", "valid"] {
         let file =
             hdf5_pure::File::open(labels.join(format!("hourglass/annot/{split}.h5"))).unwrap();
@@ -214,8 +215,38 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
             );
         }
         rows += n;
+        frames_of_split.push(
+            names
+                .lines()
+                .map(|n| n[..6].parse::<usize>().unwrap())
+                .collect::<Vec<_>>(),
+        );
     }
-    assert_eq!(rows, 50);
+    // Contiguous blocks, not interleaved frames: training frames 0–40, one frame of gap,
+    // validation 42–49 (15% of 50).
+    assert_eq!(rows, 49);
+    assert_eq!(frames_of_split[0], (0..41).collect::<Vec<_>>());
+    assert_eq!(frames_of_split[1], (42..50).collect::<Vec<_>>());
+
+    // YOLO's image lists name the same blocks, relative to their folder as Ultralytics
+    // reads a list (`./` lines), each image's label found by its `images/` → `labels/`
+    // rule.
+    assert!(yaml.contains("train: \"train.txt\"") && yaml.contains("val: \"val.txt\""), "{yaml}");
+    for (list, frames) in [("train.txt", 0..41), ("val.txt", 42..50)] {
+        let text = std::fs::read_to_string(labels.join("yolo").join(list)).unwrap();
+        let listed: Vec<&str> = text.lines().collect();
+        assert_eq!(listed.len(), frames.len(), "{list}");
+        for (line, frame) in listed.iter().zip(frames) {
+            let relative = line.strip_prefix("./images/").unwrap();
+            assert_eq!(relative[..6].parse::<usize>().unwrap(), frame);
+            let image = labels.join("yolo/images").join(relative);
+            assert!(image.is_file(), "{line}");
+            let label = labels
+                .join("yolo/labels")
+                .join(Path::new(relative).with_extension("txt"));
+            assert!(label.is_file(), "{line}");
+        }
+    }
 
     // BOP: the object pose maps the shape model onto the exported keypoints.
     let camera: serde_json::Value = serde_json::from_str(
@@ -483,7 +514,8 @@ print(total)
         );
         String::from_utf8_lossy(&output.stdout).trim().to_owned()
     };
-    assert_eq!(rows_read(&dir.path().join("all"), "1"), "50");
+    // 50 frames but the one of gap between the training and validation blocks.
+    assert_eq!(rows_read(&dir.path().join("all"), "1"), "49");
     // One frame: the valid split is empty, and libhdf5 reads its empty arrays.
     assert_eq!(rows_read(&dir.path().join("one"), "50"), "1");
 }

@@ -327,7 +327,11 @@ fn without_calibration_the_camera_named_in_the_lists_header_gives_the_intrinsics
         "{messages:?}"
     );
     assert!(messages.iter().any(|m| m.contains("are for 640×480")));
-    assert!(!messages.iter().any(|m| m.contains("ElasticFusion's defaults")));
+    assert!(
+        !messages
+            .iter()
+            .any(|m| m.contains("ElasticFusion's defaults"))
+    );
 }
 
 #[test]

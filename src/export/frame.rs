@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::export::layout::{ClassLayout, ExportClass};
+use crate::export::split::Split;
 use crate::io::FileError;
 use crate::io::coco::{CocoAnnotation, CocoImage};
 use crate::model::Intrinsics;
@@ -96,17 +97,19 @@ pub struct FrameRecords<'a> {
     pub source: ImageLink,
     /// Its objects of a known class with a box in the image.
     pub objects: Vec<ObjectRecord<'a>>,
+    /// The split the frame belongs to, `None` in a gap between splits.
+    pub split: Option<Split>,
 }
 
 impl<'a> FrameRecords<'a> {
-    /// The records of `frame`; annotation ids continue from `next_annotation_id`, which
-    /// is advanced past them.
+    /// The records of `frame` in `split`; annotation ids continue from
+    /// `next_annotation_id`, which is advanced past them.
     #[must_use]
     pub fn new(
         frame: &'a LabelledFrame,
         layout: &'a ClassLayout,
         intrinsics: &Intrinsics,
-        source: ImageLink,
+        (source, split): (ImageLink, Option<Split>),
         next_annotation_id: &mut u64,
     ) -> Self {
         let mut objects = Vec::new();
@@ -137,6 +140,7 @@ impl<'a> FrameRecords<'a> {
             flat_name: flat_name(frame.frame, &frame.rgb),
             source,
             objects,
+            split,
         }
     }
 }

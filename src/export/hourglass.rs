@@ -1,18 +1,20 @@
 //! The stacked-hourglass trainer's layout: `hourglass/images/` (links to the frames'
 //! images), `hourglass/annot/{train,valid}.h5` with one row per object (`part`,
 //! `visible`, `center`, `scale`), the image lists beside them, and `classes.json` with the
-//! channel block of each class.
+//! channel block of each class. Frames of the training block go to `train`, those of the
+//! validation block to `valid` ([`crate::export::split`]), the gap between them to
+//! neither.
 
 use std::path::{Path, PathBuf};
 
 use crate::export::frame::FrameRecords;
 use crate::export::hdf5::{Dataset, Element, write_hdf5};
 use crate::export::layout::ClassLayout;
+use crate::export::split::Split;
 use crate::export::streamed::StreamedFile;
 use crate::export::writer::{LabelWriter, PARTS, WriteError, WriterSetup, create_dir, write_text};
 use crate::io::FileError;
-use crate::io::coco::{CocoAnnotation, CocoVisibility, coco_box};
-use crate::model::labels::ObjectLabel;
+use crate::io::coco::{CocoAnnotation, CocoVisibility};
 
 /// The trainer's unit of `scale`: a box side of 200 pixels is scale 1 (from the MPII
 /// person scale the trainer was written for).
@@ -21,30 +23,19 @@ pub const SCALE_UNIT_PX: f64 = 200.0;
 /// The trainer's crop is this many times the object box's larger side.
 pub const BOX_MARGIN: f64 = 1.25;
 
-/// One frame in this many goes to the validation split.
-pub const VALIDATION_EVERY_FRAMES: usize = 10;
-
-/// Whether `frame` belongs to the validation split: the last of each block of
-/// [`VALIDATION_EVERY_FRAMES`] frames.
-#[must_use]
-pub fn is_validation_frame(frame: usize) -> bool {
-    frame % VALIDATION_EVERY_FRAMES == VALIDATION_EVERY_FRAMES - 1
-}
-
 /// One row of the hourglass trainer's annotation.
-struct HourglassRow {
+pub struct HourglassRow {
     name: String,
     part: Vec<[f64; 2]>,
     visible: Vec<u8>,
     center: [f64; 2],
     scale: f64,
-    valid: bool,
 }
 
 /// Where the hourglass annotation of one split goes while frames arrive: the image list
 /// in place, each array's bytes in a file of the staging folder's `.parts/`, turned into
 /// `{split}.h5` at the end.
-struct HourglassSplit {
+pub struct HourglassSplit {
     name: &'static str,
     images: StreamedFile,
     part: StreamedFile,
@@ -55,7 +46,8 @@ struct HourglassSplit {
 }
 
 impl HourglassSplit {
-    fn create(annot: &Path, parts: &Path, name: &'static str) -> Result<Self, FileError> {
+    /// Starts split `name`: `annot/{name}_images.txt` and its arrays in `parts`.
+    pub fn create(annot: &Path, parts: &Path, name: &'static str) -> Result<Self, FileError> {
         let part_file = |array: &str| StreamedFile::create(&parts.join(format!("{name}.{array}")));
         Ok(Self {
             name,
@@ -68,7 +60,8 @@ impl HourglassSplit {
         })
     }
 
-    fn push(&mut self, row: &HourglassRow) -> Result<(), FileError> {
+    /// Adds one row.
+    pub fn push(&mut self, row: &HourglassRow) -> Result<(), FileError> {
         self.images.write(row.name.as_bytes())?;
         self.images.write(b"\n")?;
         for point in &row.part {
@@ -82,7 +75,7 @@ impl HourglassSplit {
     }
 
     /// Writes `{split}.h5` beside the image list and removes the array files.
-    fn finish(self, annot: &Path, channels: usize) -> Result<(), WriteError> {
+    pub fn finish(self, annot: &Path, channels: usize) -> Result<(), WriteError> {
         let (n, k) = (self.rows, channels as u64);
         self.images.finish()?;
         let datasets = [
@@ -139,16 +132,19 @@ impl<'a> HourglassWriter<'a> {
 
 impl LabelWriter for HourglassWriter<'_> {
     fn add(&mut self, records: &FrameRecords<'_>) -> Result<(), WriteError> {
+        // Frames in a gap between the splits are in neither list.
+        let split = match records.split {
+            Some(Split::Train) => &mut self.splits[0],
+            Some(Split::Val) => &mut self.splits[1],
+            Some(Split::Test) | None => return Ok(()),
+        };
         for object in &records.objects {
-            let row = hourglass_row(
+            split.push(&hourglass_row(
                 &records.flat_name,
                 object.class.channel_offset,
                 self.layout.channels,
-                object.label,
                 &object.annotation,
-                records.frame.frame,
-            );
-            self.splits[usize::from(row.valid)].push(&row)?;
+            ))?;
         }
         if !records.objects.is_empty() {
             records
@@ -174,15 +170,13 @@ impl LabelWriter for HourglassWriter<'_> {
 /// One hourglass row: every keypoint in the image (visible or occluded; the method's
 /// detector learns occluded keypoints too) at its pixel, (0, 0) otherwise; the class's
 /// block of the shared channels; centre of the box, box side =
-/// [`SCALE_UNIT_PX`] × scale = [`BOX_MARGIN`] × the box's larger side. Frames that
-/// [`is_validation_frame`] go to `valid`.
-fn hourglass_row(
+/// [`SCALE_UNIT_PX`] × scale = [`BOX_MARGIN`] × the box's larger side.
+#[must_use]
+pub fn hourglass_row(
     name: &str,
     offset: usize,
     channels: usize,
-    label: &ObjectLabel,
     annotation: &CocoAnnotation,
-    frame: usize,
 ) -> HourglassRow {
     let mut part = vec![[0.0; 2]; channels];
     let mut visible = vec![0u8; channels];
@@ -193,13 +187,12 @@ fn hourglass_row(
             visible[offset + j] = u8::from(keypoint.visibility == CocoVisibility::Visible);
         }
     }
-    let [x, y, w, h] = coco_box(label.bbox_px.unwrap_or([0.0; 4]));
+    let [x, y, w, h] = annotation.bbox;
     HourglassRow {
         name: name.to_owned(),
         part,
         visible,
         center: [x + w / 2.0, y + h / 2.0],
         scale: BOX_MARGIN * w.max(h) / SCALE_UNIT_PX,
-        valid: is_validation_frame(frame),
     }
 }

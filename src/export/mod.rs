@@ -14,6 +14,7 @@ pub mod progress;
 pub mod run;
 pub mod shape_models;
 pub mod skip;
+pub mod split;
 pub mod staging;
 pub mod streamed;
 pub mod summary;

@@ -22,7 +22,7 @@ use crate::export::skip::{FrameSkip, SkipCounts, SkipReason};
 use crate::export::staging::Staging;
 pub use crate::export::summary::{SequenceSummary, describe_skips};
 use crate::export::writer::{
-    LabelWriter, WriteError, WriterSetup, create_dir, finish_writers, open_writers,
+    FrameSplits, LabelWriter, WriteError, WriterSetup, create_dir, finish_writers, open_writers,
 };
 use crate::geometry::render::Renderer;
 use crate::io::annotation::{ANNOTATION_FILE, read_annotation};
@@ -224,17 +224,19 @@ fn export_sequence(
         destination: &absolute_destination,
         sequence_root: root,
     };
+    let every = options.every.max(1);
+    let selected = select_frames(&sequence, every, &mut summary.skipped);
+    let splits = FrameSplits::for_export(selected.clone());
     let setup = WriterSetup {
         paths,
         layout,
         intrinsics: sequence.intrinsics.value,
         depth_units_per_m: sequence.depth_units_per_m.value,
         objects: &scene.objects,
+        splits: &splits,
     };
     let mut writers = open_writers(options.formats, &setup)?;
     let mut next_annotation_id = 1;
-    let every = options.every.max(1);
-    let selected = select_frames(&sequence, every, &mut summary.skipped);
     let extracted_prefix = extracted_prefix(root, &absolute_destination);
     let label = root.file_name().map_or_else(
         || root.display().to_string(),
@@ -363,7 +365,7 @@ fn add_frame(
         frame,
         setup.layout,
         &setup.intrinsics,
-        source,
+        (source, setup.splits.split_of_frame(frame.frame)),
         next_annotation_id,
     );
     for writer in writers {

@@ -9,6 +9,7 @@ use crate::export::format::{Format, Formats};
 use crate::export::frame::{FrameRecords, OutputPaths};
 use crate::export::hdf5::Hdf5Error;
 use crate::export::layout::ClassLayout;
+use crate::export::split::{FrameBlocks, Split, SplitFractions, default_gap_frames};
 use crate::geometry::visibility::PreparedObject;
 use crate::io::FileError;
 use crate::model::Intrinsics;
@@ -37,6 +38,37 @@ pub struct WriterSetup<'a> {
     pub depth_units_per_m: f64,
     /// The annotated objects.
     pub objects: &'a [PreparedObject],
+    /// The split of each frame to be labelled.
+    pub splits: &'a FrameSplits,
+}
+
+/// The split of each frame of one sequence's export: the frames to be labelled, in
+/// order, cut into contiguous blocks ([`FrameBlocks`]).
+#[derive(Debug, Clone)]
+pub struct FrameSplits {
+    /// The frames to be labelled, ascending.
+    pub frames: Vec<usize>,
+    /// Their blocks, by position in `frames`.
+    pub blocks: FrameBlocks,
+}
+
+impl FrameSplits {
+    /// [`SplitFractions::SEQUENCE_EXPORT`]'s blocks of `frames`, with the default gap.
+    #[must_use]
+    pub fn for_export(frames: Vec<usize>) -> Self {
+        let n = frames.len();
+        Self {
+            frames,
+            blocks: FrameBlocks::new(n, SplitFractions::SEQUENCE_EXPORT, default_gap_frames(n)),
+        }
+    }
+
+    /// The split of sequence frame `frame`, `None` in a gap or for a frame not listed.
+    #[must_use]
+    pub fn split_of_frame(&self, frame: usize) -> Option<Split> {
+        let position = self.frames.binary_search(&frame).ok()?;
+        self.blocks.split_of(position)
+    }
 }
 
 /// One format's writer.
