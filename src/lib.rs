@@ -16,6 +16,7 @@
 //! Nothing in the library needs a display or a GPU.
 
 pub mod cli;
+pub mod dataset;
 pub mod export;
 pub mod geometry;
 #[cfg(feature = "gui")]

@@ -67,6 +67,7 @@ fn main() -> anyhow::Result<()> {
             );
         }
         Command::Reconstruct(args) => println!("{}", reconstruct::run(&args)?),
+        Command::Dataset(args) => println!("{}", kpa::cli::dataset::run(&args)?.line()),
         Command::Synth(args) => {
             let facts = synth::run(&args)?;
             println!(

@@ -231,7 +231,10 @@ fn every_format_matches_its_spec_and_the_ground_truth() {
     // YOLO's image lists name the same blocks, relative to their folder as Ultralytics
     // reads a list (`./` lines), each image's label found by its `images/` → `labels/`
     // rule.
-    assert!(yaml.contains("train: \"train.txt\"") && yaml.contains("val: \"val.txt\""), "{yaml}");
+    assert!(
+        yaml.contains("train: \"train.txt\"") && yaml.contains("val: \"val.txt\""),
+        "{yaml}"
+    );
     for (list, frames) in [("train.txt", 0..41), ("val.txt", 42..50)] {
         let text = std::fs::read_to_string(labels.join("yolo").join(list)).unwrap();
         let listed: Vec<&str> = text.lines().collect();

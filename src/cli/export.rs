@@ -48,6 +48,21 @@ pub struct ExportArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// `--merge` and its splits.
+    #[command(flatten)]
+    pub merge: MergeArgs,
+}
+
+/// Merging an export's sequences into one dataset.
+#[derive(Debug, Clone, clap::Args)]
+pub struct MergeArgs {
+    /// Also merge the sequences' exports into one dataset in `<out>/dataset/`, split
+    /// by sequence (see `kpa dataset`; needs --out and the coco format).
+    #[arg(long, requires = "out")]
+    pub merge: bool,
+    /// How `--merge` splits.
+    #[command(flatten)]
+    pub splits: super::dataset::SplitArgs,
 }
 
 /// Arguments of `kpa export`.
@@ -84,11 +99,32 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
         },
         ..ExportOptions::default()
     };
+    if args.merge.merge {
+        if !options
+            .formats
+            .contains(crate::export::format::Format::Coco)
+        {
+            eprintln!("error: --merge reads each sequence's coco.json: add coco to --formats");
+            return false;
+        }
+        if let Some(clash) = sequences
+            .iter()
+            .find(|s| s.file_name().is_some_and(|n| n == MERGED_FOLDER))
+        {
+            eprintln!(
+                "error: {}: a sequence folder named {MERGED_FOLDER:?} would be exported where --merge writes the dataset; rename it or export without --merge",
+                clash.display()
+            );
+            return false;
+        }
+    }
     let results = export_sequences(sequences, &options);
     let mut ok = true;
+    let mut merged = Vec::new();
     for (sequence, result) in sequences.iter().zip(results) {
         match result {
             Ok(summary) => {
+                merged.extend(summary.output.clone());
                 for refused in &summary.refused_objects {
                     eprintln!(
                         "warning: {}: {refused}: object not labelled (rename the keypoints, or pass --allow-unknown-keypoints)",
@@ -116,8 +152,36 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
             }
         }
     }
+    if args.merge.merge && !merged.is_empty() {
+        if merged.len() < sequences.len() {
+            eprintln!(
+                "warning: the dataset holds {} of the {} sequences (the others failed or were skipped)",
+                merged.len(),
+                sequences.len()
+            );
+        }
+        let destination = args
+            .out
+            .as_deref()
+            .unwrap_or(std::path::Path::new("."))
+            .join(MERGED_FOLDER);
+        match crate::dataset::merge_exports(
+            &merged,
+            &destination,
+            &args.merge.splits.options(args.force),
+        ) {
+            Ok(summary) => println!("{}", summary.line()),
+            Err(error) => {
+                eprintln!("error: {error}");
+                ok = false;
+            }
+        }
+    }
     ok
 }
+
+/// The folder of `--out` that `--merge` writes the dataset to.
+pub const MERGED_FOLDER: &str = "dataset";
 
 fn describe_error(error: &ExportError) -> String {
     error.to_string()

@@ -1,6 +1,7 @@
 //! The `kpa` command line: one file per subcommand. The `///` doc of a command is its
 //! `--help`.
 
+pub mod dataset;
 pub mod export;
 pub mod info;
 pub mod pose;
@@ -78,6 +79,9 @@ pub enum Command {
     /// Fuse a recording's depth frames at its trajectory's poses (TSDF, marching cubes)
     /// into `reconstruction.ply`, the mesh the sequence then opens with.
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Merge sequences' exports into one training dataset (COCO, YOLO-pose, hourglass,
+    /// BOP scenes, per-class shape models), split by sequence without leakage.
+    Dataset(dataset::DatasetArgs),
 }
 
 /// Options shared by commands that open a sequence.
