@@ -59,6 +59,25 @@ fn three_sequences_merge_into_one_dataset_split_by_sequence() {
     let summary = merge_exports(&exports, &out, &DatasetOptions::default()).unwrap();
     assert_eq!(summary.sequences, 3);
     assert_eq!(summary.classes, vec!["barrel", "crate"]);
+    // The summary line's visible fractions: each split's classes, means of stats.json's.
+    let stats = read_json(&out.join("stats.json"));
+    for (split, classes) in &summary.mean_visible_fraction {
+        for (class, mean) in classes {
+            let fractions = stats["classes"][split.name()][class]["visible_fraction"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_f64().unwrap())
+                .collect::<Vec<_>>();
+            let expected = fractions.iter().sum::<f64>() / fractions.len() as f64;
+            assert!((mean - expected).abs() < 1e-12);
+            assert!(
+                summary
+                    .line()
+                    .contains(&format!("{split} {class} {:.0}%", 100.0 * mean))
+            );
+        }
+    }
     assert!(
         summary
             .line()

@@ -185,6 +185,9 @@ pub struct DatasetSummary {
     pub classes: Vec<String>,
     /// `sequence` when whole sequences were split, `frames` for one sequence's blocks.
     pub split_by: &'static str,
+    /// Per split and class, the mean over its keypoints of the fraction of objects in
+    /// which each is visible (`stats.json` has each keypoint's).
+    pub mean_visible_fraction: BTreeMap<Split, BTreeMap<String, f64>>,
 }
 
 impl DatasetSummary {
@@ -194,8 +197,17 @@ impl DatasetSummary {
         let count = |m: &BTreeMap<Split, usize>, s: Split| m.get(&s).copied().unwrap_or(0);
         let total: usize = self.images.values().sum();
         let objects: usize = self.objects.values().sum();
+        let visible: Vec<String> = self
+            .mean_visible_fraction
+            .iter()
+            .flat_map(|(split, classes)| {
+                classes
+                    .iter()
+                    .map(move |(class, f)| format!("{split} {class} {:.0}%", 100.0 * f))
+            })
+            .collect();
         format!(
-            "dataset of {} sequence{} (split by {}): {total} images (train {}, val {}, test {}), {objects} objects, classes {}; in {}",
+            "dataset of {} sequence{} (split by {}): {total} images (train {}, val {}, test {}), {objects} objects, classes {}; keypoints visible on average: {}; in {}",
             self.sequences,
             if self.sequences == 1 { "" } else { "s" },
             self.split_by,
@@ -203,6 +215,7 @@ impl DatasetSummary {
             count(&self.images, Split::Val),
             count(&self.images, Split::Test),
             self.classes.join(", "),
+            visible.join(", "),
             self.output.display()
         )
     }
@@ -255,6 +268,7 @@ pub fn merge_exports(
         } else {
             "sequence"
         },
+        mean_visible_fraction: stats.mean_visible_fraction(),
     };
     crate::io::write_atomically(
         &staging.path.join("summary.json"),

@@ -118,3 +118,24 @@ impl DatasetStats {
         stats
     }
 }
+
+impl DatasetStats {
+    /// Per split and class, the mean over the class's keypoints of their visible
+    /// fractions.
+    #[must_use]
+    pub fn mean_visible_fraction(&self) -> BTreeMap<Split, BTreeMap<String, f64>> {
+        self.classes
+            .iter()
+            .map(|(split, classes)| {
+                let means = classes
+                    .iter()
+                    .map(|(name, c)| {
+                        let n = c.visible_fraction.len().max(1) as f64;
+                        (name.clone(), c.visible_fraction.values().sum::<f64>() / n)
+                    })
+                    .collect();
+                (*split, means)
+            })
+            .collect()
+    }
+}
