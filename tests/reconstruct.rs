@@ -114,14 +114,15 @@ fn fused_depth_lies_on_the_true_surface_and_the_sequence_opens_with_it() {
 }
 
 #[test]
-fn a_recording_without_trajectory_or_with_bad_options_is_refused_in_words() {
+fn a_recording_tracking_loses_or_with_bad_options_is_refused_in_words() {
     let dir = tempfile::tempdir().unwrap();
+    // A whole loop in 40 frames, 9° between frames: too far for tracking to follow.
     let folder = synth(dir.path(), "barrel");
     std::fs::remove_file(folder.join("recording.freiburg")).unwrap();
     std::fs::remove_file(folder.join("groundtruth.txt")).unwrap();
     fails_saying(
         &kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]),
-        &["no trajectory"],
+        &["tracking kept only", "give a trajectory with --trajectory"],
     );
     assert!(!folder.join("reconstruction.ply").exists());
     let out = dir.path().join("out");
@@ -136,4 +137,153 @@ fn a_recording_without_trajectory_or_with_bad_options_is_refused_in_words() {
         ]),
         &["--voxel-m 0"],
     );
+}
+
+/// The first `frames` frames of a sequence opened with `trajectory` as its reference.
+fn first_frames(folder: &std::path::Path, frames: usize) -> kpa::io::sequence::Sequence {
+    let mut sequence = kpa::io::sequence::Sequence::open(
+        folder,
+        &kpa::io::sequence::OpenOptions {
+            trajectory: Some(folder.join("groundtruth.txt")),
+        },
+    )
+    .unwrap();
+    sequence.frames.truncate(frames);
+    sequence
+}
+
+/// The frames' own poses (the reference) at their depth timestamps.
+fn reference(sequence: &kpa::io::sequence::Sequence) -> kpa::io::trajectory::Trajectory {
+    kpa::io::trajectory::Trajectory {
+        path: "reference".into(),
+        poses: sequence
+            .frames
+            .iter()
+            .filter_map(|f| {
+                Some(kpa::io::trajectory::TimedPose {
+                    timestamp_s: f.depth_timestamp_s,
+                    world_from_camera: f.world_from_camera?,
+                })
+            })
+            .collect(),
+        problems: Vec::new(),
+    }
+}
+
+#[test]
+fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
+    use kpa::reconstruct::trajectory_error::absolute_trajectory_error;
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    // 120 frames of the loop; the first 60, before the hand comes in (frame 66).
+    ok(&kpa(&[
+        "synth",
+        folder.to_str().unwrap(),
+        "--class",
+        "crate",
+        "--frames",
+        "120",
+        "--seed",
+        "4",
+        "--resolution",
+        "320x240",
+    ]));
+    let sequence = first_frames(&folder, 60);
+    let options = kpa::reconstruct::ReconstructOptions {
+        voxel_m: 0.006,
+        ..kpa::reconstruct::ReconstructOptions::default()
+    };
+    let params = kpa::reconstruct::track::TrackParams::default();
+    let (_, summary, tracked) =
+        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {}).unwrap();
+    assert_eq!(summary.fused_frames, 60, "{:?}", tracked.failures);
+    assert!(tracked.failures.is_empty());
+    // World = the first camera.
+    assert!(
+        tracked.poses[0]
+            .world_from_camera
+            .abs_diff_eq(glam::DAffine3::IDENTITY, 1e-12)
+    );
+    let error = absolute_trajectory_error(&tracked.poses, &reference(&sequence), 1e-6).unwrap();
+    println!(
+        "synthetic loop, 60 frames: ATE {:.2} mm rms, {:.2} mm at most",
+        error.rmse_m * 1e3,
+        error.max_m * 1e3
+    );
+    assert_eq!(error.pairs, 60);
+    assert!(error.rmse_m < 0.005 && error.max_m < 0.01, "{error:?}");
+}
+
+#[test]
+fn kpa_reconstruct_tracks_a_recording_without_a_trajectory_and_writes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("barrel");
+    ok(&kpa(&[
+        "synth",
+        folder.to_str().unwrap(),
+        "--class",
+        "barrel",
+        "--frames",
+        "60",
+        "--seed",
+        "3",
+        "--resolution",
+        "320x240",
+    ]));
+    // The first 30 frames of a 60-frame loop (6° between frames), and no trajectory at
+    // all: tracking is the only way.
+    for list in ["depth.txt", "rgb.txt"] {
+        let text = std::fs::read_to_string(folder.join(list)).unwrap();
+        let kept: String = text.lines().take(33).flat_map(|l| [l, "\n"]).collect();
+        std::fs::write(folder.join(list), kept).unwrap();
+    }
+    std::fs::remove_file(folder.join("groundtruth.txt")).unwrap();
+    std::fs::remove_file(folder.join("recording.freiburg")).unwrap();
+    std::fs::remove_file(folder.join("mesh.ply")).unwrap();
+    let line = ok(&kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]));
+    assert!(line.contains("tracked"), "{line}");
+    let written =
+        kpa::io::trajectory::read_tum_trajectory(&folder.join("reconstruction.freiburg")).unwrap();
+    assert!(written.problems.is_empty());
+    assert_eq!(written.poses.len(), 30, "{line}");
+    // The sequence now opens with the tracked trajectory and the mesh.
+    let info = ok(&kpa(&["info", folder.to_str().unwrap()]));
+    assert!(
+        info.contains("reconstruction.freiburg") && info.contains("reconstruction.ply"),
+        "{info}"
+    );
+    // Never overwritten without --force.
+    fails_saying(
+        &kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]),
+        &["exists", "--force"],
+    );
+}
+
+#[test]
+fn tracking_the_real_tum_frames_stays_near_the_motion_capture() {
+    use kpa::reconstruct::trajectory_error::absolute_trajectory_error;
+    let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
+        return;
+    };
+    let mut sequence =
+        kpa::io::sequence::Sequence::open(&path, &kpa::io::sequence::OpenOptions::default())
+            .unwrap();
+    sequence.frames.truncate(20);
+    let options = kpa::reconstruct::ReconstructOptions {
+        voxel_m: 0.008,
+        max_depth_m: 2.5,
+        ..kpa::reconstruct::ReconstructOptions::default()
+    };
+    let params = kpa::reconstruct::track::TrackParams::default();
+    let (_, _, tracked) =
+        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {}).unwrap();
+    let error = absolute_trajectory_error(&tracked.poses, &reference(&sequence), 1e-6).unwrap();
+    println!(
+        "TUM fr1/rpy, 20 frames: {} tracked, ATE {:.1} mm rms, {:.1} mm at most",
+        tracked.poses.len(),
+        error.rmse_m * 1e3,
+        error.max_m * 1e3
+    );
+    assert_eq!(tracked.poses.len(), 20, "{:?}", tracked.failures);
+    assert!(error.rmse_m < 0.025, "{error:?}");
 }

@@ -20,20 +20,7 @@ fn the_real_window_opens_the_sample_and_takes_a_screenshot() {
         println!("SKIPPED: Xvfb is not installed");
         return;
     }
-    let display = format!(":{}", 90 + std::process::id() % 100);
-    let mut xvfb = Command::new("Xvfb")
-        .args([
-            display.as_str(),
-            "-screen",
-            "0",
-            "1600x1000x24",
-            "-nolisten",
-            "tcp",
-        ])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    let (display, mut xvfb) = start_xvfb();
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("window.png");
     let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_sequences/crate-mesh");
@@ -60,4 +47,40 @@ fn the_real_window_opens_the_sample_and_takes_a_screenshot() {
     let rgb = image.to_rgb8();
     let distinct: std::collections::BTreeSet<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
     assert!(distinct.len() > 1000, "{} colours", distinct.len());
+}
+
+/// Starts Xvfb on a free display and waits until it accepts connections (its socket
+/// appears), instead of a fixed sleep that a loaded machine outlasts.
+fn start_xvfb() -> (String, std::process::Child) {
+    for number in (0..100).map(|i| 90 + (std::process::id() + i) % 100) {
+        let socket = Path::new("/tmp/.X11-unix").join(format!("X{number}"));
+        if socket.exists() {
+            continue;
+        }
+        let display = format!(":{number}");
+        let mut xvfb = Command::new("Xvfb")
+            .args([
+                display.as_str(),
+                "-screen",
+                "0",
+                "1600x1000x24",
+                "-nolisten",
+                "tcp",
+            ])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        for _ in 0..200 {
+            if socket.exists() {
+                return (display, xvfb);
+            }
+            if xvfb.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = xvfb.kill();
+        let _ = xvfb.wait();
+    }
+    panic!("Xvfb did not start on any display from :90 to :189");
 }

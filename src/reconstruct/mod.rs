@@ -5,18 +5,30 @@
 
 pub mod fragments;
 pub mod marching_cubes;
+pub mod raycast;
+pub mod track;
+pub mod trajectory_error;
 pub mod tsdf;
 
 use std::path::{Path, PathBuf};
 
+use glam::DAffine3;
+
 use crate::io::sequence::Sequence;
+use crate::io::trajectory::TimedPose;
 use crate::model::reconstruction::NormalSource;
 use crate::model::{Reconstruction, ReconstructionKind};
 use crate::reconstruct::marching_cubes::extract_mesh;
+use crate::reconstruct::track::{TrackFailure, TrackParams};
 use crate::reconstruct::tsdf::{TsdfParams, TsdfVolume};
 
 /// The file `kpa reconstruct` writes, and the sequence then opens.
 pub const RECONSTRUCTION_FILE: &str = "reconstruction.ply";
+
+/// The trajectory `kpa reconstruct --track` writes beside the mesh (TUM format, one
+/// `world_from_camera` per tracked depth frame; world = the first frame's camera), which
+/// kpa then discovers as the sequence's trajectory.
+pub const TRACKED_TRAJECTORY_FILE: &str = "reconstruction.freiburg";
 
 /// How to fuse.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,15 +97,28 @@ pub enum ReconstructError {
     /// The fused surface is empty.
     #[error("{0}: the fused volume holds no surface (are the depth scale and range right?)")]
     EmptySurface(PathBuf),
+    /// Tracking lost the camera too early to fuse a surface.
+    #[error(
+        "{path}: tracking kept only {tracked} of {frames} frames, too few for a surface; \
+         the first it lost, frame {first_frame}: {first_failure} (the camera may move too \
+         far between frames: give a trajectory with --trajectory)"
+    )]
+    TrackingLost {
+        /// The sequence.
+        path: PathBuf,
+        /// Frames tracked.
+        tracked: usize,
+        /// Frames in all.
+        frames: usize,
+        /// The first frame that failed.
+        first_frame: usize,
+        /// Why.
+        first_failure: TrackFailure,
+    },
 }
 
-/// Fuses every frame of `sequence` that has a pose and readable depth; `progress` is called
-/// after each frame with (done, total).
-pub fn reconstruct(
-    sequence: &Sequence,
-    options: &ReconstructOptions,
-    mut progress: impl FnMut(usize, usize),
-) -> Result<(Reconstruction, ReconstructSummary), ReconstructError> {
+/// Refuses options that make no sense.
+fn check_options(options: &ReconstructOptions) -> Result<(), ReconstructError> {
     if !(options.voxel_m >= 5e-4 && options.voxel_m <= 0.1) {
         return Err(ReconstructError::BadOption(format!(
             "--voxel-m {}: expected 0.0005 to 0.1 m",
@@ -106,12 +131,11 @@ pub fn reconstruct(
             options.max_depth_m
         )));
     }
-    if sequence.trajectory.is_none() {
-        return Err(ReconstructError::NoTrajectory(sequence.root.clone()));
-    }
-    let mut volume = TsdfVolume::new(TsdfParams::new(options.voxel_m, options.max_depth_m));
-    let intrinsics = sequence.intrinsics.value;
-    let mut summary = ReconstructSummary {
+    Ok(())
+}
+
+fn empty_summary() -> ReconstructSummary {
+    ReconstructSummary {
         fused_frames: 0,
         frames_without_pose: 0,
         unreadable_frames: Vec::new(),
@@ -119,7 +143,23 @@ pub fn reconstruct(
         voxel_bytes: 0,
         triangles_before_cleanup: 0,
         fragments_removed: 0,
-    };
+    }
+}
+
+/// Fuses every frame of `sequence` that has a pose and readable depth; `progress` is called
+/// after each frame with (done, total).
+pub fn reconstruct(
+    sequence: &Sequence,
+    options: &ReconstructOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<(Reconstruction, ReconstructSummary), ReconstructError> {
+    check_options(options)?;
+    if sequence.trajectory.is_none() {
+        return Err(ReconstructError::NoTrajectory(sequence.root.clone()));
+    }
+    let mut volume = TsdfVolume::new(TsdfParams::new(options.voxel_m, options.max_depth_m));
+    let intrinsics = sequence.intrinsics.value;
+    let mut summary = empty_summary();
     let total = sequence.frames.len();
     for (i, frame) in sequence.frames.iter().enumerate() {
         let Some(pose) = frame.world_from_camera else {
@@ -138,6 +178,128 @@ pub fn reconstruct(
         }
         progress(i + 1, total);
     }
+    let mesh = finish(sequence, &volume, options, &mut summary)?;
+    Ok((mesh, summary))
+}
+
+/// The trajectory tracking estimated: one pose per tracked frame at its depth timestamp,
+/// and the frames it could not track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedTrajectory {
+    /// `world_from_camera` per tracked frame (world = the first frame's camera).
+    pub poses: Vec<TimedPose>,
+    /// Frames whose alignment failed the gates (not fused, no pose), with why.
+    pub failures: Vec<(usize, TrackFailure)>,
+}
+
+/// Estimates the trajectory while fusing (frame-to-model tracking, [`track`]): the
+/// first readable frame defines the world; each next frame is aligned to the model
+/// raycast at the last tracked pose, from a constant-velocity prediction, and fused at
+/// its pose when the alignment passes the gates. A frame that fails them is not fused
+/// and gets no pose; the next starts again from the last tracked pose.
+pub fn reconstruct_tracking(
+    sequence: &Sequence,
+    options: &ReconstructOptions,
+    params: &TrackParams,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<(Reconstruction, ReconstructSummary, TrackedTrajectory), ReconstructError> {
+    check_options(options)?;
+    let volume_params = TsdfParams::new(options.voxel_m, options.max_depth_m);
+    let params = TrackParams {
+        depth_range_m: (volume_params.min_depth_m, volume_params.max_depth_m),
+        ..*params
+    };
+    let params = &params;
+    let mut volume = TsdfVolume::new(volume_params);
+    let intrinsics = sequence.intrinsics.value;
+    let view_intrinsics = raycast::scaled_intrinsics(&intrinsics, TRACKING_VIEW_STEP);
+    let mut summary = empty_summary();
+    let mut trajectory = TrackedTrajectory {
+        poses: Vec::new(),
+        failures: Vec::new(),
+    };
+    // The last tracked pose, and the motion from the one before it.
+    let mut last: Option<DAffine3> = None;
+    let mut velocity = DAffine3::IDENTITY;
+    let total = sequence.frames.len();
+    for (i, frame) in sequence.frames.iter().enumerate() {
+        let depth = match sequence.load_depth(i) {
+            Ok(depth) => depth,
+            Err(error) => {
+                summary.unreadable_frames.push(error.to_string());
+                progress(i + 1, total);
+                continue;
+            }
+        };
+        let rgb = sequence.load_rgb(i).ok().flatten();
+        let pose = match last {
+            None => Ok(DAffine3::IDENTITY),
+            Some(previous) => {
+                let model = raycast::raycast(&volume, &view_intrinsics, &previous);
+                let intensity = rgb
+                    .as_ref()
+                    .filter(|c| (c.width_px, c.height_px) == (depth.width_px, depth.height_px))
+                    .map(track::Intensity::of);
+                track::track_frame(
+                    &model,
+                    &depth,
+                    intensity.as_ref(),
+                    &intrinsics,
+                    &(previous * velocity),
+                    params,
+                )
+                .map(|t| t.world_from_camera)
+            }
+        };
+        match pose {
+            Ok(pose) => {
+                if let Some(previous) = last {
+                    velocity = previous.inverse() * pose;
+                }
+                last = Some(pose);
+                volume.integrate(&depth, rgb.as_ref(), &intrinsics, &pose);
+                summary.fused_frames += 1;
+                trajectory.poses.push(TimedPose {
+                    timestamp_s: frame.depth_timestamp_s,
+                    world_from_camera: pose,
+                });
+            }
+            Err(failure) => {
+                velocity = DAffine3::IDENTITY;
+                trajectory.failures.push((i, failure));
+            }
+        }
+        progress(i + 1, total);
+    }
+    let mesh = match finish(sequence, &volume, options, &mut summary) {
+        Err(ReconstructError::EmptySurface(_) | ReconstructError::NothingFused { .. })
+            if !trajectory.failures.is_empty() =>
+        {
+            let (first_frame, first_failure) = trajectory.failures[0].clone();
+            return Err(ReconstructError::TrackingLost {
+                path: sequence.root.clone(),
+                tracked: trajectory.poses.len(),
+                frames: total,
+                first_frame,
+                first_failure,
+            });
+        }
+        other => other?,
+    };
+    Ok((mesh, summary, trajectory))
+}
+
+/// Pixels of the image per pixel of the model view tracking aligns to.
+pub const TRACKING_VIEW_STEP: u32 = 2;
+
+/// Meshes the volume, removes small fragments and computes normals.
+fn finish(
+    sequence: &Sequence,
+    volume: &TsdfVolume,
+    options: &ReconstructOptions,
+    summary: &mut ReconstructSummary,
+) -> Result<Reconstruction, ReconstructError> {
+    let total = sequence.frames.len();
     if summary.fused_frames == 0 {
         let reason = summary
             .unreadable_frames
@@ -151,7 +313,7 @@ pub fn reconstruct(
     }
     summary.blocks = volume.block_count();
     summary.voxel_bytes = volume.voxel_bytes();
-    let mesh = extract_mesh(&volume, options.min_observations);
+    let mesh = extract_mesh(volume, options.min_observations);
     summary.triangles_before_cleanup = mesh.triangles.len();
     let (mesh, removed) = fragments::remove_small_fragments(&mesh, options.min_fragment_area_m2);
     summary.fragments_removed = removed;
@@ -160,18 +322,15 @@ pub fn reconstruct(
     }
     let normals =
         crate::geometry::normals::vertex_normals_from_faces(&mesh.positions_m, &mesh.triangles);
-    Ok((
-        Reconstruction {
-            kind: ReconstructionKind::Mesh,
-            positions_m: mesh.positions_m,
-            normals,
-            normal_source: NormalSource::ComputedFromFaces,
-            colors_rgb: Some(mesh.colors_rgb),
-            radii_m: None,
-            triangles: mesh.triangles,
-        },
-        summary,
-    ))
+    Ok(Reconstruction {
+        kind: ReconstructionKind::Mesh,
+        positions_m: mesh.positions_m,
+        normals,
+        normal_source: NormalSource::ComputedFromFaces,
+        colors_rgb: Some(mesh.colors_rgb),
+        radii_m: None,
+        triangles: mesh.triangles,
+    })
 }
 
 /// Where `kpa reconstruct` writes for sequence folder `sequence` and `--out`.

@@ -10,6 +10,7 @@
 //! was seen there.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use glam::{DAffine3, DVec2, DVec3, IVec3};
 use rayon::prelude::*;
@@ -77,10 +78,40 @@ impl TsdfParams {
     }
 }
 
+/// A fast hash of block coordinates (multiply and rotate per word, as rustc's FxHash):
+/// raycasting looks blocks up millions of times a frame, and the keys are not chosen by
+/// an adversary.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct BlockHasher(u64);
+
+impl BlockHasher {
+    const SEED: u64 = 0x51_7c_c1_b7_27_22_0a_95;
+
+    fn add(&mut self, word: u64) {
+        self.0 = (self.0.rotate_left(5) ^ word).wrapping_mul(Self::SEED);
+    }
+}
+
+impl Hasher for BlockHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &byte in bytes {
+            self.add(u64::from(byte));
+        }
+    }
+
+    fn write_i32(&mut self, value: i32) {
+        self.add(u64::from(value.cast_unsigned()));
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
 /// The volume.
 pub struct TsdfVolume {
     params: TsdfParams,
-    index: HashMap<IVec3, usize>,
+    index: HashMap<IVec3, usize, BuildHasherDefault<BlockHasher>>,
     blocks: Vec<Block>,
     frames: u32,
 }
@@ -105,7 +136,7 @@ impl TsdfVolume {
     pub fn new(params: TsdfParams) -> Self {
         Self {
             params,
-            index: HashMap::new(),
+            index: HashMap::default(),
             blocks: Vec::new(),
             frames: 0,
         }
@@ -146,6 +177,13 @@ impl TsdfVolume {
         let (block, index) = block_of(voxel);
         let &at = self.index.get(&block)?;
         Some(&self.blocks[at].voxels[index])
+    }
+
+    /// The voxels of block `block` (block coordinates), when it exists.
+    #[must_use]
+    pub fn block(&self, block: IVec3) -> Option<&[Voxel]> {
+        let &at = self.index.get(&block)?;
+        Some(&self.blocks[at].voxels)
     }
 
     /// Every block: its coordinates (global voxel of its first voxel / 8) and voxels, in
