@@ -86,15 +86,22 @@ pub fn measure(
     measured
 }
 
-/// Lambert-shaded colour with sensor noise: albedo × (0.35 + 0.65·max(0, n·l)) + N(0, 1.5).
+/// Unit direction towards the scenes' light, world frame (z up): a light above and to
+/// one side that stays where it is while the camera moves, as a room's lights do.
+pub const LIGHT_TOWARDS_WORLD: Vec3 = Vec3::new(0.3509, -0.2506, 0.9023);
+
+/// Lambert-shaded colour with sensor noise: albedo × (0.35 + 0.65·max(0, n·l)) + N(0, 1.5),
+/// with `light_in_camera` the unit direction towards the light in the camera's frame (so
+/// that a surface's shade does not change with the viewpoint).
 #[must_use]
 pub fn shade_rgb(
     albedo: &[[u8; 3]],
     normals_in_camera: &[Vec3],
     hit: &[bool],
+    light_in_camera: Vec3,
     rng: &mut ChaCha8Rng,
 ) -> Vec<u8> {
-    let light = Vec3::new(-0.4, -0.7, -0.6).normalize();
+    let light = light_in_camera;
     let mut rgb = Vec::with_capacity(albedo.len() * 3);
     for i in 0..albedo.len() {
         let base = if hit[i] {

@@ -415,6 +415,7 @@ fn write_into(
             rgb,
         } = simulate_frame(
             &view,
+            &camera_from_world,
             scene,
             hand_progress,
             &intrinsics,
@@ -530,9 +531,11 @@ struct SimulatedFrame {
 }
 
 /// Simulates the sensor on the rendered `view`, with the hand in front of the camera
-/// `hand_progress` of the way through its frames, when it is there.
+/// `hand_progress` of the way through its frames, when it is there, and the scene's
+/// light turned into the camera's frame by `camera_from_world`.
 fn simulate_frame(
     view: &RenderedView,
+    camera_from_world: &DAffine3,
     scene: &SyntheticScene,
     hand_progress: Option<f64>,
     intrinsics: &Intrinsics,
@@ -571,7 +574,11 @@ fn simulate_frame(
         sensor_rng,
     );
     let hit: Vec<bool> = exact_depth.iter().map(|d| *d > 0.0).collect();
-    let rgb = sensor::shade_rgb(&albedo, &normals, &hit, sensor_rng);
+    let light_in_camera = camera_from_world
+        .transform_vector3(sensor::LIGHT_TOWARDS_WORLD.as_dvec3())
+        .normalize()
+        .as_vec3();
+    let rgb = sensor::shade_rgb(&albedo, &normals, &hit, light_in_camera, sensor_rng);
     let raw: Vec<u16> = measured
         .iter()
         .map(|d| (f64::from(*d) * 5000.0).round().clamp(0.0, 65_534.0) as u16)
