@@ -104,8 +104,10 @@ fn main() {
         };
         let start = Instant::now();
         let (_, summary, tracked) =
-            reconstruct_tracking(&sequence, &options, &TrackParams::default(), |_, _| {})
-                .expect("track the TUM frames");
+            reconstruct_tracking(&sequence, &options, &TrackParams::default(), |_, _| {
+                std::ops::ControlFlow::Continue(())
+            })
+            .expect("track the TUM frames");
         let seconds = start.elapsed().as_secs_f64();
         println!(
             "| tracking and fusion, decoding included, with meshing ({} of {} frames tracked) | {:.0} mm | {} | {seconds:.2} | {:.1} | {:.1} | {} | {:.0} | {:.0} |",

@@ -741,3 +741,39 @@ fn a_shift_click_near_a_corner_places_the_keypoint_on_the_corner_and_says_so() {
         assert_eq!(k.normal, None, "{name}");
     }
 }
+
+#[test]
+fn a_sequence_without_a_reconstruction_is_reconstructed_from_the_window_and_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    std::fs::remove_file(sequence.join("mesh.ply")).unwrap();
+    let (opened, settings) = (sequence.clone(), dir.path().to_owned());
+    let mut harness = Harness::builder()
+        .with_size(WINDOW)
+        .with_max_steps(1000)
+        .build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&opened), Some(&settings)));
+    harness.run_steps(2);
+    assert!(harness.state().session.is_none());
+    assert_eq!(
+        harness.state().reconstruct_offer.as_deref(),
+        Some(sequence.as_path())
+    );
+    // Cancelled, it writes nothing and offers the run again.
+    harness.get_by_label("Reconstruct").click();
+    harness.run_steps(2);
+    assert!(harness.state().reconstruct_job.is_some());
+    harness.get_by_label("Cancel reconstruction").click();
+    wait_until(&mut harness, |app| app.reconstruct_job.is_none());
+    let error = harness.state().open_error.clone().unwrap();
+    assert!(error.contains("cancelled"), "{error}");
+    assert!(!sequence.join("reconstruction.ply").exists());
+
+    harness.get_by_label("Reconstruct").click();
+    wait_until(&mut harness, |app| app.session.is_some());
+    assert!(sequence.join("reconstruction.ply").is_file());
+    let app = harness.state();
+    assert!(app.open_error.is_none(), "{:?}", app.open_error);
+    let message = app.reconstruct_message.clone().unwrap();
+    assert!(message.contains("50 frames fused"), "{message}");
+    harness.get_by_label(&message);
+}

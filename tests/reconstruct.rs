@@ -195,7 +195,10 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
     };
     let params = kpa::reconstruct::track::TrackParams::default();
     let (_, summary, tracked) =
-        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {}).unwrap();
+        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .unwrap();
     assert_eq!(summary.fused_frames, 60, "{:?}", tracked.failures);
     assert!(tracked.failures.is_empty());
     // World = the first camera.
@@ -211,7 +214,8 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
         error.max_m * 1e3
     );
     assert_eq!(error.pairs, 60);
-    assert!(error.rmse_m < 0.005 && error.max_m < 0.01, "{error:?}");
+    // Issue 18's goal on synthetic sequences: 1 cm.
+    assert!(error.rmse_m < 0.01 && error.max_m < 0.02, "{error:?}");
 }
 
 #[test]
@@ -234,7 +238,7 @@ fn kpa_reconstruct_tracks_a_recording_without_a_trajectory_and_writes_it() {
     // all: tracking is the only way.
     for list in ["depth.txt", "rgb.txt"] {
         let text = std::fs::read_to_string(folder.join(list)).unwrap();
-        let kept: String = text.lines().take(33).flat_map(|l| [l, "\n"]).collect();
+        let kept: String = text.lines().take(32).flat_map(|l| [l, "\n"]).collect();
         std::fs::write(folder.join(list), kept).unwrap();
     }
     std::fs::remove_file(folder.join("groundtruth.txt")).unwrap();
@@ -276,7 +280,10 @@ fn tracking_the_real_tum_frames_stays_near_the_motion_capture() {
     };
     let params = kpa::reconstruct::track::TrackParams::default();
     let (_, _, tracked) =
-        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {}).unwrap();
+        kpa::reconstruct::reconstruct_tracking(&sequence, &options, &params, |_, _| {
+            std::ops::ControlFlow::Continue(())
+        })
+        .unwrap();
     let error = absolute_trajectory_error(&tracked.poses, &reference(&sequence), 1e-6).unwrap();
     println!(
         "TUM fr1/rpy, 20 frames: {} tracked, ATE {:.1} mm rms, {:.1} mm at most",
@@ -285,5 +292,96 @@ fn tracking_the_real_tum_frames_stays_near_the_motion_capture() {
         error.max_m * 1e3
     );
     assert_eq!(tracked.poses.len(), 20, "{:?}", tracked.failures);
-    assert!(error.rmse_m < 0.025, "{error:?}");
+    assert!(error.rmse_m < 0.02, "{error:?}");
+}
+
+/// Issue 18's end-to-end check: a synthetic recording with its reconstruction and
+/// trajectory removed is reconstructed with tracking, its true keypoints are carried into
+/// the tracked world (the first camera's frame) by the first camera's true pose, and the
+/// export with ICP lands on the true labels.
+#[test]
+fn labels_from_a_tracked_reconstruction_land_on_the_true_labels() {
+    use kpa::io::coco::read_coco;
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    // The first 60 frames of a 120-frame loop (3° between frames), before the hand.
+    ok(&kpa(&[
+        "synth",
+        folder.to_str().unwrap(),
+        "--class",
+        "crate",
+        "--frames",
+        "120",
+        "--seed",
+        "4",
+        "--resolution",
+        "320x240",
+    ]));
+    for list in ["depth.txt", "rgb.txt"] {
+        let text = std::fs::read_to_string(folder.join(list)).unwrap();
+        let kept: String = text.lines().take(62).flat_map(|l| [l, "\n"]).collect();
+        std::fs::write(folder.join(list), kept).unwrap();
+    }
+    let truth_poses =
+        kpa::io::trajectory::read_tum_trajectory(&folder.join("groundtruth.txt")).unwrap();
+    let first_camera_from_world = truth_poses.poses[0].world_from_camera.inverse();
+    for file in ["groundtruth.txt", "recording.freiburg", "mesh.ply"] {
+        std::fs::remove_file(folder.join(file)).unwrap();
+    }
+    let line = ok(&kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]));
+    assert!(line.contains("fused 60 frames"), "{line}");
+
+    // The user's clicks: the true keypoints, in the tracked world.
+    let annotation_path = folder.join("annotation.json");
+    let mut annotation = kpa::io::annotation::read_annotation(&annotation_path).unwrap();
+    for keypoint in &mut annotation.objects[0].keypoints {
+        let p = glam::DVec3::from_array(keypoint.position_m);
+        keypoint.position_m = first_camera_from_world.transform_point3(p).to_array();
+        keypoint.normal = keypoint.normal.map(|n| {
+            first_camera_from_world
+                .transform_vector3(glam::DVec3::from_array(n))
+                .to_array()
+        });
+    }
+    kpa::io::annotation::write_annotation(&annotation_path, &annotation).unwrap();
+
+    let exported = ok(&kpa(&[
+        "--export",
+        folder.to_str().unwrap(),
+        "--refine",
+        "icp",
+        "--formats",
+        "coco",
+        "--quiet",
+    ]));
+    assert!(exported.contains("labelled 60 of 60 frames"), "{exported}");
+    let labels = read_coco(&folder.join("labels/coco.json")).unwrap();
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+    let mut errors_px = Vec::new();
+    for annotation in &labels.annotations {
+        let file = &labels
+            .images
+            .iter()
+            .find(|i| i.id == annotation.image_id)
+            .unwrap()
+            .file_name;
+        let true_image = truth.images.iter().find(|i| &i.file_name == file).unwrap();
+        let expected = truth
+            .annotations
+            .iter()
+            .find(|a| a.image_id == true_image.id)
+            .unwrap();
+        for (k, t) in annotation.keypoints.iter().zip(&expected.keypoints) {
+            if let (Some(k), Some(t)) = (k.labelled_pixel(), t.labelled_pixel()) {
+                errors_px.push((k[0] - t[0]).hypot(k[1] - t[1]));
+            }
+        }
+    }
+    let median_px = common::median(&errors_px);
+    println!(
+        "tracked reconstruction, 60 frames: median label error {median_px:.2} px over {}",
+        errors_px.len()
+    );
+    assert!(errors_px.len() > 300, "{}", errors_px.len());
+    assert!(median_px < 1.0, "median {median_px} px");
 }

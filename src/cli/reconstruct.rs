@@ -1,21 +1,18 @@
 //! `kpa reconstruct`: fuse a recording's depth frames at its trajectory into a mesh.
 
+use std::fmt::Write as _;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 
-use std::fmt::Write as _;
-
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 
 use crate::export::progress::Progress;
 use crate::io::reconstruction::find_reconstructions;
 use crate::io::sequence::{OpenOptions, Sequence};
-use crate::io::trajectory::{TimedPose, Trajectory, format_tum_trajectory};
-use crate::reconstruct::track::TrackParams;
+use crate::io::trajectory::{TimedPose, Trajectory};
+use crate::reconstruct::run::{RunReport, RunRequest, run_reconstruction, will_track};
 use crate::reconstruct::trajectory_error::absolute_trajectory_error;
-use crate::reconstruct::{
-    ReconstructOptions, TRACKED_TRAJECTORY_FILE, TrackedTrajectory, output_path, reconstruct,
-    reconstruct_tracking,
-};
+use crate::reconstruct::{ReconstructOptions, TrackedTrajectory};
 
 /// Arguments of `kpa reconstruct`.
 #[derive(Debug, Clone, clap::Args)]
@@ -54,32 +51,22 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<String> {
     };
     let sequence = Sequence::open(root, &options)
         .with_context(|| format!("cannot open {}", root.display()))?;
-    if let Some(problem) = sequence.intrinsics_errors.first() {
-        bail!(
-            "{}: {problem}: fusing with fallback intrinsics would bend the surface",
-            root.display()
-        );
-    }
-    let path = output_path(root, args.out.as_deref());
-    let track = args.track || sequence.trajectory.is_none();
-    let trajectory_path = path.with_file_name(TRACKED_TRAJECTORY_FILE);
-    for output in std::iter::once(&path).chain(track.then_some(&trajectory_path)) {
-        if output.exists() && !args.force {
-            bail!(
-                "{} exists: pass --force to replace it, or --out DIR to write elsewhere",
-                output.display()
-            );
-        }
-    }
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
+    let request = RunRequest {
+        out: args.out.clone(),
+        options: ReconstructOptions {
+            voxel_m: args.voxel_m,
+            max_depth_m: args.max_depth_m,
+            ..ReconstructOptions::default()
+        },
+        track: args.track,
+        force: args.force,
+    };
     let started = std::time::Instant::now();
     let mut progress = Progress::new(
         &format!(
             "{}: {}",
             root.display(),
-            if track {
+            if will_track(&sequence, &request) {
                 "tracking and fusing"
             } else {
                 "fusing"
@@ -89,36 +76,21 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<String> {
         args.quiet,
     );
     let mut done = 0;
-    let options = ReconstructOptions {
-        voxel_m: args.voxel_m,
-        max_depth_m: args.max_depth_m,
-        ..ReconstructOptions::default()
-    };
-    let mut on_frame = |now: usize, _: usize| {
+    let result = run_reconstruction(&sequence, &request, |now, _| {
         progress.advance(now - done);
         done = now;
-    };
-    let (result, tracked) = if track {
-        match reconstruct_tracking(&sequence, &options, &TrackParams::default(), &mut on_frame) {
-            Ok((mesh, summary, trajectory)) => (Ok((mesh, summary)), Some(trajectory)),
-            Err(e) => (Err(e), None),
-        }
-    } else {
-        (reconstruct(&sequence, &options, &mut on_frame), None)
-    };
+        ControlFlow::Continue(())
+    });
     progress.finish();
-    let (mesh, summary) = result?;
-    crate::io::ply::write_binary_ply(&path, &mesh)?;
-    let tracking_words = match &tracked {
-        Some(trajectory) => {
-            crate::io::write_atomically(
-                &trajectory_path,
-                format_tum_trajectory(&trajectory.poses).as_bytes(),
-            )?;
-            Some(describe_tracking(&sequence, trajectory, &trajectory_path))
-        }
-        None => None,
-    };
+    let RunReport {
+        mesh_path: path,
+        triangles,
+        summary,
+        tracked,
+    } = result?;
+    let tracking_words = tracked
+        .as_ref()
+        .map(|(trajectory, written)| describe_tracking(&sequence, trajectory, written));
     let mut line = format!(
         "{}: fused {} frames into {} voxel blocks ({:.0} MiB), {} triangles ({} fragments \
          removed) in {:.1} s",
@@ -126,7 +98,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<String> {
         summary.fused_frames,
         summary.blocks,
         summary.voxel_bytes as f64 / f64::from(1 << 20),
-        mesh.triangles.len(),
+        triangles,
         summary.fragments_removed,
         started.elapsed().as_secs_f64()
     );

@@ -11,11 +11,12 @@ use egui::{Color32, Key, KeyboardShortcut, Modifiers, RichText};
 
 use crate::export::run::ExportOptions;
 use crate::gui::command::{Command, Commands};
-use crate::gui::jobs::{DriftJob, ExportJob, ReviewJob};
+use crate::gui::jobs::{DriftJob, ExportJob, ReconstructJob, ReviewJob};
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::{Session, default_reference};
 use crate::gui::widgets::WidgetState;
 use crate::io::class_schema::ClassLibrary;
+use crate::io::sequence::{OpenOptions, Sequence};
 
 /// Undo.
 pub const UNDO: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Z);
@@ -65,6 +66,13 @@ pub struct KpaApp {
     pub widgets: WidgetState,
     /// Why the last open failed.
     pub open_error: Option<String>,
+    /// A sequence that failed to open for want of a reconstruction: the window offers to
+    /// make one.
+    pub reconstruct_offer: Option<PathBuf>,
+    /// The reconstruction in progress.
+    pub reconstruct_job: Option<ReconstructJob>,
+    /// What the last reconstruction did, in words.
+    pub reconstruct_message: Option<String>,
     /// The tab shown.
     pub tab: Tab,
     /// Actions queued this frame, applied after the UI is drawn.
@@ -119,6 +127,9 @@ impl KpaApp {
             session: None,
             widgets: WidgetState::default(),
             open_error: None,
+            reconstruct_offer: None,
+            reconstruct_job: None,
+            reconstruct_message: None,
             tab: Tab::Scene,
             commands: Commands::default(),
             synced_revision: 0,
@@ -144,9 +155,36 @@ impl KpaApp {
                 );
                 self.session = Some(session);
                 self.open_error = None;
+                self.reconstruct_offer = None;
                 self.synced_revision = 0;
             }
-            Err(error) => self.open_error = Some(format!("{error:#}")),
+            Err(error) => {
+                self.open_error = Some(format!("{error:#}"));
+                self.reconstruct_offer = lacks_reconstruction(path).then(|| path.to_owned());
+            }
+        }
+    }
+
+    /// Takes the finished reconstruction's result: opens the sequence, or says why not.
+    fn poll_reconstruction(&mut self, ctx: &egui::Context) {
+        let Some(job) = self.reconstruct_job.as_ref() else {
+            return;
+        };
+        let Some(result) = job.finished() else {
+            ctx.request_repaint_after(Duration::from_millis(100));
+            return;
+        };
+        let root = job.root.clone();
+        self.reconstruct_job = None;
+        match result {
+            Ok(words) => {
+                self.reconstruct_message = Some(words);
+                self.open(ctx, &root);
+            }
+            Err(error) => {
+                self.reconstruct_message = None;
+                self.open_error = Some(error);
+            }
         }
     }
 
@@ -227,7 +265,28 @@ impl KpaApp {
                     self.open(ctx, &folder);
                 }
             }
-            Command::DismissOpenError => self.open_error = None,
+            Command::DismissOpenError => {
+                self.open_error = None;
+                self.reconstruct_offer = None;
+            }
+            Command::Reconstruct(root) => {
+                if self.reconstruct_job.is_none() {
+                    match Sequence::open(&root, &OpenOptions::default()) {
+                        Ok(sequence) => {
+                            self.open_error = None;
+                            self.reconstruct_message = None;
+                            self.reconstruct_job =
+                                Some(ReconstructJob::start(root, sequence, ctx.clone()));
+                        }
+                        Err(error) => self.open_error = Some(format!("{error:#}")),
+                    }
+                }
+            }
+            Command::CancelReconstruct => {
+                if let Some(job) = &self.reconstruct_job {
+                    job.cancel();
+                }
+            }
             Command::Quit => ctx.send_viewport_cmd(egui::ViewportCommand::Close),
             Command::ShowTab(tab) => self.tab = tab,
             command => {
@@ -369,6 +428,8 @@ fn apply_to_session(
         Command::Open(_)
         | Command::PickAndOpen
         | Command::DismissOpenError
+        | Command::Reconstruct(_)
+        | Command::CancelReconstruct
         | Command::Quit
         | Command::ShowTab(_) => {}
     }
@@ -455,6 +516,7 @@ impl eframe::App for KpaApp {
         self.shortcuts(ctx);
         // Opening and shortcuts act before this frame's UI is drawn.
         self.apply_commands(ctx);
+        self.poll_reconstruction(ctx);
         let now = Instant::now();
         let dt = self
             .last_frame
@@ -495,11 +557,19 @@ impl eframe::App for KpaApp {
             session,
             widgets,
             open_error,
+            reconstruct_offer,
+            reconstruct_job,
+            reconstruct_message,
             tab,
             commands,
             show_timings,
             ..
         } = self;
+        let reconstruction = ReconstructionState {
+            offer: reconstruct_offer.as_deref(),
+            job: reconstruct_job.as_ref(),
+            message: reconstruct_message.as_deref(),
+        };
         egui::Panel::top("menu").show(ui, |ui| {
             crate::gui::menu_bar::menu_bar_ui(ui, recent, session.as_ref(), *tab, commands);
         });
@@ -520,7 +590,7 @@ impl eframe::App for KpaApp {
         }
         egui::CentralPanel::default().show(ui, |ui| {
             let Some(session) = session.as_mut() else {
-                welcome_ui(ui, recent, open_error.as_deref(), commands);
+                welcome_ui(ui, recent, open_error.as_deref(), &reconstruction, commands);
                 return;
             };
             // A failed open keeps the open sequence; say why.
@@ -532,6 +602,7 @@ impl eframe::App for KpaApp {
                     }
                 });
             }
+            reconstruction_ui(ui, &reconstruction, commands);
             match tab {
                 Tab::Scene => crate::gui::scene_tab::scene_tab_ui(
                     ui,
@@ -568,21 +639,79 @@ fn welcome_ui(
     ui: &mut egui::Ui,
     recent: &RecentSequences,
     open_error: Option<&str>,
+    reconstruction: &ReconstructionState<'_>,
     commands: &mut Commands,
 ) {
     ui.vertical_centered(|ui| {
         ui.add_space(40.0);
         ui.heading("kpa: keypoint annotation of RGB-D sequences");
-        ui.label("Open a sequence folder (File → Open, or drop it on the window).");
+        ui.label("Open a sequence folder (File > Open, or drop it on the window).");
         if let Some(error) = open_error {
             ui.label(RichText::new(error).color(Color32::RED));
         }
+        reconstruction_ui(ui, reconstruction, commands);
         for path in &recent.paths {
             if ui.link(path.display().to_string()).clicked() {
                 commands.push(Command::Open(path.clone()));
             }
         }
     });
+}
+
+/// The reconstruction's offer, progress and outcome, for the panels.
+struct ReconstructionState<'a> {
+    offer: Option<&'a Path>,
+    job: Option<&'a ReconstructJob>,
+    message: Option<&'a str>,
+}
+
+/// Whether the folder holds a recording kpa can read but no reconstruction of it.
+fn lacks_reconstruction(root: &Path) -> bool {
+    crate::io::reconstruction::find_reconstructions(root)
+        .0
+        .is_empty()
+        && Sequence::open(root, &OpenOptions::default()).is_ok_and(|s| !s.frames.is_empty())
+}
+
+/// "Reconstruct" for a sequence without a reconstruction; the run's progress with
+/// Cancel; what the last run did.
+fn reconstruction_ui(ui: &mut egui::Ui, state: &ReconstructionState<'_>, commands: &mut Commands) {
+    if let Some(job) = state.job {
+        let (done, total) = job.progress();
+        ui.label(format!(
+            "{} {}",
+            if job.tracking {
+                "Tracking the camera and fusing"
+            } else {
+                "Fusing"
+            },
+            job.root.display()
+        ));
+        ui.add(
+            egui::ProgressBar::new(done as f32 / total.max(1) as f32)
+                .desired_width(320.0)
+                .text(format!("frame {done} of {total}")),
+        );
+        if job.cancelling() {
+            ui.label("cancelling");
+        } else if ui.button("Cancel reconstruction").clicked() {
+            commands.push(Command::CancelReconstruct);
+        }
+    } else if state.offer.is_some() {
+        ui.label(
+            "kpa can make a reconstruction from the depth frames (as `kpa reconstruct` \
+             does: at the trajectory's poses, or tracking the camera when there is none), \
+             then open the sequence with it.",
+        );
+        if let Some(root) = state.offer
+            && ui.button("Reconstruct").clicked()
+        {
+            commands.push(Command::Reconstruct(root.to_owned()));
+        }
+    }
+    if let Some(message) = state.message {
+        ui.label(message);
+    }
 }
 
 /// Shows the plan's tab with its background work done, then saves the window's pixels

@@ -19,6 +19,10 @@ pub enum Command {
     PickAndOpen,
     /// Hide the message of a failed open.
     DismissOpenError,
+    /// Make a reconstruction for the sequence in this folder (it has none), then open it.
+    Reconstruct(PathBuf),
+    /// Stop the reconstruction in progress.
+    CancelReconstruct,
     /// Close the window.
     Quit,
     /// Undo the last edit.

@@ -1,7 +1,10 @@
 //! Long work off the UI thread: the export (the headless run, with progress and cancel),
-//! the drift analysis over all frames, and the review against a reference file. Each job
+//! the drift analysis over all frames, the review against a reference file, and the
+//! reconstruction of a sequence that has none. Each job
 //! runs on its own thread and asks the window to repaint when something changed.
 
+use std::fmt::Write as _;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -14,6 +17,8 @@ use crate::export::run::{
 use crate::geometry::render::Renderer;
 use crate::io::sequence::Sequence;
 use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::reconstruct::ReconstructOptions;
+use crate::reconstruct::run::{RunReport, RunRequest, run_reconstruction, will_track};
 use crate::refine::RefineMethod;
 use crate::review::{Review, review};
 
@@ -231,4 +236,105 @@ impl ReviewJob {
     pub fn finished(&self) -> Option<Result<Arc<Review>, String>> {
         self.outcome.lock().ok()?.clone()
     }
+}
+
+/// `kpa reconstruct` for a sequence that has no reconstruction, in the background: the
+/// same run as the command line's, writing into the sequence folder.
+#[derive(Debug)]
+pub struct ReconstructJob {
+    /// The sequence.
+    pub root: PathBuf,
+    /// Whether it tracks the camera (the sequence has no trajectory).
+    pub tracking: bool,
+    done: Arc<AtomicUsize>,
+    total: usize,
+    cancel: Arc<AtomicBool>,
+    outcome: Outcome<Result<String, String>>,
+}
+
+impl ReconstructJob {
+    /// Starts reconstructing `sequence` (opened from `root`) with the default options.
+    #[must_use]
+    pub fn start(root: PathBuf, sequence: Sequence, ctx: egui::Context) -> Self {
+        let request = RunRequest {
+            out: None,
+            options: ReconstructOptions::default(),
+            track: false,
+            force: false,
+        };
+        let tracking = will_track(&sequence, &request);
+        let total = sequence.frames.len();
+        let done = Arc::new(AtomicUsize::new(0));
+        let cancel = Arc::new(AtomicBool::new(false));
+        let outcome = Arc::new(Mutex::new(None));
+        let (d, c, slot) = (Arc::clone(&done), Arc::clone(&cancel), Arc::clone(&outcome));
+        std::thread::spawn(move || {
+            let repaint = ctx.clone();
+            let result = run_reconstruction(&sequence, &request, |now, _| {
+                d.store(now, Ordering::Relaxed);
+                repaint.request_repaint();
+                if c.load(Ordering::Relaxed) {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .map(|report| describe(&report, total))
+            .map_err(|e| e.to_string());
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(result);
+            }
+            ctx.request_repaint();
+        });
+        Self {
+            root,
+            tracking,
+            done,
+            total,
+            cancel,
+            outcome,
+        }
+    }
+
+    /// Frames done and frames in all.
+    #[must_use]
+    pub fn progress(&self) -> (usize, usize) {
+        (self.done.load(Ordering::Relaxed), self.total)
+    }
+
+    /// Asks the run to stop; it writes nothing then.
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether cancelling was asked for.
+    #[must_use]
+    pub fn cancelling(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+
+    /// What the run did in words, or why it failed, once it has ended.
+    #[must_use]
+    pub fn finished(&self) -> Option<Result<String, String>> {
+        self.outcome.lock().ok()?.clone()
+    }
+}
+
+/// A run's report in one line.
+fn describe(report: &RunReport, frames: usize) -> String {
+    let mut words = format!(
+        "reconstructed {}: {} frames fused, {} triangles",
+        report.mesh_path.display(),
+        report.summary.fused_frames,
+        report.triangles
+    );
+    if let Some((trajectory, path)) = &report.tracked {
+        let _ = write!(
+            words,
+            "; tracked {} of {frames} frames into {}",
+            trajectory.poses.len(),
+            path.display()
+        );
+    }
+    words
 }

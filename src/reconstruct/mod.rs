@@ -6,10 +6,12 @@
 pub mod fragments;
 pub mod marching_cubes;
 pub mod raycast;
+pub mod run;
 pub mod track;
 pub mod trajectory_error;
 pub mod tsdf;
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use glam::DAffine3;
@@ -97,6 +99,9 @@ pub enum ReconstructError {
     /// The fused surface is empty.
     #[error("{0}: the fused volume holds no surface (are the depth scale and range right?)")]
     EmptySurface(PathBuf),
+    /// The caller asked to stop.
+    #[error("{0}: reconstruction cancelled")]
+    Cancelled(PathBuf),
     /// Tracking lost the camera too early to fuse a surface.
     #[error(
         "{path}: tracking kept only {tracked} of {frames} frames, too few for a surface; \
@@ -146,12 +151,25 @@ fn empty_summary() -> ReconstructSummary {
     }
 }
 
+/// Reports progress and stops with [`ReconstructError::Cancelled`] when the caller breaks.
+fn report(
+    progress: &mut impl FnMut(usize, usize) -> ControlFlow<()>,
+    done: usize,
+    total: usize,
+    sequence: &Sequence,
+) -> Result<(), ReconstructError> {
+    match progress(done, total) {
+        ControlFlow::Continue(()) => Ok(()),
+        ControlFlow::Break(()) => Err(ReconstructError::Cancelled(sequence.root.clone())),
+    }
+}
+
 /// Fuses every frame of `sequence` that has a pose and readable depth; `progress` is called
-/// after each frame with (done, total).
+/// after each frame with (done, total) and stops the work when it breaks.
 pub fn reconstruct(
     sequence: &Sequence,
     options: &ReconstructOptions,
-    mut progress: impl FnMut(usize, usize),
+    mut progress: impl FnMut(usize, usize) -> ControlFlow<()>,
 ) -> Result<(Reconstruction, ReconstructSummary), ReconstructError> {
     check_options(options)?;
     if sequence.trajectory.is_none() {
@@ -164,7 +182,7 @@ pub fn reconstruct(
     for (i, frame) in sequence.frames.iter().enumerate() {
         let Some(pose) = frame.world_from_camera else {
             summary.frames_without_pose += 1;
-            progress(i + 1, total);
+            report(&mut progress, i + 1, total, sequence)?;
             continue;
         };
         match sequence.load_depth(i) {
@@ -176,7 +194,7 @@ pub fn reconstruct(
             }
             Err(error) => summary.unreadable_frames.push(error.to_string()),
         }
-        progress(i + 1, total);
+        report(&mut progress, i + 1, total, sequence)?;
     }
     let mesh = finish(sequence, &volume, options, &mut summary)?;
     Ok((mesh, summary))
@@ -196,12 +214,13 @@ pub struct TrackedTrajectory {
 /// first readable frame defines the world; each next frame is aligned to the model
 /// raycast at the last tracked pose, from a constant-velocity prediction, and fused at
 /// its pose when the alignment passes the gates. A frame that fails them is not fused
-/// and gets no pose; the next starts again from the last tracked pose.
+/// and gets no pose; the next starts again from the last tracked pose. `progress` as in
+/// [`reconstruct`].
 pub fn reconstruct_tracking(
     sequence: &Sequence,
     options: &ReconstructOptions,
     params: &TrackParams,
-    mut progress: impl FnMut(usize, usize),
+    mut progress: impl FnMut(usize, usize) -> ControlFlow<()>,
 ) -> Result<(Reconstruction, ReconstructSummary, TrackedTrajectory), ReconstructError> {
     check_options(options)?;
     let volume_params = TsdfParams::new(options.voxel_m, options.max_depth_m);
@@ -211,6 +230,11 @@ pub fn reconstruct_tracking(
     };
     let params = &params;
     let mut volume = TsdfVolume::new(volume_params);
+    // Tracking aligns to a coarser model when the mesh's voxels are finer: a finer
+    // volume's thin band of observed distances leaves holes in the raycast that cost
+    // tracking its overlap.
+    let mut tracking_volume = (options.voxel_m < TRACKING_VOXEL_M)
+        .then(|| TsdfVolume::new(TsdfParams::new(TRACKING_VOXEL_M, options.max_depth_m)));
     let intrinsics = sequence.intrinsics.value;
     let view_intrinsics = raycast::scaled_intrinsics(&intrinsics, TRACKING_VIEW_STEP);
     let mut summary = empty_summary();
@@ -227,7 +251,7 @@ pub fn reconstruct_tracking(
             Ok(depth) => depth,
             Err(error) => {
                 summary.unreadable_frames.push(error.to_string());
-                progress(i + 1, total);
+                report(&mut progress, i + 1, total, sequence)?;
                 continue;
             }
         };
@@ -235,7 +259,11 @@ pub fn reconstruct_tracking(
         let pose = match last {
             None => Ok(DAffine3::IDENTITY),
             Some(previous) => {
-                let model = raycast::raycast(&volume, &view_intrinsics, &previous);
+                let model = raycast::raycast(
+                    tracking_volume.as_ref().unwrap_or(&volume),
+                    &view_intrinsics,
+                    &previous,
+                );
                 let intensity = rgb
                     .as_ref()
                     .filter(|c| (c.width_px, c.height_px) == (depth.width_px, depth.height_px))
@@ -258,6 +286,9 @@ pub fn reconstruct_tracking(
                 }
                 last = Some(pose);
                 volume.integrate(&depth, rgb.as_ref(), &intrinsics, &pose);
+                if let Some(coarse) = tracking_volume.as_mut() {
+                    coarse.integrate(&depth, rgb.as_ref(), &intrinsics, &pose);
+                }
                 summary.fused_frames += 1;
                 trajectory.poses.push(TimedPose {
                     timestamp_s: frame.depth_timestamp_s,
@@ -269,7 +300,7 @@ pub fn reconstruct_tracking(
                 trajectory.failures.push((i, failure));
             }
         }
-        progress(i + 1, total);
+        report(&mut progress, i + 1, total, sequence)?;
     }
     let mesh = match finish(sequence, &volume, options, &mut summary) {
         Err(ReconstructError::EmptySurface(_) | ReconstructError::NothingFused { .. })
@@ -291,6 +322,9 @@ pub fn reconstruct_tracking(
 
 /// Pixels of the image per pixel of the model view tracking aligns to.
 pub const TRACKING_VIEW_STEP: u32 = 2;
+
+/// The voxel edge of the model tracking aligns to when the mesh's is finer, metres.
+pub const TRACKING_VOXEL_M: f64 = 0.008;
 
 /// Meshes the volume, removes small fragments and computes normals.
 fn finish(

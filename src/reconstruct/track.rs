@@ -1,10 +1,10 @@
 //! Frame-to-model tracking: a new depth frame aligned to the fused model raycast at the
 //! previous pose ([`crate::reconstruct::raycast`]), by point-to-plane ICP with projective
 //! association, coarse to fine over an image pyramid (every 8th pixel, every 4th, then
-//! every 2nd),
-//! as KinectFusion does, with a photometric term (the frame's intensity at the model's
-//! points against the model's fused intensity) that holds the directions a flat scene
-//! leaves free. A frame whose alignment fails the gates (too little overlap, too large a
+//! every 2nd), as KinectFusion does, with a photometric term at the finest level (the
+//! frame's intensity at the model's points against the model's fused intensity, both
+//! terms standardised by their robust scales) that holds the directions a flat scene
+//! leaves free and sharpens the alignment where depth is noisy. A frame whose alignment fails the gates (too little overlap, too large a
 //! residual, or a jump from the prediction) is reported and not fused.
 
 use glam::{DAffine3, DMat3, DVec2, DVec3};
@@ -25,9 +25,11 @@ pub struct TrackParams {
     pub max_normal_angle_deg: f64,
     /// Huber threshold of the point-to-plane residuals, metres.
     pub huber_m: f64,
-    /// Metres of point-to-plane distance one unit of intensity (0–1) weighs as; 0 turns
-    /// the photometric term off.
-    pub photometric_m_per_unit: f64,
+    /// Weight of the photometric term against the geometric one at the finest level, each
+    /// residual divided by its term's robust scale (1.4826 × the median absolute residual,
+    /// estimated in every iteration): 1 weighs a typical intensity mismatch as a typical
+    /// point-to-plane distance; 0 turns the term off.
+    pub photometric_weight: f64,
     /// Gate: at least this fraction of the measured points must find a partner.
     pub min_overlap: f64,
     /// Gate: the root mean square point-to-plane residual of the partners, metres.
@@ -48,7 +50,7 @@ impl Default for TrackParams {
             max_pair_distance_m: [0.15, 0.08, 0.03],
             max_normal_angle_deg: 30.0,
             huber_m: 0.01,
-            photometric_m_per_unit: 0.01,
+            photometric_weight: 3.0,
             min_overlap: 0.15,
             max_rms_m: 0.02,
             max_jump_m: 0.15,
@@ -275,35 +277,55 @@ pub fn track_frame(
             }
             let centre = pairs.iter().map(|p| p.0).sum::<DVec3>() / pairs.len() as f64;
             let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
-            let mut squares = 0.0;
-            for (p, q, n, _) in &pairs {
-                let r = n.dot(*p - *q);
-                squares += r * r;
+            let residuals: Vec<f64> = pairs.iter().map(|(p, q, n, _)| n.dot(*p - *q)).collect();
+            let squares: f64 = residuals.iter().map(|r| r * r).sum();
+            // Huber at the smaller of the fixed threshold and 1.345 robust scales.
+            let geometric_scale = robust_scale(&residuals).max(1e-4);
+            let huber = params.huber_m.min(1.345 * geometric_scale);
+            for ((p, _, n, _), r) in pairs.iter().zip(&residuals) {
                 let arm = (*p - centre).cross(*n);
-                let weight = if r.abs() <= params.huber_m {
+                let weight = if r.abs() <= huber {
                     1.0
                 } else {
-                    params.huber_m / r.abs()
+                    huber / r.abs()
                 };
                 accumulate(
                     &mut a,
                     &mut b,
                     &[n.x, n.y, n.z, arm.x, arm.y, arm.z],
-                    r,
+                    *r,
                     weight,
                 );
             }
-            if let Some(intensity) = intensity.filter(|_| params.photometric_m_per_unit > 0.0) {
-                photometric(
-                    &mut a,
-                    &mut b,
-                    &pairs,
-                    intensity,
-                    intrinsics,
-                    &pose,
-                    centre,
-                    params.photometric_m_per_unit,
-                );
+            // The intensity is sampled at full resolution, so its linearisation holds
+            // within a pixel or two: only the finest level, near the answer, uses it.
+            let photometric_level = level + 1 == params.levels.len();
+            if let Some(intensity) =
+                intensity.filter(|_| photometric_level && params.photometric_weight > 0.0)
+            {
+                let terms = photometric(&pairs, intensity, depth, intrinsics, &pose, centre);
+                let values: Vec<f64> = terms.iter().map(|t| t.0).collect();
+                let intensity_scale = robust_scale(&values).max(1e-3);
+                // Metres per unit of intensity that make both terms' scales equal.
+                let scale = params.photometric_weight.sqrt() * geometric_scale / intensity_scale;
+                let huber_intensity = 1.345 * intensity_scale;
+                let (mut a_photo, mut b_photo) = (Matrix6::zeros(), Vector6::zeros());
+                for (r, j) in &terms {
+                    let weight = if r.abs() <= huber_intensity {
+                        1.0
+                    } else {
+                        huber_intensity / r.abs()
+                    };
+                    accumulate(
+                        &mut a_photo,
+                        &mut b_photo,
+                        &j.map(|x| x * scale),
+                        r * scale,
+                        weight,
+                    );
+                }
+                a += a_photo;
+                b += b_photo;
             }
             let Some(solution) = a.cholesky().map(|c| c.solve(&(-b))) else {
                 return Err(TrackFailure::Degenerate);
@@ -352,23 +374,39 @@ pub fn track_frame(
     })
 }
 
-/// Adds the photometric term: for each model point with a fused intensity, the frame's
-/// intensity where the point projects at `pose`, minus the model's, scaled by
-/// `m_per_unit`; its derivative by the same left perturbation about `centre` as the
-/// geometric term's.
-#[allow(clippy::too_many_arguments)]
+/// A model point is hidden in the frame when the frame measures a surface this much
+/// nearer along its ray, metres.
+pub const OCCLUDED_M: f64 = 0.05;
+
+/// The robust scale of `values`: 1.4826 × their median absolute value (the standard
+/// deviation for Gaussian residuals).
+fn robust_scale(values: &[f64]) -> f64 {
+    let mut absolute: Vec<f64> = values.iter().map(|v| v.abs()).collect();
+    if absolute.is_empty() {
+        return 0.0;
+    }
+    let middle = absolute.len() / 2;
+    let (_, median, _) = absolute.select_nth_unstable_by(middle, f64::total_cmp);
+    1.4826 * *median
+}
+
+/// The photometric residuals and their derivatives: for each model point with a fused
+/// intensity, the frame's intensity where the point projects at `pose` minus the
+/// model's, derived by the same left perturbation about `centre` as the geometric term.
+/// Points the frame sees something in front of (its depth there nearer by more than
+/// [`OCCLUDED_M`]: a hand, a person passing) are left out: the frame's colour there is
+/// the occluder's.
 fn photometric(
-    a: &mut Matrix6<f64>,
-    b: &mut Vector6<f64>,
     pairs: &[(DVec3, DVec3, DVec3, f32)],
     intensity: &Intensity,
+    depth: &DepthImage,
     intrinsics: &Intrinsics,
     pose: &DAffine3,
     centre: DVec3,
-    m_per_unit: f64,
-) {
+) -> Vec<(f64, [f64; 6])> {
     let camera_from_world = pose.inverse();
     let rt = camera_from_world.matrix3;
+    let mut terms = Vec::with_capacity(pairs.len());
     for (_, q, _, model_intensity) in pairs {
         let p = camera_from_world.transform_point3(*q);
         if p.z <= 0.0 {
@@ -377,19 +415,26 @@ fn photometric(
         let Some(pixel) = intrinsics.project(p) else {
             continue;
         };
+        let occluded = depth
+            .at(pixel.x.round() as u32, pixel.y.round() as u32)
+            .is_some_and(|d| f64::from(d) < p.z - OCCLUDED_M);
+        if occluded {
+            continue;
+        }
         let Some((value, gradient)) = intensity.sample(pixel) else {
             continue;
         };
-        let r = m_per_unit * (value - f64::from(*model_intensity));
+        let r = value - f64::from(*model_intensity);
         // d pixel / d p (camera frame), then d p / d(v, ω) = (−Rᵀ, Rᵀ[(q − c)]×).
         let (fx, fy) = (intrinsics.fx_px, intrinsics.fy_px);
         let du = DVec3::new(fx / p.z, 0.0, -fx * p.x / (p.z * p.z));
         let dv = DVec3::new(0.0, fy / p.z, -fy * p.y / (p.z * p.z));
-        let g = (du * gradient.x + dv * gradient.y) * m_per_unit;
+        let g = du * gradient.x + dv * gradient.y;
         // gᵀ(−Rᵀ v) = −(R g)·v; gᵀ Rᵀ((q − c) × ω) = (R g)·((q − c) × ω) = ((R g) × (q − c))·ω.
         let rg = rt.transpose() * g;
         let jv = -rg;
         let jw = rg.cross(*q - centre);
-        accumulate(a, b, &[jv.x, jv.y, jv.z, jw.x, jw.y, jw.z], r, 1.0);
+        terms.push((r, [jv.x, jv.y, jv.z, jw.x, jw.y, jw.z]));
     }
+    terms
 }

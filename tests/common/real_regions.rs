@@ -37,7 +37,9 @@ pub fn tum_with_reconstruction(path: &Path) -> (Sequence, Arc<Reconstruction>) {
         max_depth_m: 2.0,
         ..kpa::reconstruct::ReconstructOptions::default()
     };
-    let (mesh, _) =
-        kpa::reconstruct::reconstruct(&sequence, &options, |_, _| {}).expect("fuse TUM");
+    let (mesh, _) = kpa::reconstruct::reconstruct(&sequence, &options, |_, _| {
+        std::ops::ControlFlow::Continue(())
+    })
+    .expect("fuse TUM");
     (sequence, Arc::new(mesh))
 }
