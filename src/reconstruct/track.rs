@@ -205,6 +205,21 @@ fn measured_points(
     out
 }
 
+/// Pixels a level samples at the least, when the image is small: steps are set for
+/// 640×480 and a 160×120 image at every 8th pixel leaves too few points to align.
+pub const MIN_LEVEL_PIXELS: u32 = 1200;
+
+/// A level's pixel step on `depth`: `step`, made finer where the image is too small for
+/// [`MIN_LEVEL_PIXELS`] at it.
+fn level_step(step: u32, depth: &DepthImage) -> u32 {
+    let pixels = f64::from(depth.width_px) * f64::from(depth.height_px);
+    let finest = (pixels / f64::from(MIN_LEVEL_PIXELS))
+        .sqrt()
+        .floor()
+        .max(1.0) as u32;
+    step.min(finest)
+}
+
 /// `delta` applied on the left of `pose` about `centre`: rotation `omega` (axis-angle)
 /// about `centre`, then translation `v`.
 fn apply(pose: &DAffine3, omega: DVec3, v: DVec3, centre: DVec3) -> DAffine3 {
@@ -244,7 +259,12 @@ pub fn track_frame(
     let mut pose = *prediction;
     let mut last = (0.0, 0.0);
     for (level, &(step, iterations)) in params.levels.iter().enumerate() {
-        let measured = measured_points(depth, intrinsics, step, params.depth_range_m);
+        let measured = measured_points(
+            depth,
+            intrinsics,
+            level_step(step, depth),
+            params.depth_range_m,
+        );
         let max_distance = params.max_pair_distance_m[level];
         for _ in 0..iterations {
             let mut pairs: Vec<(DVec3, DVec3, DVec3, f32)> = Vec::new();
