@@ -174,10 +174,11 @@ fn reference(sequence: &kpa::io::sequence::Sequence) -> kpa::io::trajectory::Tra
 fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
     use kpa::reconstruct::trajectory_error::absolute_trajectory_error;
     let dir = tempfile::tempdir().unwrap();
-    // 160×120: the coarse levels' steps shrink so that they keep enough points.
-    for resolution in ["320x240", "160x120"] {
+    // 320×240: the first 100 frames of a 120-frame loop, the hand in front of the camera
+    // in frames 66–84 included; 160×120 (where the coarse levels' steps shrink so that
+    // they keep enough points): the first 60.
+    for (resolution, frames) in [("320x240", 100), ("160x120", 60)] {
         let folder = dir.path().join(resolution);
-        // 120 frames of the loop; the first 60, before the hand comes in (frame 66).
         ok(&kpa(&[
             "synth",
             folder.to_str().unwrap(),
@@ -190,7 +191,7 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
             "--resolution",
             resolution,
         ]));
-        let sequence = first_frames(&folder, 60);
+        let sequence = first_frames(&folder, frames);
         let options = kpa::reconstruct::ReconstructOptions {
             voxel_m: 0.006,
             ..kpa::reconstruct::ReconstructOptions::default()
@@ -201,7 +202,7 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
                 std::ops::ControlFlow::Continue(())
             })
             .unwrap();
-        assert_eq!(summary.fused_frames, 60, "{:?}", tracked.failures);
+        assert_eq!(summary.fused_frames, frames, "{:?}", tracked.failures);
         assert!(tracked.failures.is_empty());
         // World = the first camera.
         assert!(
@@ -211,11 +212,11 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
         );
         let error = absolute_trajectory_error(&tracked.poses, &reference(&sequence), 1e-6).unwrap();
         println!(
-            "synthetic loop at {resolution}, 60 frames: ATE {:.2} mm rms, {:.2} mm at most",
+            "synthetic loop at {resolution}, {frames} frames: ATE {:.2} mm rms, {:.2} mm at most",
             error.rmse_m * 1e3,
             error.max_m * 1e3
         );
-        assert_eq!(error.pairs, 60);
+        assert_eq!(error.pairs, frames);
         // Issue 18's goal on synthetic sequences: 1 cm.
         assert!(error.rmse_m < 0.01 && error.max_m < 0.03, "{error:?}");
     }

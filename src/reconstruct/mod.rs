@@ -268,13 +268,22 @@ pub fn reconstruct_tracking(
                     .as_ref()
                     .filter(|c| (c.width_px, c.height_px) == (depth.width_px, depth.height_px))
                     .map(track::Intensity::of);
+                // Until enough frames are fused, every surface seen counts.
+                let frame_params = TrackParams {
+                    min_model_weight: if summary.fused_frames >= MODEL_WARMUP_FRAMES {
+                        params.min_model_weight
+                    } else {
+                        0.0
+                    },
+                    ..*params
+                };
                 track::track_frame(
                     &model,
                     &depth,
                     intensity.as_ref(),
                     &intrinsics,
                     &(previous * velocity),
-                    params,
+                    &frame_params,
                 )
                 .map(|t| t.world_from_camera)
             }
@@ -322,6 +331,10 @@ pub fn reconstruct_tracking(
 
 /// Pixels of the image per pixel of the model view tracking aligns to.
 pub const TRACKING_VIEW_STEP: u32 = 2;
+
+/// Frames fused before tracking ignores model surfaces seen by fewer than
+/// [`TrackParams::min_model_weight`] frames.
+pub const MODEL_WARMUP_FRAMES: usize = 10;
 
 /// The voxel edge of the model tracking aligns to when the mesh's is finer, metres.
 pub const TRACKING_VOXEL_M: f64 = 0.008;

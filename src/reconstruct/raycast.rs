@@ -19,6 +19,8 @@ pub struct ModelPoint {
     pub normal: DVec3,
     /// Fused intensity, 0–1 (0.5 where no colour was fused).
     pub intensity: f32,
+    /// The fusion weight of the voxel at the point (about the frames that saw it).
+    pub weight: f32,
 }
 
 /// The model raycast at one pose.
@@ -119,6 +121,11 @@ impl<'a> VoxelReader<'a> {
             g[axis] = self.sdf(p + d)? - self.sdf(p - d)?;
         }
         g.try_normalize()
+    }
+
+    fn weight(&mut self, p: DVec3) -> f32 {
+        let voxel = (p / self.volume.params().voxel_m).floor().as_ivec3();
+        self.voxel(voxel).map_or(0.0, |v| v.weight)
     }
 
     fn intensity(&mut self, p: DVec3) -> f32 {
@@ -228,6 +235,7 @@ fn march(
                         position_m: hit,
                         normal,
                         intensity: reader.intensity(hit),
+                        weight: reader.weight(hit),
                     });
                 }
                 previous = Some((t, sdf));

@@ -4,8 +4,10 @@
 //! every 2nd), as KinectFusion does, with a photometric term at the finest level (the
 //! frame's intensity at the model's points against the model's fused intensity, both
 //! terms standardised by their robust scales) that holds the directions a flat scene
-//! leaves free and sharpens the alignment where depth is noisy. A frame whose alignment fails the gates (too little overlap, too large a
-//! residual, or a jump from the prediction) is reported and not fused.
+//! leaves free and sharpens the alignment where depth is noisy. Model surfaces fused
+//! from too few frames (something moving with the camera) are not aligned to. A frame
+//! whose alignment fails the gates (too little overlap, too large a residual, or a jump
+//! from the prediction) is reported and not fused.
 
 use glam::{DAffine3, DMat3, DVec2, DVec3};
 use nalgebra::{Matrix6, Vector6};
@@ -30,6 +32,9 @@ pub struct TrackParams {
     /// estimated in every iteration): 1 weighs a typical intensity mismatch as a typical
     /// point-to-plane distance; 0 turns the term off.
     pub photometric_weight: f64,
+    /// Model points fused from fewer frames than this are not aligned to: a surface seen
+    /// once or twice may be something moving (a hand), fused where it was a frame ago.
+    pub min_model_weight: f32,
     /// Gate: at least this fraction of the measured points must find a partner.
     pub min_overlap: f64,
     /// Gate: the root mean square point-to-plane residual of the partners, metres.
@@ -51,6 +56,7 @@ impl Default for TrackParams {
             max_normal_angle_deg: 30.0,
             huber_m: 0.01,
             photometric_weight: 3.0,
+            min_model_weight: 3.0,
             min_overlap: 0.15,
             max_rms_m: 0.02,
             max_jump_m: 0.15,
@@ -280,7 +286,10 @@ pub fn track_frame(
                 if u < 0.0 || v < 0.0 {
                     continue;
                 }
-                let Some(q) = model.at(u as u32, v as u32) else {
+                let Some(q) = model
+                    .at(u as u32, v as u32)
+                    .filter(|q| q.weight >= params.min_model_weight)
+                else {
                     continue;
                 };
                 let n = pose.transform_vector3(m.normal);
