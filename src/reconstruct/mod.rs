@@ -236,7 +236,8 @@ pub fn reconstruct_tracking(
     let mut tracking_volume = (options.voxel_m < TRACKING_VOXEL_M)
         .then(|| TsdfVolume::new(TsdfParams::new(TRACKING_VOXEL_M, options.max_depth_m)));
     let intrinsics = sequence.intrinsics.value;
-    let view_intrinsics = raycast::scaled_intrinsics(&intrinsics, TRACKING_VIEW_STEP);
+    let view_intrinsics =
+        raycast::scaled_intrinsics(&intrinsics, tracking_view_step(intrinsics.width_px));
     let mut summary = empty_summary();
     let mut trajectory = TrackedTrajectory {
         poses: Vec::new(),
@@ -245,6 +246,8 @@ pub fn reconstruct_tracking(
     // The last tracked pose, and the motion from the one before it.
     let mut last: Option<DAffine3> = None;
     let mut velocity = DAffine3::IDENTITY;
+    // The last model view, whose surfaces tell the next raycast where to start.
+    let mut last_view: Option<raycast::ModelView> = None;
     let total = sequence.frames.len();
     for (i, frame) in sequence.frames.iter().enumerate() {
         let depth = match sequence.load_depth(i) {
@@ -259,10 +262,11 @@ pub fn reconstruct_tracking(
         let pose = match last {
             None => Ok(DAffine3::IDENTITY),
             Some(previous) => {
-                let model = raycast::raycast(
+                let model = raycast::raycast_near(
                     tracking_volume.as_ref().unwrap_or(&volume),
                     &view_intrinsics,
                     &previous,
+                    last_view.as_ref(),
                 );
                 let intensity = rgb
                     .as_ref()
@@ -277,7 +281,7 @@ pub fn reconstruct_tracking(
                     },
                     ..*params
                 };
-                track::track_frame(
+                let tracked = track::track_frame(
                     &model,
                     &depth,
                     intensity.as_ref(),
@@ -285,7 +289,9 @@ pub fn reconstruct_tracking(
                     &(previous * velocity),
                     &frame_params,
                 )
-                .map(|t| t.world_from_camera)
+                .map(|t| t.world_from_camera);
+                last_view = Some(model);
+                tracked
             }
         };
         match pose {
@@ -329,8 +335,15 @@ pub fn reconstruct_tracking(
     Ok((mesh, summary, trajectory))
 }
 
-/// Pixels of the image per pixel of the model view tracking aligns to.
-pub const TRACKING_VIEW_STEP: u32 = 2;
+/// The model view tracking aligns to is at least this wide, pixels.
+pub const TRACKING_VIEW_MIN_WIDTH_PX: u32 = 160;
+
+/// Pixels of the image per pixel of the model view tracking aligns to: 4 at 640×480, 2 at
+/// 320×240, 1 at 160×120 (the view at least [`TRACKING_VIEW_MIN_WIDTH_PX`] wide).
+#[must_use]
+pub fn tracking_view_step(width_px: u32) -> u32 {
+    (width_px / TRACKING_VIEW_MIN_WIDTH_PX).clamp(1, 4)
+}
 
 /// Frames fused before tracking ignores model surfaces seen by fewer than
 /// [`TrackParams::min_model_weight`] frames.

@@ -147,6 +147,33 @@ pub fn raycast(
     intrinsics: &Intrinsics,
     world_from_camera: &DAffine3,
 ) -> ModelView {
+    raycast_near(volume, intrinsics, world_from_camera, None)
+}
+
+/// Rays start this much nearer than the nearest surface the hint saw around their
+/// pixel, metres.
+pub const HINT_MARGIN_M: f64 = 0.25;
+
+/// Half the side of the window of hint pixels a ray's start is taken from.
+const HINT_RADIUS_PX: usize = 2;
+
+/// [`raycast`], with the view cast a moment before (`hint`, same intrinsics, a nearby
+/// pose) to skip free space: a ray starts [`HINT_MARGIN_M`] short of the nearest
+/// surface the hint saw within a few pixels of it (from the new camera centre), and
+/// marches the whole range where the hint saw nothing there.
+#[must_use]
+pub fn raycast_near(
+    volume: &TsdfVolume,
+    intrinsics: &Intrinsics,
+    world_from_camera: &DAffine3,
+    hint: Option<&ModelView>,
+) -> ModelView {
+    let starts = hint
+        .filter(|h| {
+            (h.intrinsics.width_px, h.intrinsics.height_px)
+                == (intrinsics.width_px, intrinsics.height_px)
+        })
+        .map(|h| nearest_hint_distances(h, world_from_camera.translation));
     let params = *volume.params();
     let truncation = params.truncation_m;
     let block_m = params.voxel_m * f64::from(BLOCK_SIDE);
@@ -164,11 +191,16 @@ pub fn raycast(
                     let direction = world_from_camera
                         .transform_vector3(direction_camera)
                         .normalize();
+                    let near_m = params.min_depth_m * per_depth;
+                    let start_m = starts
+                        .as_ref()
+                        .and_then(|s| s[(v * intrinsics.width_px + u) as usize])
+                        .map_or(near_m, |d| (d - HINT_MARGIN_M).max(near_m));
                     march(
                         &mut reader,
                         origin,
                         direction,
-                        params.min_depth_m * per_depth,
+                        start_m,
                         params.max_depth_m * per_depth,
                         truncation,
                         block_m,
@@ -182,6 +214,39 @@ pub fn raycast(
         world_from_camera: *world_from_camera,
         points,
     }
+}
+
+/// Per pixel of `hint`, the distance from `origin` to the nearest point it holds within
+/// [`HINT_RADIUS_PX`] pixels (a separable minimum filter); `None` where it holds none.
+fn nearest_hint_distances(hint: &ModelView, origin: DVec3) -> Vec<Option<f64>> {
+    let (w, h) = (
+        hint.intrinsics.width_px as usize,
+        hint.intrinsics.height_px as usize,
+    );
+    let distances: Vec<Option<f64>> = hint
+        .points
+        .iter()
+        .map(|p| p.as_ref().map(|p| p.position_m.distance(origin)))
+        .collect();
+    let nearer = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    };
+    let mut rows = vec![None; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let (from, to) = (u.saturating_sub(HINT_RADIUS_PX), (u + HINT_RADIUS_PX).min(w - 1));
+            rows[v * w + u] = (from..=to).map(|x| distances[v * w + x]).fold(None, nearer);
+        }
+    }
+    let mut out = vec![None; w * h];
+    for v in 0..h {
+        let (from, to) = (v.saturating_sub(HINT_RADIUS_PX), (v + HINT_RADIUS_PX).min(h - 1));
+        for u in 0..w {
+            out[v * w + u] = (from..=to).map(|y| rows[y * w + u]).fold(None, nearer);
+        }
+    }
+    out
 }
 
 /// Marches one ray from `start_m` to `end_m` (distances along it): steps of most of the
