@@ -235,13 +235,19 @@ fn nearest_hint_distances(hint: &ModelView, origin: DVec3) -> Vec<Option<f64>> {
     let mut rows = vec![None; w * h];
     for v in 0..h {
         for u in 0..w {
-            let (from, to) = (u.saturating_sub(HINT_RADIUS_PX), (u + HINT_RADIUS_PX).min(w - 1));
+            let (from, to) = (
+                u.saturating_sub(HINT_RADIUS_PX),
+                (u + HINT_RADIUS_PX).min(w - 1),
+            );
             rows[v * w + u] = (from..=to).map(|x| distances[v * w + x]).fold(None, nearer);
         }
     }
     let mut out = vec![None; w * h];
     for v in 0..h {
-        let (from, to) = (v.saturating_sub(HINT_RADIUS_PX), (v + HINT_RADIUS_PX).min(h - 1));
+        let (from, to) = (
+            v.saturating_sub(HINT_RADIUS_PX),
+            (v + HINT_RADIUS_PX).min(h - 1),
+        );
         for u in 0..w {
             out[v * w + u] = (from..=to).map(|y| rows[y * w + u]).fold(None, nearer);
         }

@@ -11,6 +11,7 @@
 
 use glam::{DAffine3, DMat3, DVec2, DVec3};
 use nalgebra::{Matrix6, Vector6};
+use rayon::prelude::*;
 
 use crate::model::{DepthImage, Intrinsics, RgbImage};
 use crate::reconstruct::raycast::ModelView;
@@ -240,14 +241,53 @@ fn apply(pose: &DAffine3, omega: DVec3, v: DVec3, centre: DVec3) -> DAffine3 {
     delta * *pose
 }
 
-/// Adds `weight · jᵀj` and `weight · jᵀr` to the normal equations.
-fn accumulate(a: &mut Matrix6<f64>, b: &mut Vector6<f64>, j: &[f64; 6], r: f64, weight: f64) {
-    for row in 0..6 {
-        b[row] += weight * j[row] * r;
-        for col in 0..6 {
-            a[(row, col)] += weight * j[row] * j[col];
+/// Rows summed per chunk in parallel, the chunks' sums then added in order: the same
+/// sums whatever the number of threads.
+const ROWS_PER_CHUNK: usize = 4096;
+
+/// The normal equations `Σ w·jᵀj` and `Σ w·jᵀr` of the rows `row` makes of `items`
+/// (Jacobian `j`, residual `r`, weight `w`).
+fn normal_equations<T: Sync>(
+    items: &[T],
+    row: impl Fn(&T) -> ([f64; 6], f64, f64) + Sync,
+) -> (Matrix6<f64>, Vector6<f64>) {
+    let partial: Vec<([f64; 21], [f64; 6])> = items
+        .par_chunks(ROWS_PER_CHUNK)
+        .map(|chunk| {
+            // The upper triangle only: the matrix is symmetric.
+            let (mut upper, mut rhs) = ([0.0; 21], [0.0; 6]);
+            for item in chunk {
+                let (j, r, weight) = row(item);
+                let mut k = 0;
+                for i in 0..6 {
+                    let wj = weight * j[i];
+                    rhs[i] += wj * r;
+                    for jj in &j[i..] {
+                        upper[k] += wj * jj;
+                        k += 1;
+                    }
+                }
+            }
+            (upper, rhs)
+        })
+        .collect();
+    let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
+    for (upper, rhs) in &partial {
+        let mut k = 0;
+        for i in 0..6 {
+            b[i] += rhs[i];
+            for col in i..6 {
+                a[(i, col)] += upper[k];
+                k += 1;
+            }
         }
     }
+    for i in 0..6 {
+        for col in 0..i {
+            a[(i, col)] = a[(col, i)];
+        }
+    }
+    (a, b)
 }
 
 /// Aligns the frame (`depth`, and `intensity` for the photometric term) to `model`,
@@ -273,31 +313,26 @@ pub fn track_frame(
         );
         let max_distance = params.max_pair_distance_m[level];
         for _ in 0..iterations {
-            let mut pairs: Vec<(DVec3, DVec3, DVec3, f32)> = Vec::new();
-            for m in &measured {
-                let p = pose.transform_point3(m.point);
-                let Some(pixel) = model
-                    .intrinsics
-                    .project(model_from_world.transform_point3(p))
-                else {
-                    continue;
-                };
-                let (u, v) = (pixel.x.round(), pixel.y.round());
-                if u < 0.0 || v < 0.0 {
-                    continue;
-                }
-                let Some(q) = model
-                    .at(u as u32, v as u32)
-                    .filter(|q| q.weight >= params.min_model_weight)
-                else {
-                    continue;
-                };
-                let n = pose.transform_vector3(m.normal);
-                if p.distance(q.position_m) > max_distance || n.dot(q.normal) < cos_normal {
-                    continue;
-                }
-                pairs.push((p, q.position_m, q.normal, q.intensity));
-            }
+            // In parallel; the collected pairs keep the measured points' order.
+            let pairs: Vec<(DVec3, DVec3, DVec3, f32)> = measured
+                .par_iter()
+                .filter_map(|m| {
+                    let p = pose.transform_point3(m.point);
+                    let pixel = model
+                        .intrinsics
+                        .project(model_from_world.transform_point3(p))?;
+                    let (u, v) = (pixel.x.round(), pixel.y.round());
+                    if u < 0.0 || v < 0.0 {
+                        return None;
+                    }
+                    let q = model
+                        .at(u as u32, v as u32)
+                        .filter(|q| q.weight >= params.min_model_weight)?;
+                    let n = pose.transform_vector3(m.normal);
+                    (p.distance(q.position_m) <= max_distance && n.dot(q.normal) >= cos_normal)
+                        .then_some((p, q.position_m, q.normal, q.intensity))
+                })
+                .collect();
             if pairs.len() < 6 {
                 return Err(TrackFailure::LittleOverlap {
                     overlap: pairs.len() as f64 / measured.len().max(1) as f64,
@@ -305,27 +340,22 @@ pub fn track_frame(
                 });
             }
             let centre = pairs.iter().map(|p| p.0).sum::<DVec3>() / pairs.len() as f64;
-            let (mut a, mut b) = (Matrix6::zeros(), Vector6::zeros());
             let residuals: Vec<f64> = pairs.iter().map(|(p, q, n, _)| n.dot(*p - *q)).collect();
             let squares: f64 = residuals.iter().map(|r| r * r).sum();
             // Huber at the smaller of the fixed threshold and 1.345 robust scales.
             let geometric_scale = robust_scale(&residuals).max(1e-4);
             let huber = params.huber_m.min(1.345 * geometric_scale);
-            for ((p, _, n, _), r) in pairs.iter().zip(&residuals) {
+            let rows: Vec<(usize, f64)> = residuals.iter().copied().enumerate().collect();
+            let (mut a, mut b) = normal_equations(&rows, |&(i, r)| {
+                let (p, _, n, _) = &pairs[i];
                 let arm = (*p - centre).cross(*n);
                 let weight = if r.abs() <= huber {
                     1.0
                 } else {
                     huber / r.abs()
                 };
-                accumulate(
-                    &mut a,
-                    &mut b,
-                    &[n.x, n.y, n.z, arm.x, arm.y, arm.z],
-                    *r,
-                    weight,
-                );
-            }
+                ([n.x, n.y, n.z, arm.x, arm.y, arm.z], r, weight)
+            });
             // The intensity is sampled at full resolution, so its linearisation holds
             // within a pixel or two: only the finest level, near the answer, uses it.
             let photometric_level = level + 1 == params.levels.len();
@@ -338,21 +368,14 @@ pub fn track_frame(
                 // Metres per unit of intensity that make both terms' scales equal.
                 let scale = params.photometric_weight.sqrt() * geometric_scale / intensity_scale;
                 let huber_intensity = 1.345 * intensity_scale;
-                let (mut a_photo, mut b_photo) = (Matrix6::zeros(), Vector6::zeros());
-                for (r, j) in &terms {
+                let (a_photo, b_photo) = normal_equations(&terms, |(r, j)| {
                     let weight = if r.abs() <= huber_intensity {
                         1.0
                     } else {
                         huber_intensity / r.abs()
                     };
-                    accumulate(
-                        &mut a_photo,
-                        &mut b_photo,
-                        &j.map(|x| x * scale),
-                        r * scale,
-                        weight,
-                    );
-                }
+                    (j.map(|x| x * scale), r * scale, weight)
+                });
                 a += a_photo;
                 b += b_photo;
             }
