@@ -389,3 +389,41 @@ fn labels_from_a_tracked_reconstruction_land_on_the_true_labels() {
     assert!(errors_px.len() > 300, "{}", errors_px.len());
     assert!(median_px < 1.0, "median {median_px} px");
 }
+
+#[test]
+fn the_tracked_trajectory_is_the_same_on_one_thread_and_on_several() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    ok(&kpa(&[
+        "synth",
+        folder.to_str().unwrap(),
+        "--class",
+        "crate",
+        "--frames",
+        "120",
+        "--seed",
+        "5",
+        "--resolution",
+        "160x120",
+    ]));
+    let sequence = first_frames(&folder, 20);
+    let track = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                kpa::reconstruct::reconstruct_tracking(
+                    &sequence,
+                    &kpa::reconstruct::ReconstructOptions::default(),
+                    &kpa::reconstruct::track::TrackParams::default(),
+                    |_, _| std::ops::ControlFlow::Continue(()),
+                )
+                .unwrap()
+                .2
+            })
+    };
+    let one = track(1);
+    assert_eq!(one.poses.len(), 20, "{:?}", one.failures);
+    assert_eq!(one, track(3));
+}
