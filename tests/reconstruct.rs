@@ -427,3 +427,33 @@ fn the_tracked_trajectory_is_the_same_on_one_thread_and_on_several() {
     assert_eq!(one.poses.len(), 20, "{:?}", one.failures);
     assert_eq!(one, track(3));
 }
+
+#[test]
+fn no_calibration_for_the_image_size_or_no_depth_is_refused_in_words() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("small");
+    ok(&kpa(&[
+        "synth",
+        folder.to_str().unwrap(),
+        "--frames",
+        "5",
+        "--resolution",
+        "160x120",
+    ]));
+    std::fs::remove_file(folder.join("mesh.ply")).unwrap();
+    let calibration = std::fs::read(folder.join("calibration.txt")).unwrap();
+    // ElasticFusion's 640×480 defaults would bend a 160×120 recording's surface.
+    std::fs::remove_file(folder.join("calibration.txt")).unwrap();
+    fails_saying(
+        &kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]),
+        &["no calibration for 160×120 images", "calibration.txt"],
+    );
+    // No depth image can be read: the first one is named.
+    std::fs::write(folder.join("calibration.txt"), calibration).unwrap();
+    std::fs::remove_dir_all(folder.join("depth")).unwrap();
+    fails_saying(
+        &kpa(&["reconstruct", folder.to_str().unwrap(), "--quiet"]),
+        &["no frame could be fused", "depth/"],
+    );
+    assert!(!folder.join("reconstruction.ply").exists());
+}

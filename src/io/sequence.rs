@@ -823,6 +823,25 @@ fn open_klg(
 
 /// The sequence's intrinsics: `sequence.toml`'s, a calibration file's, the TUM
 /// benchmark's published ones for the camera its lists name, or ElasticFusion's defaults.
+/// The intrinsics' source when no calibration was found: ElasticFusion's defaults.
+pub const ELASTIC_FUSION_DEFAULT_SOURCE: &str = "ElasticFusion default (no calibration file)";
+
+/// How the intrinsics' source begins when they are a TUM camera's published ones.
+pub const TUM_CAMERA_SOURCE_PREFIX: &str = "TUM RGB-D ";
+
+impl Sequence {
+    /// Whether the intrinsics are published ones for 640×480 (ElasticFusion's defaults or
+    /// a TUM camera's) while the images have another size: projections with them are
+    /// wrong.
+    #[must_use]
+    pub fn intrinsics_assumed_for_another_size(&self) -> bool {
+        let source = &self.intrinsics.source;
+        let k = &self.intrinsics.value;
+        (source == ELASTIC_FUSION_DEFAULT_SOURCE || source.starts_with(TUM_CAMERA_SOURCE_PREFIX))
+            && (k.width_px, k.height_px) != (640, 480)
+    }
+}
+
 fn find_intrinsics(
     root: &Path,
     config: &SequenceConfig,
@@ -932,7 +951,10 @@ fn find_intrinsics(
                 height_px,
                 ..k
             },
-            source: format!("TUM RGB-D {}, named in the lists' header", camera.name()),
+            source: format!(
+                "{TUM_CAMERA_SOURCE_PREFIX}{}, named in the lists' header",
+                camera.name()
+            ),
         };
     }
     problems.push(Problem::warning(
@@ -953,7 +975,7 @@ fn find_intrinsics(
             height_px,
             ..Intrinsics::ELASTIC_FUSION_DEFAULT
         },
-        source: "ElasticFusion default (no calibration file)".to_owned(),
+        source: ELASTIC_FUSION_DEFAULT_SOURCE.to_owned(),
     }
 }
 

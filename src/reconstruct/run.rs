@@ -52,6 +52,23 @@ pub enum RunError {
         /// What is wrong with its intrinsics.
         problem: String,
     },
+    /// The intrinsics are published ones for 640×480 and the images have another size.
+    #[error(
+        "{}: no calibration for {width_px}×{height_px} images (the intrinsics are the {intrinsics_source}, \
+         made for 640×480): fusing with them would bend the surface; give the camera's \
+         (calibration.txt: fx fy cx cy)",
+        path.display()
+    )]
+    IntrinsicsForAnotherSize {
+        /// The sequence.
+        path: PathBuf,
+        /// Where the intrinsics came from.
+        intrinsics_source: String,
+        /// The images' width.
+        width_px: u32,
+        /// The images' height.
+        height_px: u32,
+    },
     /// An output exists and `force` was not given.
     #[error("{} exists: pass --force to replace it, or --out DIR to write elsewhere", .0.display())]
     Exists(PathBuf),
@@ -91,6 +108,15 @@ pub fn run_reconstruction(
         return Err(RunError::FallbackIntrinsics {
             path: root.clone(),
             problem: problem.to_string(),
+        });
+    }
+    if sequence.intrinsics_assumed_for_another_size() {
+        let k = &sequence.intrinsics.value;
+        return Err(RunError::IntrinsicsForAnotherSize {
+            path: root.clone(),
+            intrinsics_source: sequence.intrinsics.source.clone(),
+            width_px: k.width_px,
+            height_px: k.height_px,
         });
     }
     let mesh_path = output_path(root, request.out.as_deref());
