@@ -436,6 +436,75 @@ mod tests {
         }
     }
 
+    /// A camera at `eye` looking at `target`, y down.
+    fn looking_at(eye: DVec3, target: DVec3) -> DAffine3 {
+        let forward = (target - eye).normalize();
+        let up = if forward.z.abs() > 0.9 {
+            DVec3::X
+        } else {
+            DVec3::Z
+        };
+        let right = forward.cross(up).normalize();
+        let down = forward.cross(right);
+        DAffine3::from_mat3_translation(glam::DMat3::from_cols(right, down, forward), eye)
+    }
+
+    #[test]
+    fn the_raycast_lands_on_the_fused_sphere_and_a_hint_from_the_last_view_changes_nothing() {
+        let k = Intrinsics {
+            fx_px: 150.0,
+            fy_px: 150.0,
+            cx_px: 79.5,
+            cy_px: 59.5,
+            width_px: 160,
+            height_px: 120,
+        };
+        let (centre, r) = (DVec3::new(0.05, -0.02, 0.03), 0.1);
+        let mut volume = TsdfVolume::new(TsdfParams::new(0.004, 3.0));
+        for eye in [DVec3::X, DVec3::Y, DVec3::new(1.0, 1.0, 0.5).normalize()] {
+            let pose = looking_at(centre + 0.6 * eye, centre);
+            volume.integrate(&sphere_depth(&k, &pose, centre, r), None, &k, &pose);
+        }
+        let before = looking_at(centre + 0.6 * DVec3::new(1.0, 0.8, 0.3).normalize(), centre);
+        let now = looking_at(
+            centre + 0.62 * DVec3::new(1.0, 0.9, 0.3).normalize(),
+            centre,
+        );
+        let plain = super::raycast::raycast(&volume, &k, &now);
+        let hint = super::raycast::raycast(&volume, &k, &before);
+        let hinted = super::raycast::raycast_near(&volume, &k, &now, Some(&hint));
+        let hits: Vec<_> = plain.points.iter().flatten().collect();
+        assert!(hits.len() > 1000, "{}", hits.len());
+        let mut errors: Vec<f64> = hits
+            .iter()
+            .map(|p| (p.position_m.distance(centre) - r).abs())
+            .collect();
+        errors.sort_by(f64::total_cmp);
+        assert!(
+            errors[errors.len() / 2] < 1e-3,
+            "{}",
+            errors[errors.len() / 2]
+        );
+        // Where the trilinear field is not available around the crossing, its place
+        // depends on where the march's samples fall (within a voxel): the hint's later
+        // start may move it by a few millimetres, and silhouette pixels may flip.
+        let same = plain
+            .points
+            .iter()
+            .zip(&hinted.points)
+            .filter(|(a, b)| match (a, b) {
+                (Some(a), Some(b)) => a.position_m.distance(b.position_m) < 4e-3,
+                (None, None) => true,
+                _ => false,
+            })
+            .count();
+        assert!(
+            same * 1000 >= plain.points.len() * 995,
+            "{same} of {}",
+            plain.points.len()
+        );
+    }
+
     #[test]
     fn a_sphere_seen_from_all_sides_meshes_closed_on_its_surface_facing_out() {
         let k = Intrinsics {
