@@ -10,10 +10,9 @@
 use std::time::Instant;
 
 use kpa::io::sequence::{OpenOptions, Sequence};
-use kpa::io::trajectory::{TimedPose, Trajectory};
 use kpa::reconstruct::marching_cubes::extract_mesh;
 use kpa::reconstruct::track::TrackParams;
-use kpa::reconstruct::trajectory_error::absolute_trajectory_error;
+use kpa::reconstruct::trajectory_error::{absolute_trajectory_error, frame_poses};
 use kpa::reconstruct::tsdf::{TsdfParams, TsdfVolume};
 use kpa::reconstruct::{ReconstructOptions, fragments, reconstruct_tracking};
 
@@ -82,20 +81,7 @@ fn main() {
             peak_mib()
         );
     }
-    let reference = Trajectory {
-        path: "motion capture".into(),
-        poses: sequence
-            .frames
-            .iter()
-            .filter_map(|f| {
-                Some(TimedPose {
-                    timestamp_s: f.depth_timestamp_s,
-                    world_from_camera: f.world_from_camera?,
-                })
-            })
-            .collect(),
-        problems: Vec::new(),
-    };
+    let reference = frame_poses(&sequence, "motion capture");
     let mut errors = Vec::new();
     for voxel_m in [0.010, 0.008] {
         let options = ReconstructOptions {

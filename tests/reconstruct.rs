@@ -154,20 +154,7 @@ fn first_frames(folder: &std::path::Path, frames: usize) -> kpa::io::sequence::S
 
 /// The frames' own poses (the reference) at their depth timestamps.
 fn reference(sequence: &kpa::io::sequence::Sequence) -> kpa::io::trajectory::Trajectory {
-    kpa::io::trajectory::Trajectory {
-        path: "reference".into(),
-        poses: sequence
-            .frames
-            .iter()
-            .filter_map(|f| {
-                Some(kpa::io::trajectory::TimedPose {
-                    timestamp_s: f.depth_timestamp_s,
-                    world_from_camera: f.world_from_camera?,
-                })
-            })
-            .collect(),
-        problems: Vec::new(),
-    }
+    kpa::reconstruct::trajectory_error::frame_poses(sequence, "reference")
 }
 
 #[test]

@@ -9,9 +9,8 @@ use anyhow::Context as _;
 use crate::export::progress::Progress;
 use crate::io::reconstruction::find_reconstructions;
 use crate::io::sequence::{OpenOptions, Sequence};
-use crate::io::trajectory::{TimedPose, Trajectory};
 use crate::reconstruct::run::{RunReport, RunRequest, run_reconstruction, will_track};
-use crate::reconstruct::trajectory_error::absolute_trajectory_error;
+use crate::reconstruct::trajectory_error::{absolute_trajectory_error, frame_poses};
 use crate::reconstruct::{ReconstructOptions, TrackedTrajectory};
 
 /// Arguments of `kpa reconstruct`.
@@ -153,20 +152,7 @@ fn describe_tracking(
         }
     }
     if let Some(source) = &sequence.trajectory {
-        let reference = Trajectory {
-            path: source.source.clone().into(),
-            poses: sequence
-                .frames
-                .iter()
-                .filter_map(|f| {
-                    Some(TimedPose {
-                        timestamp_s: f.depth_timestamp_s,
-                        world_from_camera: f.world_from_camera?,
-                    })
-                })
-                .collect(),
-            problems: Vec::new(),
-        };
+        let reference = frame_poses(sequence, &source.source);
         if let Some(error) = absolute_trajectory_error(&tracked.poses, &reference, 1e-6) {
             let _ = write!(
                 words,

@@ -276,7 +276,7 @@ impl KpaApp {
                             self.open_error = None;
                             self.reconstruct_message = None;
                             self.reconstruct_job =
-                                Some(ReconstructJob::start(root, sequence, ctx.clone()));
+                                Some(ReconstructJob::start(sequence, ctx.clone()));
                         }
                         Err(error) => self.open_error = Some(format!("{error:#}")),
                     }

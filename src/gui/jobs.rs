@@ -253,9 +253,10 @@ pub struct ReconstructJob {
 }
 
 impl ReconstructJob {
-    /// Starts reconstructing `sequence` (opened from `root`) with the default options.
+    /// Starts reconstructing `sequence` with the default options.
     #[must_use]
-    pub fn start(root: PathBuf, sequence: Sequence, ctx: egui::Context) -> Self {
+    pub fn start(sequence: Sequence, ctx: egui::Context) -> Self {
+        let root = sequence.root.clone();
         let request = RunRequest {
             out: None,
             options: ReconstructOptions::default(),

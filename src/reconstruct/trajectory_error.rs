@@ -6,6 +6,7 @@
 use glam::DVec3;
 use nalgebra::{Matrix3, Vector3};
 
+use crate::io::sequence::Sequence;
 use crate::io::trajectory::{TimedPose, Trajectory};
 
 /// The absolute trajectory error of an estimate.
@@ -19,6 +20,26 @@ pub struct TrajectoryError {
     pub median_m: f64,
     /// Largest distance, metres.
     pub max_m: f64,
+}
+
+/// The poses `sequence`'s frames carry (its own trajectory, interpolated at the depth
+/// timestamps), as a trajectory named `path` to measure a tracked one against.
+#[must_use]
+pub fn frame_poses(sequence: &Sequence, path: &str) -> Trajectory {
+    Trajectory {
+        path: path.into(),
+        poses: sequence
+            .frames
+            .iter()
+            .filter_map(|f| {
+                Some(TimedPose {
+                    timestamp_s: f.depth_timestamp_s,
+                    world_from_camera: f.world_from_camera?,
+                })
+            })
+            .collect(),
+        problems: Vec::new(),
+    }
 }
 
 /// Pairs each estimated pose with the reference pose nearest in time (within
