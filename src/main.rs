@@ -41,7 +41,10 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Pose(args) => {
             let poses = pose::run_pose(&args)?;
-            if args.json {
+            if let Some(path) = &args.out {
+                pose::write_poses_json(path, &poses, args.force)?;
+                eprintln!("{} poses written to {}", poses.len(), path.display());
+            } else if args.json {
                 println!("{}", serde_json::to_string_pretty(&poses)?);
             } else {
                 print!("{}", pose::format_poses(&poses));

@@ -120,16 +120,38 @@ pub fn fit_full_perspective(
         }
         previous = current;
     }
-    (rotation, translation, c) = polish(
+    let mut fit = refine_full_perspective(
         model,
-        &bases,
         pixels,
         weights,
         intrinsics,
         params,
-        rotation,
-        translation,
-        c,
+        (rotation, translation, c),
+    );
+    fit.iterations = iterations;
+    fit
+}
+
+/// Polishes a full perspective pose `start` (rotation, translation in metres, shape
+/// coefficients) by damped Gauss–Newton on the weighted reprojection error; the
+/// reported iterations are 0.
+#[must_use]
+pub fn refine_full_perspective(
+    model: &ShapeModel,
+    pixels: &[Vector2<f64>],
+    weights: &[f64],
+    intrinsics: &Intrinsics,
+    params: &FitParams,
+    start: (Matrix3<f64>, Vector3<f64>, Vec<f64>),
+) -> FullPerspectiveFit {
+    let n = pixels.len();
+    let bases: Vec<Vec<Vector3<f64>>> = model
+        .modes
+        .iter()
+        .map(|b| b.iter().map(|p| Vector3::from(*p)).collect())
+        .collect();
+    let (rotation, translation, c) = polish(
+        model, &bases, pixels, weights, intrinsics, params, start.0, start.1, start.2,
     );
     let shape = model.shape(&c);
     let (mut squared, mut total) = (0.0, 0.0);
@@ -147,7 +169,7 @@ pub fn fit_full_perspective(
         translation_m: translation,
         coefficients: c,
         residual_px: (squared / total.max(f64::MIN_POSITIVE)).sqrt(),
-        iterations,
+        iterations: 0,
     }
 }
 

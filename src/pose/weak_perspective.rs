@@ -157,16 +157,53 @@ pub fn fit_weak_perspective(
     weights: &[f64],
     params: &FitParams,
 ) -> WeakPerspectiveFit {
-    let n = points.len();
-    let k = model.modes.len();
-    let mut c = vec![0.0; k];
     let mean: Vec<Vector3<f64>> = model.shape(&[]);
     let m = convex_initialisation(points, &mean, weights);
-    let mut rotation_rows = polar_2x3(&m);
+    let rotation_rows = polar_2x3(&m);
     let svd = m.svd(false, false);
-    let mut scale = svd.singular_values.mean().max(f64::MIN_POSITIVE);
-    let mut translation =
+    let scale = svd.singular_values.mean().max(f64::MIN_POSITIVE);
+    let translation =
         weighted_mean(points, weights) - scale * rotation_rows * weighted_mean(&mean, weights);
+    let start = WeakPerspectiveStart {
+        scale,
+        rotation_rows,
+        translation,
+        coefficients: vec![0.0; model.modes.len()],
+    };
+    refine_weak_perspective(model, points, weights, params, start)
+}
+
+/// A weak perspective pose to start block coordinate descent from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeakPerspectiveStart {
+    /// Scale, pixels per metre.
+    pub scale: f64,
+    /// The two orthonormal rows of the rotation.
+    pub rotation_rows: Matrix2x3<f64>,
+    /// 2D translation, pixels.
+    pub translation: Vector2<f64>,
+    /// Shape coefficients (one per mode).
+    pub coefficients: Vec<f64>,
+}
+
+/// Block coordinate descent of the weak perspective objective from `start`.
+#[must_use]
+pub fn refine_weak_perspective(
+    model: &ShapeModel,
+    points: &[Vector2<f64>],
+    weights: &[f64],
+    params: &FitParams,
+    start: WeakPerspectiveStart,
+) -> WeakPerspectiveFit {
+    let n = points.len();
+    let k = model.modes.len();
+    let mean: Vec<Vector3<f64>> = model.shape(&[]);
+    let WeakPerspectiveStart {
+        mut scale,
+        mut rotation_rows,
+        mut translation,
+        coefficients: mut c,
+    } = start;
     let bases: Vec<Vec<Vector3<f64>>> = model
         .modes
         .iter()
