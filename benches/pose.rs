@@ -138,6 +138,9 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("kpa-pose-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut rows = Vec::new();
+    // Per scenario and method, the errors of every class pooled.
+    let mut pooled: Vec<[(Vec<f64>, Vec<f64>); METHODS.len()]> =
+        vec![std::array::from_fn(|_| (Vec::new(), Vec::new())); 2];
     let mut timings: Vec<Vec<f64>> = vec![Vec::new(); METHODS.len()];
     for class in ["crate", "gas_can", "car", "robot"] {
         let folder = dir.join(class);
@@ -171,7 +174,7 @@ fn main() {
         .expect("open");
         let k = truth.intrinsics.value;
         let labels = read_coco(&folder.join("synthetic/true_labels.coco.json")).expect("truth");
-        for wrong_fraction in [0.1, 0.2] {
+        for (scenario, wrong_fraction) in [0.1, 0.2].into_iter().enumerate() {
             let mut rng = stream(9, 1);
             let mut cases = Vec::new();
             for annotation in &labels.annotations {
@@ -235,6 +238,8 @@ fn main() {
                         None => failed += 1,
                     }
                 }
+                pooled[scenario][method].0.extend(&rotation);
+                pooled[scenario][method].1.extend(&translation);
                 rows.push(format!(
                     "| {class} | {:.0}% | {name} | {} | {:.2}° | {:.1} mm | {failed} |",
                     wrong_fraction * 100.0,
@@ -251,6 +256,22 @@ fn main() {
     println!("|---|---:|---|---:|---:|---:|---:|");
     for row in rows {
         println!("{row}");
+    }
+    println!("\nAll four classes pooled:\n");
+    println!(
+        "| wrong detections | method | images | median rotation error | median translation error |"
+    );
+    println!("|---:|---|---:|---:|---:|");
+    for (scenario, fraction) in ["10%", "20%"].iter().enumerate() {
+        for (method, name) in METHODS.iter().enumerate() {
+            let (rotation, translation) = &pooled[scenario][method];
+            println!(
+                "| {fraction} | {name} | {} | {:.2}° | {:.1} mm |",
+                rotation.len(),
+                median(rotation.clone()),
+                median(translation.clone())
+            );
+        }
     }
     println!("\ntime per image (12 keypoints or fewer, full perspective, one core):");
     for (name, times) in METHODS.iter().zip(timings) {

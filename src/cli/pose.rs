@@ -291,6 +291,12 @@ pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
             args.shape_regularisation
         );
     }
+    if let Some(out) = args.out.as_ref().filter(|p| p.exists() && !args.force) {
+        bail!(
+            "{} exists; kpa pose --out does not replace files without --force",
+            out.display()
+        );
+    }
     let dataset = args
         .dataset
         .as_deref()

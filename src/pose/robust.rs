@@ -13,7 +13,7 @@
 //!    wrong. The best hypothesis gives the first per-axis noise scale, median / 1.1774
 //!    (the median of a 2D Gaussian distance in units of its per-axis σ).
 //! 3. **Reweighting**: the fit (shape modes included) is refined with the confidences
-//!    times Tukey's biweight of distance / (`tukey_constant` · σ); σ is re-estimated
+//!    times Tukey's biweight of distance / (`tukey_constant` · σ, 6σ by default); σ is re-estimated
 //!    after each round from the inliers' confidence-weighted median distance / 1.1774,
 //!    corrected for the parameters fitted to them, never below `min_scale_px`. A keypoint whose biweight is zero at the end is an outlier, and the
 //!    fit is refined a last time on the inliers with their confidences alone (with no
@@ -41,8 +41,10 @@ pub struct RobustParams {
     /// keypoints can be half the true scale, and keypoint detectors are not better than
     /// about a pixel; this keeps such keypoints from being called outliers.
     pub min_scale_px: f64,
-    /// Tukey's biweight constant in units of the scale (4.685: 95% efficiency on Gaussian
-    /// noise).
+    /// Tukey's biweight constant in units of the scale. 6: the usual 4.685 (95%
+    /// efficiency on Gaussian noise) left out right detections, since a median over a
+    /// dozen keypoints misjudges the scale (the pose bench's errors grew by 0.03-0.1°),
+    /// and 8 gained nothing over 6.
     pub tukey_constant: f64,
     /// Most reweighting rounds.
     pub rounds: usize,
@@ -55,7 +57,7 @@ impl Default for RobustParams {
         Self {
             max_hypotheses: 60,
             min_scale_px: 1.0,
-            tukey_constant: 4.685,
+            tukey_constant: 6.0,
             rounds: 6,
             seed: 1,
         }
