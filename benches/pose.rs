@@ -133,6 +133,65 @@ fn check_baseline() {
     );
 }
 
+/// Each annotated frame's detections: true keypoints with 2 px noise, a share of them
+/// replaced by wrong ones in the object's box (confidence 0.1 against 0.9).
+fn cases_of(
+    labels: &kpa::io::coco::CocoDataset,
+    truth: &Sequence,
+    world_from_object: glam::DAffine3,
+    wrong_fraction: f64,
+) -> Vec<Case> {
+    let mut rng = stream(9, 1);
+    let mut cases = Vec::new();
+    for annotation in &labels.annotations {
+        let frame = (annotation.image_id - 1) as usize;
+        let camera_from_object = truth.frames[frame]
+            .world_from_camera
+            .expect("pose")
+            .inverse()
+            * world_from_object;
+        let m = camera_from_object.matrix3;
+        let true_rotation = Matrix3::new(
+            m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z,
+            m.y_axis.z, m.z_axis.z,
+        );
+        let true_translation = Vector3::from(camera_from_object.translation.to_array());
+        let [bx, by, bw, bh] = annotation.bbox;
+        let mut case = Case {
+            pixels: Vec::new(),
+            confidence: Vec::new(),
+            labelled: Vec::new(),
+            true_rotation,
+            true_translation,
+        };
+        for kp in &annotation.keypoints {
+            if !kp.visibility.labelled() {
+                case.pixels.push(Vector2::zeros());
+                case.confidence.push(0.0);
+                case.labelled.push(false);
+            } else if rng.random::<f64>() < wrong_fraction {
+                case.pixels.push(Vector2::new(
+                    bx + bw * rng.random::<f64>(),
+                    by + bh * rng.random::<f64>(),
+                ));
+                case.confidence.push(0.1);
+                case.labelled.push(true);
+            } else {
+                case.pixels.push(Vector2::new(
+                    kp.x_px + 2.0 * normal(&mut rng),
+                    kp.y_px + 2.0 * normal(&mut rng),
+                ));
+                case.confidence.push(0.9);
+                case.labelled.push(true);
+            }
+        }
+        if case.labelled.iter().filter(|l| **l).count() >= 6 {
+            cases.push(case);
+        }
+    }
+    cases
+}
+
 fn main() {
     check_baseline();
     let dir = std::env::temp_dir().join(format!("kpa-pose-bench-{}", std::process::id()));
@@ -175,54 +234,7 @@ fn main() {
         let k = truth.intrinsics.value;
         let labels = read_coco(&folder.join("synthetic/true_labels.coco.json")).expect("truth");
         for (scenario, wrong_fraction) in [0.1, 0.2].into_iter().enumerate() {
-            let mut rng = stream(9, 1);
-            let mut cases = Vec::new();
-            for annotation in &labels.annotations {
-                let frame = (annotation.image_id - 1) as usize;
-                let camera_from_object = truth.frames[frame]
-                    .world_from_camera
-                    .expect("pose")
-                    .inverse()
-                    * world_from_object;
-                let m = camera_from_object.matrix3;
-                let true_rotation = Matrix3::new(
-                    m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y,
-                    m.x_axis.z, m.y_axis.z, m.z_axis.z,
-                );
-                let true_translation = Vector3::from(camera_from_object.translation.to_array());
-                let [bx, by, bw, bh] = annotation.bbox;
-                let mut case = Case {
-                    pixels: Vec::new(),
-                    confidence: Vec::new(),
-                    labelled: Vec::new(),
-                    true_rotation,
-                    true_translation,
-                };
-                for kp in &annotation.keypoints {
-                    if !kp.visibility.labelled() {
-                        case.pixels.push(Vector2::zeros());
-                        case.confidence.push(0.0);
-                        case.labelled.push(false);
-                    } else if rng.random::<f64>() < wrong_fraction {
-                        case.pixels.push(Vector2::new(
-                            bx + bw * rng.random::<f64>(),
-                            by + bh * rng.random::<f64>(),
-                        ));
-                        case.confidence.push(0.1);
-                        case.labelled.push(true);
-                    } else {
-                        case.pixels.push(Vector2::new(
-                            kp.x_px + 2.0 * normal(&mut rng),
-                            kp.y_px + 2.0 * normal(&mut rng),
-                        ));
-                        case.confidence.push(0.9);
-                        case.labelled.push(true);
-                    }
-                }
-                if case.labelled.iter().filter(|l| **l).count() >= 6 {
-                    cases.push(case);
-                }
-            }
+            let cases = cases_of(&labels, &truth, world_from_object, wrong_fraction);
             for (method, name) in METHODS.iter().enumerate() {
                 let (mut rotation, mut translation) = (Vec::new(), Vec::new());
                 let mut failed = 0;

@@ -97,8 +97,8 @@ fn yolo_row(placed: &Placed, slots: usize) -> String {
     let mut row = format!(
         "{} {:.8} {:.8} {:.8} {:.8}",
         placed.class_id,
-        (min.x + max.x) / 2.0 / w,
-        (min.y + max.y) / 2.0 / h,
+        f64::midpoint(min.x, max.x) / w,
+        f64::midpoint(min.y, max.y) / h,
         (max.x - min.x) / w,
         (max.y - min.y) / h
     );

@@ -170,49 +170,31 @@ pub fn epnp(
 /// Gauss–Newton on the betas: the control points' camera distances should equal their
 /// world distances.
 fn refine_betas(l: &DMatrix<f64>, rho: &[f64], mut betas: [f64; 4]) -> [f64; 4] {
+    // L's columns: the products βa·βb in this order.
+    const PRODUCTS: [(usize, usize); 10] = [
+        (0, 0),
+        (0, 1),
+        (1, 1),
+        (0, 2),
+        (1, 2),
+        (2, 2),
+        (0, 3),
+        (1, 3),
+        (2, 3),
+        (3, 3),
+    ];
     for _ in 0..5 {
         let b = betas;
-        let products = [
-            b[0] * b[0],
-            b[0] * b[1],
-            b[1] * b[1],
-            b[0] * b[2],
-            b[1] * b[2],
-            b[2] * b[2],
-            b[0] * b[3],
-            b[1] * b[3],
-            b[2] * b[3],
-            b[3] * b[3],
-        ];
-        // d(products)/d(beta).
-        let derivative = |p: usize, i: usize| -> f64 {
-            match (p, i) {
-                (0, 0) => 2.0 * b[0],
-                (1, 0) => b[1],
-                (1, 1) => b[0],
-                (2, 1) => 2.0 * b[1],
-                (3, 0) => b[2],
-                (3, 2) => b[0],
-                (4, 1) => b[2],
-                (4, 2) => b[1],
-                (5, 2) => 2.0 * b[2],
-                (6, 0) => b[3],
-                (6, 3) => b[0],
-                (7, 1) => b[3],
-                (7, 3) => b[1],
-                (8, 2) => b[3],
-                (8, 3) => b[2],
-                (9, 3) => 2.0 * b[3],
-                _ => 0.0,
-            }
-        };
         let mut jacobian = DMatrix::<f64>::zeros(6, 4);
         let mut residual = nalgebra::DVector::<f64>::zeros(6);
         for row in 0..6 {
-            residual[row] = rho[row] - (0..10).map(|p| l[(row, p)] * products[p]).sum::<f64>();
-            for i in 0..4 {
-                jacobian[(row, i)] = (0..10).map(|p| l[(row, p)] * derivative(p, i)).sum();
+            let mut value = 0.0;
+            for (p, &(x, y)) in PRODUCTS.iter().enumerate() {
+                value += l[(row, p)] * b[x] * b[y];
+                jacobian[(row, x)] += l[(row, p)] * b[y];
+                jacobian[(row, y)] += l[(row, p)] * b[x];
             }
+            residual[row] = rho[row] - value;
         }
         let Ok(step) = jacobian.svd(true, true).solve(&residual, 1e-12) else {
             break;

@@ -134,7 +134,7 @@ pub fn read_yolo_detections(
                     .take(if per_slot == 3 { slots } else { 0 })
             }),
     );
-    let mut sizes: Vec<Option<(Option<PathBuf>, (u32, u32))>> = vec![None; files.len()];
+    let mut sizes: Vec<Option<ImageOfLabels>> = vec![None; files.len()];
     let mut detections = Vec::with_capacity(rows.len());
     for (row, &(slots, per_slot, trailing)) in rows.iter().zip(&layouts) {
         let file_path = &files[row.file];
@@ -208,11 +208,11 @@ fn layout_of(length: usize, options: &YoloOptions) -> Option<(usize, usize, usiz
     None
 }
 
+/// A label file's image, when found, and the image size (width, height), pixels.
+type ImageOfLabels = (Option<PathBuf>, (u32, u32));
+
 /// The image of a label file and its size.
-fn image_of(
-    label: &Path,
-    options: &YoloOptions,
-) -> Result<(Option<PathBuf>, (u32, u32)), DetectionsError> {
+fn image_of(label: &Path, options: &YoloOptions) -> Result<ImageOfLabels, DetectionsError> {
     let stem = label.file_stem().unwrap_or_default();
     let labels_folder = label.parent().unwrap_or(Path::new("."));
     let mut folders: Vec<PathBuf> = Vec::new();
