@@ -54,6 +54,7 @@ impl Case {
                 directions: Vec::new(),
                 annotated_normal: None,
                 own_surfels: Vec::new(),
+                discs_overhang: false,
             },
             &CAMERA,
             &camera_from_world,
@@ -240,6 +241,7 @@ fn a_disc_of_the_keypoints_own_surface_in_front_of_it_does_not_hide_it() {
             directions: Vec::new(),
             annotated_normal: None,
             own_surfels,
+            discs_overhang: true,
         };
         label_keypoint(
             &keypoint,
@@ -265,6 +267,97 @@ fn a_disc_of_the_keypoints_own_surface_in_front_of_it_does_not_hide_it() {
     );
     assert_eq!(
         label(vec![3, 7, 9], -towards_camera),
+        Visibility::OccludedByModel
+    );
+}
+
+#[test]
+fn on_a_surfel_map_an_occluder_the_sensor_does_not_see_does_not_hide_the_keypoint() {
+    // The 2 × 2 pixels around the keypoint all show a disc 1.5 cm nearer than it, not of
+    // its own surface (an overhang from a surface farther away).
+    let case = Case::front();
+    let camera_from_world = case.world_from_camera.inverse();
+    let position_m = TOP_FRONT_LEFT;
+    let in_camera = camera_from_world.transform_point3(position_m);
+    let pixel = CAMERA.project(in_camera).unwrap();
+    let (u0, v0) = (pixel.x.floor() as u32, pixel.y.floor() as u32);
+    let view = kpa::geometry::render::RenderedView {
+        window: PixelWindow {
+            u0,
+            v0,
+            width: 2,
+            height: 2,
+        },
+        depth_m: vec![(in_camera.z - 0.015) as f32; 4],
+        face_ids: vec![7; 4],
+        normals: None,
+        colors: None,
+    };
+    let measured = |offset_m: f64| {
+        let (w, h) = (CAMERA.width_px, CAMERA.height_px);
+        let mut depth_m = vec![0.0f32; (w * h) as usize];
+        depth_m[(v0 * w + u0 + 1) as usize] = (in_camera.z + offset_m) as f32;
+        kpa::model::DepthImage {
+            width_px: w,
+            height_px: h,
+            depth_m,
+        }
+    };
+    let label = |discs_overhang: bool, measured: Option<&kpa::model::DepthImage>| {
+        let keypoint = PreparedKeypoint {
+            position_m,
+            normal: DVec3::new(0.0, -1.0, 1.0).normalize(),
+            directions: Vec::new(),
+            annotated_normal: None,
+            own_surfels: Vec::new(),
+            discs_overhang,
+        };
+        label_keypoint(
+            &keypoint,
+            &CAMERA,
+            &camera_from_world,
+            &view,
+            measured,
+            &VisibilityParams::default(),
+        )
+        .visibility
+    };
+    // The sensor measures the keypoint's own depth at one of its pixels (4 mm off): seen.
+    assert_eq!(label(true, Some(&measured(0.004))), Visibility::Visible);
+    // The sensor measures the occluder, or nothing: occluded.
+    assert_eq!(
+        label(true, Some(&measured(-0.015))),
+        Visibility::OccludedByModel
+    );
+    assert_eq!(label(true, None), Visibility::OccludedByModel);
+    // A mesh's occluder is real whatever the sensor says.
+    assert_eq!(
+        label(false, Some(&measured(0.004))),
+        Visibility::OccludedByModel
+    );
+    // And the rule can be turned off.
+    let keypoint = PreparedKeypoint {
+        position_m,
+        normal: DVec3::new(0.0, -1.0, 1.0).normalize(),
+        directions: Vec::new(),
+        annotated_normal: None,
+        own_surfels: Vec::new(),
+        discs_overhang: true,
+    };
+    let off = VisibilityParams {
+        measured_confirms_visible: false,
+        ..VisibilityParams::default()
+    };
+    assert_eq!(
+        label_keypoint(
+            &keypoint,
+            &CAMERA,
+            &camera_from_world,
+            &view,
+            Some(&measured(0.004)),
+            &off
+        )
+        .visibility,
         Visibility::OccludedByModel
     );
 }

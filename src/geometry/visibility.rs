@@ -10,7 +10,10 @@
 //!    (within the normal test's radius) at a point in front of one of the keypoint's
 //!    face planes sees the keypoint: that is a disc overhanging an edge, which at a
 //!    grazing angle covers a keypoint just behind the edge
-//!    ([`PreparedKeypoint::overhangs`]);
+//!    ([`PreparedKeypoint::overhangs`]). And on a surfel map, where the measured depth at
+//!    one of the four pixels lies within `model_tolerance_m` of the keypoint, the sensor
+//!    saw the keypoint itself: the occluder there is an overhang from a surface farther
+//!    away, and the keypoint is not occluded by the model (`measured_confirms_visible`);
 //! 4. occluded by its own surface: the paper's normal test, `v·n > τ` with `v` the
 //!    camera's unit principal axis and `n` an outward normal in the camera frame,
 //!    τ = `normal_threshold` (−0.15). With [`NormalRule::Neighbourhood`] (the default)
@@ -33,6 +36,7 @@ use crate::model::annotation::AnnotatedObject;
 use crate::model::class_schema::ClassSchema;
 use crate::model::keypoint_list::KeypointList;
 use crate::model::labels::{KeypointLabel, ObjectLabel, PixelBox, Visibility};
+use crate::model::reconstruction::ReconstructionKind;
 use crate::model::{DepthImage, Intrinsics, Reconstruction};
 
 /// Parameters of the visibility tests and the object region.
@@ -53,6 +57,13 @@ pub struct VisibilityParams {
     /// (grown to twice the reconstruction's resolution where that is coarser), metres:
     /// it covers a click's offset from the corner it meant.
     pub min_normal_radius_m: f64,
+    /// On a surfel map, where the z-buffer test finds the reconstruction in front of the
+    /// keypoint but the measured depth at one of its four pixels lies within
+    /// `model_tolerance_m` of the keypoint's depth, the sensor saw the keypoint: the
+    /// occluder is a disc's overhang, and the keypoint is not occluded by the model.
+    /// (Meshes end where the surface does: there it would only turn a thin occluder
+    /// within a centimetre of the keypoint into "visible".)
+    pub measured_confirms_visible: bool,
 }
 
 /// Which normals the normal test of a keypoint reads.
@@ -76,6 +87,7 @@ impl Default for VisibilityParams {
             object_margin_m: 0.02,
             normal_rule: NormalRule::Neighbourhood,
             min_normal_radius_m: 0.015,
+            measured_confirms_visible: true,
         }
     }
 }
@@ -98,6 +110,11 @@ pub struct PreparedKeypoint {
     /// [`crate::geometry::keypoint_normals::KeypointSurface::own_surfels`]); empty for
     /// meshes.
     pub own_surfels: Vec<u32>,
+    /// Whether the reconstruction is made of discs (a surfel map or points), which
+    /// overhang the edges they sit at, so that an occluder the sensor does not see is
+    /// likely an overhang (see [`VisibilityParams::measured_confirms_visible`]); false for
+    /// meshes, whose triangles end where the surface does.
+    pub discs_overhang: bool,
 }
 
 /// How far in front of one of a keypoint's face planes a point of a disc of its own
@@ -231,6 +248,7 @@ impl PreparedObject {
                     directions,
                     annotated_normal,
                     own_surfels: surface.own_surfels,
+                    discs_overhang: reconstruction.kind != ReconstructionKind::Mesh,
                 })
             })
             .collect();
@@ -425,7 +443,20 @@ pub fn label_keypoint(
                 })
         })
     });
-    if !sees_keypoint {
+    // The sensor saw the keypoint itself: what a surfel map puts in front of it there is
+    // a disc's overhang past an edge.
+    let sensor_sees_keypoint = || {
+        params.measured_confirms_visible
+            && keypoint.discs_overhang
+            && measured.is_some_and(|measured| {
+                neighbours.iter().any(|&(u, v)| {
+                    measured
+                        .at(u, v)
+                        .is_some_and(|d| (f64::from(d) - depth_m).abs() <= params.model_tolerance_m)
+                })
+            })
+    };
+    if !sees_keypoint && !sensor_sees_keypoint() {
         return label(Visibility::OccludedByModel);
     }
     if keypoint.faces_away(
