@@ -124,9 +124,10 @@ fn the_full_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outl
 #[test]
 fn the_weak_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outliers() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    for keypoints in [10, 12] {
-        let shape = model(&mut rng, keypoints, 0);
+    for (keypoints, modes) in [(10, 0), (12, 0), (12, 2)] {
+        let shape = model(&mut rng, keypoints, modes);
         for trial in 0..10 {
+            let c: Vec<f64> = (0..modes).map(|_| rng.random_range(-1.0..1.0)).collect();
             let r = random_rotation(&mut rng);
             let s = rng.random_range(300.0..800.0);
             let t = Vector2::new(
@@ -134,7 +135,7 @@ fn the_weak_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outl
                 rng.random_range(100.0..400.0),
             );
             let mut pixels: Vec<Vector2<f64>> = shape
-                .shape(&[])
+                .shape(&c)
                 .iter()
                 .map(|p| s * (r * p).xy() + t)
                 .collect();
@@ -151,7 +152,7 @@ fn the_weak_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outl
                 error < 1e-6
                     && (robust.fit.scale - s).abs() < 1e-6 * s
                     && (robust.fit.translation - t).norm() < 1e-6,
-                "{keypoints} keypoints, trial {trial}: {error} rad, scale {} vs {s}",
+                "{keypoints} keypoints, {modes} modes, trial {trial}: {error} rad, scale {} vs {s}",
                 robust.fit.scale
             );
             assert_eq!(robust.outliers, wrong, "trial {trial}");

@@ -313,7 +313,9 @@ pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
     let mut poses = Vec::new();
     let mut objects_in_image: std::collections::HashMap<u64, usize> =
         std::collections::HashMap::new();
-    let mut unmodelled: std::collections::BTreeMap<u64, usize> = std::collections::BTreeMap::new();
+    let mut unmodelled: std::collections::BTreeMap<Option<u64>, usize> =
+        std::collections::BTreeMap::new();
+    let yolo = is_yolo(&args.detections);
     for (index, d) in detections.iter().enumerate() {
         let object = {
             let count = objects_in_image.entry(d.image_id).or_insert(0);
@@ -321,12 +323,11 @@ pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
             *count - 1
         };
         let Some(loaded) = models.get(d.class_id) else {
-            *unmodelled.entry(d.class_id.unwrap_or(0)).or_insert(0) += 1;
+            *unmodelled.entry(d.class_id).or_insert(0) += 1;
             continue;
         };
         let model = &loaded.model;
         let k = model.mean_shape_m.len();
-        let yolo = is_yolo(&args.detections);
         if (yolo && d.pixels.len() < k) || (!yolo && d.pixels.len() != k) {
             anyhow::bail!(
                 "{}: {} keypoints, the model {} needs {k}",
@@ -370,8 +371,12 @@ pub fn run_pose(args: &PoseArgs) -> anyhow::Result<Vec<ImagePose>> {
         poses.push(pose);
     }
     for (class, count) in &unmodelled {
+        let class = class.map_or_else(
+            || "without a class id".to_owned(),
+            |c| format!("of class {c}"),
+        );
         eprintln!(
-            "warning: {count} detections of class {class} have no model (models for {}); left out",
+            "warning: {count} detections {class} have no model (models for {}); left out",
             if models.class_ids().is_empty() {
                 "none".to_owned()
             } else {

@@ -13,9 +13,10 @@
 //!    wrong. The best hypothesis gives the first per-axis noise scale, median / 1.1774
 //!    (the median of a 2D Gaussian distance in units of its per-axis σ).
 //! 3. **Reweighting**: the fit (shape modes included) is refined with the confidences
-//!    times Tukey's biweight of distance / (`tukey_constant` · σ, 6σ by default); σ is re-estimated
-//!    after each round from the inliers' confidence-weighted median distance / 1.1774,
-//!    corrected for the parameters fitted to them, never below `min_scale_px`. A keypoint whose biweight is zero at the end is an outlier, and the
+//!    times Tukey's biweight of distance / (`tukey_constant` · σ, 6σ by default); σ is
+//!    re-estimated after each round from the inliers' confidence-weighted median
+//!    distance / 1.1774, corrected for the parameters fitted to them, never below
+//!    `min_scale_px`. A keypoint whose biweight is zero at the end is an outlier, and the
 //!    fit is refined a last time on the inliers with their confidences alone (with no
 //!    outlier, the plain fit's minimum).
 
@@ -43,7 +44,7 @@ pub struct RobustParams {
     pub min_scale_px: f64,
     /// Tukey's biweight constant in units of the scale. 6: the usual 4.685 (95%
     /// efficiency on Gaussian noise) left out right detections, since a median over a
-    /// dozen keypoints misjudges the scale (the pose bench's errors grew by 0.03-0.1°),
+    /// dozen keypoints misjudges the scale (the pose bench's errors grew by 0.03-0.12°),
     /// and 8 gained nothing over 6.
     pub tukey_constant: f64,
     /// Most reweighting rounds.
@@ -259,6 +260,7 @@ pub fn fit_weak_perspective_robust(
     let Some((score, mut start)) = best else {
         return plain();
     };
+    start.coefficients = vec![0.0; model.modes.len()];
     let mut scale = (score / MEDIAN_OF_2D_DISTANCE).max(robust.min_scale_px);
     let mut outliers: Option<Vec<usize>> = None;
     for _ in 0..robust.rounds {
