@@ -7,8 +7,10 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::process::Command;
 
+mod common;
+
+use common::kpa;
 use kpa::pose::ShapeModel;
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
@@ -20,14 +22,6 @@ const CX: f64 = 319.5;
 const CY: f64 = 239.5;
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 480;
-
-fn kpa(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_kpa"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
 
 fn model(rng: &mut ChaCha8Rng, class: &str, keypoints: usize) -> ShapeModel {
     ShapeModel {
