@@ -79,7 +79,11 @@ const EXACT: FitParams = FitParams {
 #[test]
 fn the_full_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outliers() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    for (keypoints, modes) in [(10, 0), (12, 0), (12, 2), (8, 0)] {
+    // (keypoints, modes, wrong): 30%, and 4 of 11 (36%), where 4 of the 7 keypoints a
+    // right subset leaves out are wrong.
+    for (keypoints, modes, wrong_count) in
+        [(10, 0, 3), (12, 0, 3), (12, 2, 3), (8, 0, 2), (11, 0, 4)]
+    {
         let shape = model(&mut rng, keypoints, modes);
         for trial in 0..10 {
             let c: Vec<f64> = (0..modes).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -100,7 +104,7 @@ fn the_full_perspective_fit_recovers_the_pose_exactly_with_30_percent_gross_outl
                     )
                 })
                 .collect();
-            let wrong = corrupt(&mut rng, &mut pixels, keypoints * 3 / 10);
+            let wrong = corrupt(&mut rng, &mut pixels, wrong_count);
             let weights = vec![1.0; keypoints];
             let robust = fit_full_perspective_robust(
                 &shape,

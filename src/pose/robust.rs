@@ -7,18 +7,23 @@
 //!    confidence): the rigid mean shape posed by the least-squares affine camera through
 //!    the subset (its polar factor and mean singular value), and for the full perspective
 //!    fit a few Gauss–Newton steps of the perspective reprojection on the subset.
-//! 2. **Scoring** by least median of squares: the confidence-weighted median of the
-//!    reprojection distances of the keypoints outside the subset (those inside fit it by
-//!    construction), which needs no threshold and tolerates up to half the weight being
-//!    wrong. The best hypothesis gives the first per-axis noise scale, median / 1.1774
-//!    (the median of a 2D Gaussian distance in units of its per-axis σ).
-//! 3. **Reweighting**: the fit (shape modes included) is refined with the confidences
-//!    times Tukey's biweight of distance / (`tukey_constant` · σ, 6σ by default); σ is
-//!    re-estimated after each round from the inliers' confidence-weighted median
-//!    distance / 1.1774, corrected for the parameters fitted to them, never below
-//!    `min_scale_px`. A keypoint whose biweight is zero at the end is an outlier, and the
-//!    fit is refined a last time on the inliers with their confidences alone (with no
-//!    outlier, the plain fit's minimum).
+//! 2. **Scoring** by least median of squares over all the keypoints, the subset's counted
+//!    as fitting (they fit it by construction, and would otherwise let every hypothesis
+//!    score itself): the held-out distance where the subset's confidence and the held-out
+//!    confidence below it reach half of the total. A right subset scores a right
+//!    keypoint's distance while fewer than half of all the keypoints are wrong, even when
+//!    most of the held-out ones are (four wrong of eleven are four of the seven held out).
+//! 3. **Reweighting** by expectation-maximisation of a mixture: a right keypoint's distance
+//!    from its projection is Gaussian (per-axis σ), a wrong one lands anywhere in the
+//!    detections' box (uniform). The best hypothesis' held-out keypoints give the first σ
+//!    and share of right ones; then each round fits (shape modes included) with the
+//!    confidences times each keypoint's probability of being right, and re-estimates σ
+//!    (corrected for the parameters fitted, never below `min_scale_px`) and the share from
+//!    all the keypoints. A keypoint more likely wrong than right is an outlier; the last fit
+//!    is weighted by the confidences times those probabilities (all 1 when nothing is
+//!    wrong: the plain fit's minimum). Unlike a threshold in units of a scale estimated
+//!    from a median (Tukey's biweight at 6σ before), the decision follows from how likely a
+//!    distance is under each explanation, with σ from every right keypoint.
 
 use nalgebra::{Matrix2x3, Matrix3, Matrix6, Vector2, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
@@ -42,12 +47,11 @@ pub struct RobustParams {
     /// keypoints can be half the true scale, and keypoint detectors are not better than
     /// about a pixel; this keeps such keypoints from being called outliers.
     pub min_scale_px: f64,
-    /// Tukey's biweight constant in units of the scale. 6: the usual 4.685 (95%
-    /// efficiency on Gaussian noise) left out right detections, since a median over a
-    /// dozen keypoints misjudges the scale (the pose bench's errors grew by 0.03-0.12°),
-    /// and 8 gained nothing over 6.
-    pub tukey_constant: f64,
-    /// Most reweighting rounds.
+    /// The largest share of the confidence that may be wrong with a right hypothesis
+    /// still scoring as one: 0.4 (the median of the held-out keypoints, before, failed
+    /// with four wrong of eleven, which are four of the seven held out).
+    pub max_wrong_share: f64,
+    /// Most expectation-maximisation rounds (each a fit and a re-estimate).
     pub rounds: usize,
     /// Seed of the subset draws.
     pub seed: u64,
@@ -58,7 +62,7 @@ impl Default for RobustParams {
         Self {
             max_hypotheses: 60,
             min_scale_px: 1.0,
-            tukey_constant: 6.0,
+            max_wrong_share: 0.4,
             rounds: 6,
             seed: 1,
         }
@@ -82,6 +86,9 @@ const MIN_KEYPOINTS_TO_JUDGE: usize = 5;
 
 /// Keypoints in a hypothesis' subset.
 const SUBSET_SIZE: usize = 4;
+
+/// The keypoints a hypothesis is posed from.
+type Subset = [usize; SUBSET_SIZE];
 
 /// Median distance of a 2D Gaussian with unit per-axis σ: √(2 ln 2).
 const MEDIAN_OF_2D_DISTANCE: f64 = 1.177_410_022_515_474_7;
@@ -131,7 +138,7 @@ pub fn fit_full_perspective_robust(
                 })
                 .collect::<Vec<f64>>()
         };
-    let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
+    let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>, Subset)> = None;
     for subset in subsets(&judged, weights, robust) {
         let Some(start) = affine_start(&mean, &rays, weights, &subset) else {
             continue;
@@ -145,16 +152,17 @@ pub fn fit_full_perspective_robust(
         );
         let (rotation, translation) =
             perspective_gauss_newton(&mean, &rays, &subset, rotation, translation);
-        let score = held_out_median(
+        let score = held_out_score(
             &distances_of(&rotation, &translation, &mean),
             weights,
             &subset,
+            robust.max_wrong_share,
         );
         if score.is_finite() && best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, rotation, translation));
+            best = Some((score, rotation, translation, subset));
         }
     }
-    let Some((score, rotation, translation)) = best else {
+    let Some((_, rotation, translation, subset)) = best else {
         let fit = fit_full_perspective(model, pixels, weights, intrinsics, params);
         return RobustFit {
             fit,
@@ -162,61 +170,40 @@ pub fn fit_full_perspective_robust(
             scale_px: f64::NAN,
         };
     };
-    let mut scale = (score / MEDIAN_OF_2D_DISTANCE).max(robust.min_scale_px);
-    let mut fit = FullPerspectiveFit {
+    let start = FullPerspectiveFit {
         rotation,
         translation_m: translation,
         coefficients: vec![0.0; model.modes.len()],
         residual_px: f64::NAN,
         iterations: 0,
     };
-    let mut outliers: Option<Vec<usize>> = None;
-    for _ in 0..robust.rounds {
-        let distances = distances_of(
-            &fit.rotation,
-            &fit.translation_m,
-            &model.shape(&fit.coefficients),
-        );
-        let reweighted = biweights(&distances, weights, scale, robust);
-        let now = outliers_of(&reweighted, weights);
-        if judged.len() - now.len() < SUBSET_SIZE || outliers.as_ref() == Some(&now) {
-            break;
-        }
-        fit = refine_full_perspective(
+    let refit = |fit: &FullPerspectiveFit, reweighted: &[f64]| {
+        refine_full_perspective(
             model,
             pixels,
-            &reweighted,
+            reweighted,
             intrinsics,
             params,
             (fit.rotation, fit.translation_m, fit.coefficients.clone()),
-        );
-        let distances = distances_of(
-            &fit.rotation,
-            &fit.translation_m,
-            &model.shape(&fit.coefficients),
-        );
-        scale = median_scale(&distances, weights, &now, model, robust);
-        outliers = Some(now);
-    }
-    let distances = distances_of(
-        &fit.rotation,
-        &fit.translation_m,
-        &model.shape(&fit.coefficients),
-    );
-    let outliers = outliers_of(&biweights(&distances, weights, scale, robust), weights);
-    let inliers = without(weights, &outliers);
-    let fit = refine_full_perspective(
-        model,
-        pixels,
-        &inliers,
-        intrinsics,
-        params,
-        (fit.rotation, fit.translation_m, fit.coefficients),
+        )
+    };
+    let mixture = Mixture::new(pixels, weights, 6 + model.modes.len(), robust);
+    let found = mixture.reweight(
+        start,
+        &subset,
+        |fit: &FullPerspectiveFit| {
+            distances_of(
+                &fit.rotation,
+                &fit.translation_m,
+                &model.shape(&fit.coefficients),
+            )
+        },
+        refit,
     );
     RobustFit {
-        fit,
-        outliers,
-        scale_px: scale,
+        fit: refit(&found.state, &found.weights),
+        outliers: found.outliers,
+        scale_px: found.scale_px,
     }
 }
 
@@ -247,47 +234,46 @@ pub fn fit_weak_perspective_robust(
             .map(|(s, p)| (p - start.scale * start.rotation_rows * s - start.translation).norm())
             .collect::<Vec<f64>>()
     };
-    let mut best: Option<(f64, WeakPerspectiveStart)> = None;
+    let mut best: Option<(f64, WeakPerspectiveStart, Subset)> = None;
     for subset in subsets(&judged, weights, robust) {
         let Some(start) = affine_start(&mean, pixels, weights, &subset) else {
             continue;
         };
-        let score = held_out_median(&distances_of(&start), weights, &subset);
+        let score = held_out_score(
+            &distances_of(&start),
+            weights,
+            &subset,
+            robust.max_wrong_share,
+        );
         if score.is_finite() && best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, start));
+            best = Some((score, start, subset));
         }
     }
-    let Some((score, mut start)) = best else {
+    let Some((_, mut start, subset)) = best else {
         return plain();
     };
     start.coefficients = vec![0.0; model.modes.len()];
-    let mut scale = (score / MEDIAN_OF_2D_DISTANCE).max(robust.min_scale_px);
-    let mut outliers: Option<Vec<usize>> = None;
-    for _ in 0..robust.rounds {
-        let reweighted = biweights(&distances_of(&start), weights, scale, robust);
-        let now = outliers_of(&reweighted, weights);
-        if judged.len() - now.len() < SUBSET_SIZE || outliers.as_ref() == Some(&now) {
-            break;
-        }
-        let refined = refine_weak_perspective(model, pixels, &reweighted, params, start);
-        start = WeakPerspectiveStart {
-            scale: refined.scale,
-            rotation_rows: refined.rotation_rows,
-            translation: refined.translation,
-            coefficients: refined.coefficients.clone(),
-        };
-        scale = median_scale(&distances_of(&start), weights, &now, model, robust);
-        outliers = Some(now);
-    }
-    let outliers = outliers_of(
-        &biweights(&distances_of(&start), weights, scale, robust),
-        weights,
+    // Scale, rotation (3) and translation (2) of the image, and the shape coefficients.
+    let mixture = Mixture::new(pixels, weights, 6 + model.modes.len(), robust);
+    let found = mixture.reweight(
+        start,
+        &subset,
+        distances_of,
+        |start: &WeakPerspectiveStart, reweighted: &[f64]| {
+            let refined = refine_weak_perspective(model, pixels, reweighted, params, start.clone());
+            WeakPerspectiveStart {
+                scale: refined.scale,
+                rotation_rows: refined.rotation_rows,
+                translation: refined.translation,
+                coefficients: refined.coefficients,
+            }
+        },
     );
-    let fit = refine_weak_perspective(model, pixels, &without(weights, &outliers), params, start);
+    let fit = refine_weak_perspective(model, pixels, &found.weights, params, found.state);
     RobustFit {
         fit,
-        outliers,
-        scale_px: scale,
+        outliers: found.outliers,
+        scale_px: found.scale_px,
     }
 }
 
@@ -475,76 +461,211 @@ fn perspective_gauss_newton(
     (rotation, translation)
 }
 
-/// The median of `values` where each counts with its weight (those of weight 0 not at
-/// all); infinite when none has weight.
-fn weighted_median(values: &[f64], weights: &[f64]) -> f64 {
-    let mut pairs: Vec<(f64, f64)> = values
-        .iter()
-        .zip(weights)
-        .filter(|(_, w)| **w > 0.0)
-        .map(|(v, w)| (*v, *w))
+/// A hypothesis' score: the distance of the held-out keypoint below which lies as much
+/// held-out confidence as must be right when at most `max_wrong_share` of all the
+/// confidence is wrong (at least the nearest held-out keypoint's); infinite when nothing
+/// is held out. For a right subset it is a right keypoint's distance however the wrong
+/// ones fall.
+fn held_out_score(
+    distances: &[f64],
+    weights: &[f64],
+    subset: &[usize],
+    max_wrong_share: f64,
+) -> f64 {
+    let total: f64 = weights.iter().filter(|w| **w > 0.0).sum();
+    let mut held_out: Vec<(f64, f64)> = (0..weights.len())
+        .filter(|j| weights[*j] > 0.0 && !subset.contains(j))
+        .map(|j| (distances[j], weights[j]))
         .collect();
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let half = pairs.iter().map(|p| p.1).sum::<f64>() / 2.0;
+    held_out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let held_out_total: f64 = held_out.iter().map(|h| h.1).sum();
+    let surely_right = held_out_total - max_wrong_share * total;
     let mut cumulative = 0.0;
-    for (value, weight) in pairs {
+    for (distance, weight) in held_out {
         cumulative += weight;
-        if cumulative >= half {
-            return value;
+        if cumulative >= surely_right {
+            return distance;
         }
     }
     f64::INFINITY
 }
 
-/// The confidence-weighted median distance of the keypoints outside the hypothesis'
-/// subset (those inside fit it by construction, and would shrink the median).
-fn held_out_median(distances: &[f64], weights: &[f64], subset: &[usize]) -> f64 {
-    let held_out: Vec<f64> = (0..weights.len())
-        .map(|j| if subset.contains(&j) { 0.0 } else { weights[j] })
-        .collect();
-    weighted_median(distances, &held_out)
+/// The state the reweighting ends in: the last fit's state, the keypoints judged wrong,
+/// the noise scale, and the weights to fit a last time with (confidence × probability of
+/// being right).
+struct Reweighted<S> {
+    state: S,
+    outliers: Vec<usize>,
+    scale_px: f64,
+    weights: Vec<f64>,
 }
 
-/// The scale from the confidence-weighted median distance of a fit to the inliers, with
-/// the small-sample correction √(2m / (2m − p)) for the m inliers' 2m residual components
-/// and p = 6 + modes parameters fitted to them.
-fn median_scale(
-    distances: &[f64],
-    weights: &[f64],
-    outliers: &[usize],
-    model: &ShapeModel,
-    robust: &RobustParams,
-) -> f64 {
-    let inliers = without(weights, outliers);
-    let components = 2 * inliers.iter().filter(|w| **w > 0.0).count();
-    let parameters = 6 + model.modes.len();
-    let correction = if components > parameters {
-        (components as f64 / (components - parameters) as f64).sqrt()
-    } else {
-        1.0
-    };
-    (correction * weighted_median(distances, &inliers) / MEDIAN_OF_2D_DISTANCE)
-        .max(robust.min_scale_px)
+/// The mixture of right detections (Gaussian distances, per-axis σ) and wrong ones
+/// (uniform over the detections' box) the reweighting estimates.
+struct Mixture<'a> {
+    weights: &'a [f64],
+    /// Density of a wrong detection: one over the detections' box area, 1/px².
+    wrong_density: f64,
+    /// Parameters each fit estimates (for the small-sample correction of σ).
+    fitted_parameters: usize,
+    robust: &'a RobustParams,
 }
 
-/// Confidences times Tukey's biweight of the distances.
-fn biweights(distances: &[f64], weights: &[f64], scale: f64, robust: &RobustParams) -> Vec<f64> {
-    let limit = robust.tukey_constant * scale;
-    distances
-        .iter()
-        .zip(weights)
-        .map(|(d, w)| {
-            if *w > 0.0 && *d < limit {
-                w * (1.0 - (d / limit).powi(2)).powi(2)
-            } else {
-                0.0
+/// The smallest box side the density of wrong detections assumes, pixels.
+const MIN_BOX_SIDE_PX: f64 = 20.0;
+
+/// Share of right detections the expectation-maximisation starts from.
+const START_RIGHT_SHARE: f64 = 0.8;
+
+impl<'a> Mixture<'a> {
+    fn new(
+        pixels: &[Vector2<f64>],
+        weights: &'a [f64],
+        fitted_parameters: usize,
+        robust: &'a RobustParams,
+    ) -> Self {
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
+        for (p, w) in pixels.iter().zip(weights) {
+            if *w > 0.0 {
+                lo = lo.inf(p);
+                hi = hi.sup(p);
             }
-        })
-        .collect()
+        }
+        let side = |d: f64| d.max(MIN_BOX_SIDE_PX);
+        Self {
+            weights,
+            wrong_density: 1.0 / (side(hi.x - lo.x) * side(hi.y - lo.y)),
+            fitted_parameters,
+            robust,
+        }
+    }
+
+    /// Each keypoint's probability of being right under σ `scale` and share `right`.
+    fn posteriors(&self, distances: &[f64], counted: &[f64], scale: f64, right: f64) -> Vec<f64> {
+        distances
+            .iter()
+            .zip(counted)
+            .map(|(d, w)| {
+                if *w <= 0.0 || !d.is_finite() {
+                    return 0.0;
+                }
+                let variance = scale * scale;
+                let gaussian =
+                    (-d * d / (2.0 * variance)).exp() / (std::f64::consts::TAU * variance);
+                let explained = right * gaussian;
+                explained / (explained + (1.0 - right) * self.wrong_density)
+            })
+            .collect()
+    }
+
+    /// Expectation-maximisation of σ and the share of right keypoints among those with a
+    /// positive weight in `counted`, from `scale`; `fitted` parameters were fitted to them.
+    /// Returns the probabilities of being right and σ.
+    fn estimate(
+        &self,
+        distances: &[f64],
+        counted: &[f64],
+        scale: f64,
+        fitted: usize,
+    ) -> (Vec<f64>, f64) {
+        let mut scale = scale.max(self.robust.min_scale_px);
+        let mut right = START_RIGHT_SHARE;
+        let mut posterior = self.posteriors(distances, counted, scale, right);
+        for _ in 0..EM_STEPS {
+            let (mut count, mut weight, mut squared, mut total) = (0.0, 0.0, 0.0, 0.0);
+            for ((d, w), p) in distances.iter().zip(counted).zip(&posterior) {
+                if *w > 0.0 && d.is_finite() {
+                    count += p;
+                    weight += w * p;
+                    squared += w * p * d * d;
+                    total += w;
+                }
+            }
+            if weight <= 0.0 {
+                break;
+            }
+            // 2 residual components per keypoint, `fitted` of them explained by the fit.
+            let components = 2.0 * count;
+            let correction = if components > fitted as f64 + 1.0 {
+                components / (components - fitted as f64)
+            } else {
+                1.0
+            };
+            scale = (correction * squared / (2.0 * weight))
+                .sqrt()
+                .max(self.robust.min_scale_px);
+            right = (weight / total).clamp(MIN_RIGHT_SHARE, MAX_RIGHT_SHARE);
+            posterior = self.posteriors(distances, counted, scale, right);
+        }
+        (posterior, scale)
+    }
+
+    /// Fits with the confidences times the probabilities of being right until the outliers
+    /// repeat or `rounds` fits were made, starting from the best hypothesis `start`, whose
+    /// held-out keypoints give the first estimate (the subset's count as right).
+    fn reweight<S>(
+        &self,
+        start: S,
+        subset: &[usize],
+        distances_of: impl Fn(&S) -> Vec<f64>,
+        refit: impl Fn(&S, &[f64]) -> S,
+    ) -> Reweighted<S> {
+        let held_out = without(self.weights, subset);
+        let distances = distances_of(&start);
+        let first_scale = held_out_score(
+            &distances,
+            self.weights,
+            subset,
+            self.robust.max_wrong_share,
+        ) / MEDIAN_OF_2D_DISTANCE;
+        let (mut posterior, mut scale) = self.estimate(&distances, &held_out, first_scale, 0);
+        for &j in subset {
+            posterior[j] = 1.0;
+        }
+        let mut state = start;
+        let mut outliers = self.outliers_of(&posterior);
+        for _ in 0..self.robust.rounds {
+            let reweighted = self.times(&posterior);
+            state = refit(&state, &reweighted);
+            let distances = distances_of(&state);
+            (posterior, scale) =
+                self.estimate(&distances, self.weights, scale, self.fitted_parameters);
+            let now = self.outliers_of(&posterior);
+            if now == outliers {
+                break;
+            }
+            outliers = now;
+        }
+        Reweighted {
+            weights: self.times(&posterior),
+            state,
+            outliers,
+            scale_px: scale,
+        }
+    }
+
+    fn times(&self, posterior: &[f64]) -> Vec<f64> {
+        self.weights
+            .iter()
+            .zip(posterior)
+            .map(|(w, p)| w * p)
+            .collect()
+    }
+
+    /// The keypoints with a positive confidence more likely wrong than right.
+    fn outliers_of(&self, posterior: &[f64]) -> Vec<usize> {
+        (0..self.weights.len())
+            .filter(|&j| self.weights[j] > 0.0 && posterior[j] < 0.5)
+            .collect()
+    }
 }
 
-fn outliers_of(reweighted: &[f64], weights: &[f64]) -> Vec<usize> {
-    (0..weights.len())
-        .filter(|&j| weights[j] > 0.0 && reweighted[j] <= 0.0)
-        .collect()
-}
+/// Expectation-maximisation steps per estimate.
+const EM_STEPS: usize = 20;
+/// Bounds of the estimated share of right keypoints (neither explanation may vanish).
+const MIN_RIGHT_SHARE: f64 = 0.05;
+/// See [`MIN_RIGHT_SHARE`].
+const MAX_RIGHT_SHARE: f64 = 0.99;
