@@ -28,6 +28,7 @@ fn synth(folder: &Path, class: &str, frames: usize, surfels: bool) {
         width_px: 320,
         height_px: 240,
         subdivision: 1,
+        camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
     };
     write_synthetic_sequence(folder, &options, false).unwrap();
 }
@@ -343,6 +344,7 @@ fn the_bundled_samples_are_what_kpa_synth_writes() {
             width_px: 320,
             height_px: 240,
             subdivision: 1,
+            camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
         };
         write_synthetic_sequence(&dir.path().join(name), &options, false).unwrap();
         let (fresh, committed) = (files(&dir.path().join(name)), files(&samples.join(name)));
@@ -358,4 +360,59 @@ fn the_bundled_samples_are_what_kpa_synth_writes() {
             );
         }
     }
+}
+
+/// The median area of the true keypoints' boxes, as a share of the 320×240 image.
+fn median_box_share(folder: &Path) -> f64 {
+    let truth = read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+    let shares: Vec<f64> = truth
+        .annotations
+        .iter()
+        .map(|a| a.bbox[2] * a.bbox[3] / (320.0 * 240.0))
+        .collect();
+    common::median(&shares)
+}
+
+#[test]
+fn a_nearer_camera_loop_films_the_object_bigger_and_a_loop_through_it_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = |camera_distance_m: f64, surfels: bool, subdivision: usize| SynthOptions {
+        class: "crate".to_owned(),
+        frames: 12,
+        seed: 11,
+        surfels,
+        width_px: 320,
+        height_px: 240,
+        subdivision,
+        camera_distance_m,
+    };
+    let default = dir.path().join("default");
+    let close = dir.path().join("close");
+    write_synthetic_sequence(&default, &options(0.95, false, 1), false).unwrap();
+    write_synthetic_sequence(&close, &options(0.58, false, 1), false).unwrap();
+    let (far_share, near_share) = (median_box_share(&default), median_box_share(&close));
+    // Horizontal distances 0.58/0.95 of the default's, at the same heights: the eye comes
+    // about 1.4 times nearer, and the box has about twice the area (1.8 times here).
+    assert!(near_share > 1.5 * far_share, "{near_share} vs {far_share}");
+    let error =
+        write_synthetic_sequence(&dir.path().join("inside"), &options(0.4, false, 1), false)
+            .unwrap_err()
+            .to_string();
+    assert!(
+        error.contains("camera distance of 0.4 m") && error.contains("for a crate"),
+        "{error}"
+    );
+    // A denser surfel map: 2² times the surfels.
+    let sparse = dir.path().join("sparse");
+    let dense = dir.path().join("dense");
+    write_synthetic_sequence(&sparse, &options(0.95, true, 1), false).unwrap();
+    write_synthetic_sequence(&dense, &options(0.95, true, 2), false).unwrap();
+    let count = |folder: &Path| {
+        let sequence = Sequence::open(folder, &OpenOptions::default()).unwrap();
+        let (map, _) = sequence.load_reconstruction().unwrap().unwrap();
+        assert_eq!(map.kind, ReconstructionKind::Surfels);
+        map.positions_m.len() as f64
+    };
+    let ratio = count(&dense) / count(&sparse);
+    assert!((3.8..4.2).contains(&ratio), "{ratio}");
 }

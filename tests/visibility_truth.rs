@@ -22,6 +22,7 @@ fn synth(folder: &Path, class: &str, surfels: bool) {
         width_px: 640,
         height_px: 480,
         subdivision: 1,
+        camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
     };
     write_synthetic_sequence(folder, &options, false).unwrap();
 }

@@ -24,9 +24,14 @@ pub struct SynthArgs {
     /// Image size, WIDTHxHEIGHT.
     #[arg(long, default_value = "640x480", value_parser = parse_resolution)]
     pub resolution: (u32, u32),
-    /// Split every reconstruction triangle into N² (a denser mesh, as real ones are).
+    /// A reconstruction N² times as dense, as real ones are: every mesh triangle split
+    /// into N², or N² times as many surfels.
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub subdivide: usize,
+    /// The camera loop's mean horizontal distance from the object, metres (it swings 42%
+    /// nearer and farther; 0.95 is a loop at 0.6-1.5 m, 0.5 fills about half the image).
+    #[arg(long, default_value_t = crate::synth::sequence::DEFAULT_CAMERA_DISTANCE_M, value_name = "M")]
+    pub camera_distance_m: f64,
     /// Replace the output folder if it exists.
     #[arg(long)]
     pub force: bool,
@@ -60,6 +65,7 @@ pub fn run(args: &SynthArgs) -> Result<SceneFacts, SynthError> {
         width_px: args.resolution.0,
         height_px: args.resolution.1,
         subdivision: args.subdivide,
+        camera_distance_m: args.camera_distance_m,
     };
     write_synthetic_sequence(&args.out, &options, args.force)
 }

@@ -51,9 +51,14 @@ pub struct SynthOptions {
     pub width_px: u32,
     /// Image height, pixels.
     pub height_px: u32,
-    /// Split every triangle of the reconstruction into n² (1: as built), for
-    /// reconstructions as dense as real ones.
+    /// A reconstruction n² times as dense (1: as built), as real ones are: every mesh
+    /// triangle split into n², or a surfel map's spacing divided by n.
     pub subdivision: usize,
+    /// The camera loop's mean horizontal distance from the object's centre, metres; the
+    /// loop swings 42% nearer and farther, at the same heights whatever the distance
+    /// (0.95: the loop at 0.6-1.5 m; nearer puts the object close and big in the image,
+    /// as users film it).
+    pub camera_distance_m: f64,
 }
 
 impl Default for SynthOptions {
@@ -66,9 +71,19 @@ impl Default for SynthOptions {
             width_px: 640,
             height_px: 480,
             subdivision: 1,
+            camera_distance_m: DEFAULT_CAMERA_DISTANCE_M,
         }
     }
 }
+
+/// The camera loop's mean horizontal distance from the object by default, metres.
+pub const DEFAULT_CAMERA_DISTANCE_M: f64 = 0.95;
+/// The farthest camera loop: still above the floor the scene is built on.
+const MAX_CAMERA_DISTANCE_M: f64 = 1.3;
+/// How far the loop's nearest point must stay outside the object's footprint, metres.
+const CAMERA_CLEARANCE_M: f64 = 0.1;
+/// The loop's nearest horizontal distance as a fraction of its mean.
+const NEAREST_OF_MEAN: f64 = 0.55 / DEFAULT_CAMERA_DISTANCE_M;
 
 /// Generation failed.
 #[derive(Debug, thiserror::Error)]
@@ -139,8 +154,16 @@ fn intrinsics_for(width_px: u32, height_px: u32) -> Intrinsics {
     }
 }
 
-/// True camera poses: one loop around the object at 0.6–1.5 m, rising and falling.
-fn camera_loop(frames: usize, target: DVec3, rng: &mut ChaCha8Rng) -> Vec<DAffine3> {
+/// True camera poses: one loop around the object at `distance_m` mean horizontal distance
+/// (0.6–1.5 m for the default 0.95), rising and falling.
+fn camera_loop(
+    frames: usize,
+    target: DVec3,
+    distance_m: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<DAffine3> {
+    let scale = distance_m / DEFAULT_CAMERA_DISTANCE_M;
+    debug_assert!((scale * (0.95 - 0.4) - NEAREST_OF_MEAN * distance_m).abs() < 1e-9);
     let (phase_r, phase_h, start): (f64, f64, f64) = (
         rng.random_range(0.0..6.3),
         rng.random_range(0.0..6.3),
@@ -150,7 +173,7 @@ fn camera_loop(frames: usize, target: DVec3, rng: &mut ChaCha8Rng) -> Vec<DAffin
         .map(|i| {
             let t = i as f64 / frames as f64;
             let angle = start + std::f64::consts::TAU * t;
-            let radius = 0.95 + 0.4 * (2.0 * std::f64::consts::TAU * t + phase_r).sin();
+            let radius = scale * (0.95 + 0.4 * (2.0 * std::f64::consts::TAU * t + phase_r).sin());
             let height = 0.42 + 0.17 * (std::f64::consts::TAU * t + phase_h).sin();
             let eye = target + DVec3::new(radius * angle.cos(), radius * angle.sin(), height);
             let jitter = 0.01 * DVec3::new(normal(rng), normal(rng), normal(rng));
@@ -183,7 +206,8 @@ pub fn write_synthetic_sequence(
         .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
     let mut scene = SyntheticScene::new(&options.class, &mut stream(options.seed, 1))
         .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
-    if options.subdivision > 1 {
+    check_camera_distance(options.camera_distance_m, &scene)?;
+    if options.subdivision > 1 && !options.surfels {
         scene.reconstruction =
             crate::synth::mesh_builder::subdivide(&scene.reconstruction, options.subdivision);
     }
@@ -230,6 +254,28 @@ pub fn write_synthetic_sequence(
     Ok(facts)
 }
 
+/// Refuses a camera loop that would pass through the object or beyond the floor.
+fn check_camera_distance(distance_m: f64, scene: &SyntheticScene) -> Result<(), SynthError> {
+    let centre = scene.object_centre_m.truncate().as_vec2();
+    let footprint_m = scene
+        .object
+        .positions_m
+        .iter()
+        .map(|p| f64::from(p.truncate().distance(centre)))
+        .fold(0.0, f64::max);
+    let nearest_m = footprint_m + CAMERA_CLEARANCE_M;
+    let least_m = nearest_m / NEAREST_OF_MEAN;
+    if distance_m.is_finite() && (least_m..=MAX_CAMERA_DISTANCE_M).contains(&distance_m) {
+        return Ok(());
+    }
+    Err(SynthError::Options(format!(
+        "a camera distance of {distance_m} m: for a {} it must lie within {least_m:.2}-{MAX_CAMERA_DISTANCE_M} m \
+         (the loop comes to {:.0}% of it, and must stay {CAMERA_CLEARANCE_M} m outside the object)",
+        scene.class,
+        NEAREST_OF_MEAN * 100.0
+    )))
+}
+
 /// Writes the image lists, the calibration and both trajectories (true and estimated).
 fn write_lists(
     folder: &Path,
@@ -274,15 +320,16 @@ fn write_reconstruction(
         let object_lo = (prepared.region_min_m - DVec3::splat(0.05)).as_vec3();
         let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
         // Cameras are always above the table: faces looking down are never seen.
+        let densify = options.subdivision.max(1) as f32;
         let spacing = |p: glam::Vec3, normal: glam::Vec3| {
             if normal.z < -0.9 {
                 None
             } else if p.z < -0.5 {
-                Some(0.03)
+                Some(0.03 / densify)
             } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
-                Some(0.004)
+                Some(0.004 / densify)
             } else {
-                Some(0.006)
+                Some(0.006 / densify)
             }
         };
         let map =
@@ -353,7 +400,12 @@ fn write_into(
 ) -> Result<SceneFacts, SynthError> {
     let intrinsics = intrinsics_for(options.width_px, options.height_px);
     let frames = options.frames;
-    let true_poses = camera_loop(frames, scene.object_centre_m, &mut stream(options.seed, 2));
+    let true_poses = camera_loop(
+        frames,
+        scene.object_centre_m,
+        options.camera_distance_m,
+        &mut stream(options.seed, 2),
+    );
     let drifts = drift::drift(frames, &mut stream(options.seed, 3));
     let estimated: Vec<DAffine3> = true_poses
         .iter()
