@@ -24,7 +24,6 @@ fn check(
     sequence: &Sequence,
     mesh: &Arc<kpa::model::Reconstruction>,
     annotation: &Annotation,
-    params: PipelineParams,
     drift_seed: u64,
 ) -> ReferenceCheck {
     let scene = LabellingScene::new(
@@ -32,7 +31,7 @@ fn check(
         annotation,
         &ClassLibrary::built_in(),
         sequence.intrinsics.value,
-        params,
+        PipelineParams::default(),
     );
     check_with_seeded_drift(&scene, sequence, 0, drift_seed, RefineMethod::Icp)
 }
@@ -65,13 +64,7 @@ fn icp_keeps_the_recorded_poses_of_the_real_realsense_recording() {
     let mut worse = 0;
     for (name, rect) in real_regions::REALSENSE_OBJECTS {
         let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(
-            &sequence,
-            &mesh,
-            &region_annotation(name, lo, hi),
-            PipelineParams::default(),
-            99,
-        );
+        let c = check(&sequence, &mesh, &region_annotation(name, lo, hi), 99);
         report(name, &c);
         assert!(c.frames >= 40, "{name}: {} frames", c.frames);
         // Started at the recorded pose, the median unflagged frame does not move.
@@ -95,13 +88,7 @@ fn icp_keeps_the_motion_capture_poses_of_the_real_tum_frames() {
     let (sequence, mesh) = real_regions::tum_with_reconstruction(&path);
     for (name, rect) in real_regions::TUM_OBJECTS {
         let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(
-            &sequence,
-            &mesh,
-            &region_annotation(name, lo, hi),
-            PipelineParams::default(),
-            99,
-        );
+        let c = check(&sequence, &mesh, &region_annotation(name, lo, hi), 99);
         report(name, &c);
         assert!(c.frames >= 100, "{name}: {} frames", c.frames);
         // Measured, not the goal: over these frames the depth fits the fused
@@ -139,13 +126,7 @@ fn icp_keeps_the_true_poses_of_synthetic_flat_objects_and_never_worsens_drifted_
         let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
         let annotation =
             kpa::io::annotation::read_annotation(&folder.join("annotation.json")).unwrap();
-        let c = check(
-            &sequence,
-            &Arc::new(mesh),
-            &annotation,
-            PipelineParams::default(),
-            seed + 100,
-        );
+        let c = check(&sequence, &Arc::new(mesh), &annotation, seed + 100);
         report(&format!("synthetic {class} (seed {seed})"), &c);
         assert!(c.frames >= 40, "{class}: {} frames", c.frames);
         assert!(

@@ -985,19 +985,20 @@ fn draw_disc(
     }
     // The disc's tight bounding box is centre ± r·√(1 − n_i²) per axis; the image of the
     // box's corners bounds the image of the disc.
+    // A corner's x image depends on its x and z only (and y on y and z): four distinct
+    // values per axis, the same numbers as projecting all eight corners.
     let extent = radius * (Vec3::ONE - normal * normal).max(Vec3::ZERO).map(f32::sqrt);
+    let (near_z, far_z) = (centre.z - extent.z, centre.z + extent.z);
     let (mut min_x, mut max_x, mut min_y, mut max_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-    for corner in 0..8 {
-        let sign = Vec3::new(
-            if corner & 1 == 0 { -1.0 } else { 1.0 },
-            if corner & 2 == 0 { -1.0 } else { 1.0 },
-            if corner & 4 == 0 { -1.0 } else { 1.0 },
-        );
-        let (x, y) = projection.project(centre + sign * extent);
-        min_x = min_x.min(x);
-        max_x = max_x.max(x);
-        min_y = min_y.min(y);
-        max_y = max_y.max(y);
+    for z in [near_z, far_z] {
+        for side in [-1.0f32, 1.0] {
+            let x = projection.fx * (centre.x + side * extent.x) / z + projection.cx;
+            let y = projection.fy * (centre.y + side * extent.y) / z + projection.cy;
+            min_x = min_x.min(x);
+            max_x = max_x.max(x);
+            min_y = min_y.min(y);
+            max_y = max_y.max(y);
+        }
     }
     let min_x = ceil(min_x).max(0.0);
     let max_x = floor(max_x).min(projection.width as f32 - 1.0);
@@ -1010,8 +1011,10 @@ fn draw_disc(
     let radius_squared = radius * radius;
     let width = projection.width as usize;
     for py in min_y as usize..=max_y as usize {
+        // `Projection::ray`'s y, once per row.
+        let ray_y = (py as f32 - projection.cy) / projection.fy;
         for px in min_x as usize..=max_x as usize {
-            let ray = projection.ray(px as f32, py as f32);
+            let ray = Vec3::new((px as f32 - projection.cx) / projection.fx, ray_y, 1.0);
             let facing = normal.dot(ray);
             if facing.abs() < 1e-6 {
                 continue;

@@ -47,6 +47,12 @@ pub struct IcpParams {
     /// Stop when a step moves less than this, metres (a rotation counting as the
     /// displacement it causes at the measured points' lever arm).
     pub convergence: f64,
+    /// Stop when the truncated cost at the smallest correspondence limit has not fallen
+    /// below its lowest for this many iterations: on real depth the association often
+    /// cycles among states 10-100 µm apart (a tenth of a pixel) and never meets
+    /// `convergence` (the RealSense tabletop's open box ran 96 of 138 alignments to
+    /// `max_iterations`, one in an exact cycle of 15 iterations).
+    pub stall_iterations: usize,
     /// Fewer correspondences than this: failure.
     pub min_correspondences: usize,
     /// A fitness (correspondences / source points) below this: failure.
@@ -89,6 +95,7 @@ impl Default for IcpParams {
             crop_margin_m: 0.05,
             max_source_points: 4000,
             convergence: 1e-6,
+            stall_iterations: 5,
             min_correspondences: 150,
             min_fitness: 0.25,
             max_correction_m: 0.1,
@@ -375,6 +382,36 @@ pub fn truncated_cost(
     sum / source.len().max(1) as f64
 }
 
+/// Watches an alignment's truncated cost for a stall: no new lowest for a number of
+/// iterations in a row.
+struct Stall {
+    lowest: f64,
+    since_lowest: usize,
+    patience: usize,
+}
+
+impl Stall {
+    fn new(patience: usize) -> Self {
+        Self {
+            lowest: f64::INFINITY,
+            since_lowest: 0,
+            patience,
+        }
+    }
+
+    /// Records this iteration's cost; true once `patience` iterations in a row brought no
+    /// new lowest.
+    fn stalled(&mut self, cost: f64) -> bool {
+        if cost < self.lowest {
+            self.lowest = cost;
+            self.since_lowest = 0;
+            return false;
+        }
+        self.since_lowest += 1;
+        self.since_lowest >= self.patience
+    }
+}
+
 /// Aligns `source` (measured, true camera frame) to the rendered target; `intrinsics`
 /// is the camera the target was rendered with (the image's or a coarser one).
 pub fn align(
@@ -401,6 +438,7 @@ pub fn align_from(
     let mut last = (0usize, 0.0f64);
     let (pivot, lever_arm_m) = pivot_and_lever_arm(source);
     let mut constraints = None;
+    let mut stall = Stall::new(params.stall_iterations);
     for iteration in 0..params.max_iterations {
         // Coarse to fine: far pairs help the first steps, then only near ones count.
         let max_distance = (params.max_correspondence_m * 0.9_f64.powi(iteration as i32))
@@ -466,6 +504,18 @@ pub fn align_from(
             return Err(too_few);
         };
         let step = found.step(&rhs);
+        let unpaired = source.len().saturating_sub(count) as f64;
+        if max_distance <= params.min_correspondence_m
+            && stall.stalled(squared + unpaired * max_distance * max_distance)
+        {
+            // Cycling among states a fraction of a pixel apart: stop here, at the state
+            // these sums describe. (Ending at the lowest-cost state instead moved frames
+            // started at the RealSense recording's recorded poses by 0.4-0.8 px median:
+            // the least of many noisy costs beats the trajectory's by chance.)
+            estimated_from_true = transform;
+            constraints = Some(found);
+            break;
+        }
         constraints = Some(found);
         estimated_from_true = motion(&step, pivot, lever_arm_m) * estimated_from_true;
         if step.norm() < params.convergence {
