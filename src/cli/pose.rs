@@ -85,7 +85,8 @@ pub struct PoseArgs {
 /// Which fit `kpa pose` runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FitKind {
-    /// Hypotheses from keypoint subsets, least-median scoring, reweighting by a mixture of right and wrong detections.
+    /// Hypotheses from keypoint subsets, least-median scoring, reweighting by a mixture of
+    /// right and wrong detections.
     Robust,
     /// Confidence-weighted least squares.
     Plain,

@@ -29,7 +29,8 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub subdivide: usize,
     /// The camera loop's mean horizontal distance from the object, metres (it swings 42%
-    /// nearer and farther; 0.95 is a loop at 0.6-1.5 m, 0.5 fills about half the image).
+    /// nearer and farther at the same heights; 0.95 is a loop at 0.6-1.5 m; at 0.58 the
+    /// crate's box covers a third of the image). A loop through the object is refused.
     #[arg(long, default_value_t = crate::synth::sequence::DEFAULT_CAMERA_DISTANCE_M, value_name = "M")]
     pub camera_distance_m: f64,
     /// Replace the output folder if it exists.

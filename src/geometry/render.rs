@@ -984,9 +984,9 @@ fn draw_disc(
         return;
     }
     // The disc's tight bounding box is centre ± r·√(1 − n_i²) per axis; the image of the
-    // box's corners bounds the image of the disc.
-    // A corner's x image depends on its x and z only (and y on y and z): four distinct
-    // values per axis, the same numbers as projecting all eight corners.
+    // box's corners bounds the image of the disc. A corner's x image depends on its x and
+    // z only (and y on y and z): four values per axis, the same numbers as projecting all
+    // eight corners.
     let extent = radius * (Vec3::ONE - normal * normal).max(Vec3::ZERO).map(f32::sqrt);
     let (near_z, far_z) = (centre.z - extent.z, centre.z + extent.z);
     let (mut min_x, mut max_x, mut min_y, mut max_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);

@@ -7,12 +7,13 @@
 //!    confidence): the rigid mean shape posed by the least-squares affine camera through
 //!    the subset (its polar factor and mean singular value), and for the full perspective
 //!    fit a few Gauss–Newton steps of the perspective reprojection on the subset.
-//! 2. **Scoring** by least median of squares over all the keypoints, the subset's counted
-//!    as fitting (they fit it by construction, and would otherwise let every hypothesis
-//!    score itself): the held-out distance where the subset's confidence and the held-out
-//!    confidence below it reach half of the total. A right subset scores a right
-//!    keypoint's distance while fewer than half of all the keypoints are wrong, even when
-//!    most of the held-out ones are (four wrong of eleven are four of the seven held out).
+//! 2. **Scoring** in the manner of least median of squares, over the keypoints outside the
+//!    subset (those inside fit it by construction, and would let every hypothesis score
+//!    itself): the held-out distance below which lies as much held-out confidence as must
+//!    be right when up to `max_wrong_share` (40%) of all the confidence is wrong. A right
+//!    subset then scores a right keypoint's distance even where most of the held-out
+//!    keypoints are wrong (four wrong of eleven are four of the seven held out, where the
+//!    plain held-out median scored a wrong one and posed the object metres off).
 //! 3. **Reweighting** by expectation-maximisation of a mixture: a right keypoint's distance
 //!    from its projection is Gaussian (per-axis σ), a wrong one lands anywhere in the
 //!    detections' box (uniform). The best hypothesis' held-out keypoints give the first σ
