@@ -21,8 +21,8 @@
 //!    confidences times each keypoint's probability of being right, and re-estimates σ
 //!    (corrected for the parameters fitted, never below `min_scale_px`) and the share from
 //!    all the keypoints. A keypoint more likely wrong than right is an outlier; the last fit
-//!    is weighted by the confidences times those probabilities (all 1 when nothing is
-//!    wrong: the plain fit's minimum). Unlike a threshold in units of a scale estimated
+//!    is weighted by the confidences times those probabilities (near 1 within a few σ, so
+//!    with nothing wrong it is close to the plain fit, and exact on exact keypoints). Unlike a threshold in units of a scale estimated
 //!    from a median (Tukey's biweight at 6σ before), the decision follows from how likely a
 //!    distance is under each explanation, with σ from every right keypoint.
 
