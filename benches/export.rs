@@ -251,7 +251,7 @@ fn main() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A sequence where ICP works hard, and what to say about it.
+/// A sequence where ICP works hard.
 struct Workload {
     name: String,
     sequence: PathBuf,
