@@ -543,7 +543,12 @@ fn export_runs_in_the_background_never_overwrites_and_cancel_leaves_the_old_labe
     harness.get_by_label("Export labels").click();
     harness.run_steps(2);
     let message = wait_for_export(&mut harness);
-    assert!(message.contains("exists"), "{message}");
+    assert!(
+        message.contains("labels exist already")
+            && message.contains("tick \"replace\"")
+            && !message.contains("--force"),
+        "{message}"
+    );
 
     harness.get_by_label("replace").click();
     harness.get_by_label("Export labels").click();
@@ -556,6 +561,18 @@ fn export_runs_in_the_background_never_overwrites_and_cancel_leaves_the_old_labe
         first,
         "the old labels stay"
     );
+    // A cancelled export replaced nothing, so "replace" stays ticked; one that replaced
+    // the labels unticks it, and the next export refuses again.
+    assert!(harness.state().widgets.export_force);
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    let message = wait_for_export(&mut harness);
+    assert!(message.starts_with("labelled 50 of 50 frames"), "{message}");
+    assert!(!harness.state().widgets.export_force);
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    let message = wait_for_export(&mut harness);
+    assert!(message.contains("labels exist already"), "{message}");
 }
 
 #[test]

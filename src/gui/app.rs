@@ -463,6 +463,10 @@ fn start_review(session: &mut Session, reference: PathBuf, ctx: &egui::Context) 
 fn poll_jobs(session: &mut Session, widgets: &mut WidgetState) {
     if let Some(result) = session.export.as_ref().and_then(ExportJob::finished) {
         session.export = None;
+        if matches!(&result, Ok(summary) if summary.output.is_some()) {
+            // Replacing is asked for once: the next export must not overwrite in silence.
+            widgets.export_force = false;
+        }
         session.export_message = Some(match result {
             Ok(summary) => match (&summary.output, &summary.skipped_because) {
                 (_, Some(why)) => format!("not exported: {why}"),

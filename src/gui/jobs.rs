@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use crate::export::run::{
     ExportError, ExportObserver, ExportOptions, SequenceSummary, export_sequences,
 };
+use crate::export::staging::StagingError;
 use crate::geometry::render::Renderer;
 use crate::io::sequence::Sequence;
 use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
@@ -47,7 +48,7 @@ impl ExportJob {
                 .pop()
                 .map_or_else(
                     || Err("nothing exported".to_owned()),
-                    |r| r.map_err(|e: ExportError| e.to_string()),
+                    |r| r.map_err(|e: ExportError| in_window_words(&e)),
                 );
             if let Ok(mut s) = slot.lock() {
                 *s = Some(result);
@@ -78,6 +79,27 @@ impl ExportJob {
     #[must_use]
     pub fn finished(&self) -> Option<Result<SequenceSummary, String>> {
         self.outcome.lock().ok()?.clone()
+    }
+}
+
+/// An export's error as the window says it: the command line's `--force` is the
+/// window's "replace" box.
+fn in_window_words(error: &ExportError) -> String {
+    match error {
+        ExportError::Staging(StagingError::Exists(path)) => format!(
+            "{}: labels exist already; tick \"replace\" to replace them",
+            path.display()
+        ),
+        ExportError::Staging(StagingError::AppearedDuringRun(path)) => format!(
+            "{}: appeared while this export was writing; nothing was replaced (tick \"replace\" to replace it)",
+            path.display()
+        ),
+        ExportError::Staging(StagingError::NotKpaOutput(path)) => format!(
+            "{}: exists and is not a kpa labels folder (it has no {}); kpa replaces only its own outputs",
+            path.display(),
+            crate::export::staging::OUTPUT_MARKER
+        ),
+        other => other.to_string(),
     }
 }
 
