@@ -442,6 +442,59 @@ fn a_selected_keypoint_dragged_along_the_surface_follows_the_cursor_in_one_undo_
 }
 
 #[test]
+fn the_rename_field_follows_the_selection_commits_on_enter_and_says_why_it_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    let field_text =
+        |harness: &Harness<'static, KpaApp>| harness.state().widgets.rename_text.clone();
+    harness.get_by_label("[x] top_front_left").click();
+    harness.run_steps(2);
+    assert_eq!(field_text(&harness), "top_front_left");
+    // Typing into it, then selecting another keypoint: the field shows that one's name.
+    harness.get_by_label("name").focus();
+    harness.get_by_label("name").type_text("_x");
+    harness.run_steps(1);
+    harness.get_by_label("[x] top_back_right").click();
+    harness.run_steps(2);
+    assert_eq!(field_text(&harness), "top_back_right");
+    // A name another keypoint has is refused, in words.
+    harness.get_by_label("name").focus();
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
+    harness.get_by_label("name").type_text("top_front_left");
+    harness.run_steps(1);
+    harness.key_press(Key::Enter);
+    harness.run_steps(2);
+    harness.get_by_label_contains("is named top_front_left already: not renamed");
+    assert_eq!(
+        annotation_of(&harness).objects[0]
+            .keypoints
+            .iter()
+            .filter(|k| k.name == "top_front_left")
+            .count(),
+        1
+    );
+    // Enter commits a free name.
+    harness.get_by_label("name").focus();
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
+    harness.get_by_label("name").type_text("lid_back_right");
+    harness.run_steps(1);
+    harness.key_press(Key::Enter);
+    harness.run_steps(2);
+    let names: Vec<String> = annotation_of(&harness).objects[0]
+        .keypoints
+        .iter()
+        .map(|k| k.name.clone())
+        .collect();
+    assert!(
+        names.contains(&"lid_back_right".to_owned())
+            && !names.contains(&"top_back_right".to_owned()),
+        "{names:?}"
+    );
+    assert!(harness.query_by_label_contains("not renamed").is_none());
+}
+
+#[test]
 fn keypoints_are_renamed_and_deleted_from_the_list_and_new_classes_take_typed_names() {
     let dir = tempfile::tempdir().unwrap();
     let sequence = copy_sample(dir.path());

@@ -367,19 +367,32 @@ fn apply_to_session(
             keypoint,
             name,
         } => {
-            let free = session
-                .document
-                .annotation()
+            let annotation = session.document.annotation();
+            let target = annotation
                 .objects
                 .get(object)
-                .is_some_and(|o| {
-                    keypoint < o.keypoints.len() && o.keypoints.iter().all(|k| k.name != name)
-                });
-            if !name.is_empty() && free {
-                session
-                    .document
-                    .edit(|a| a.objects[object].keypoints[keypoint].name = name);
-            }
+                .filter(|o| keypoint < o.keypoints.len())?;
+            let taken = target
+                .keypoints
+                .iter()
+                .enumerate()
+                .any(|(i, k)| i != keypoint && k.name == name);
+            let problem = if name.is_empty() {
+                Some("a keypoint needs a name: not renamed".to_owned())
+            } else if taken {
+                Some(format!(
+                    "another keypoint of {} is named {name} already: not renamed",
+                    target.instance
+                ))
+            } else {
+                if target.keypoints[keypoint].name != name {
+                    session
+                        .document
+                        .edit(|a| a.objects[object].keypoints[keypoint].name = name);
+                }
+                None
+            };
+            session.rename_problem = problem.map(|p| ((object, keypoint), p));
         }
         Command::DeleteSelected => session.delete_selected(),
         Command::RemoveObject(object) => {

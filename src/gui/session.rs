@@ -70,6 +70,9 @@ pub struct Session {
     pub active_object: Option<usize>,
     /// Selected keypoint: (object, index in its keypoint list).
     pub selected: Option<(usize, usize)>,
+    /// The keypoint (object, index) whose last rename was refused, and why (shown under
+    /// the rename field while it is selected, until the next rename).
+    pub rename_problem: Option<((usize, usize), String)>,
     /// The keypoint to place next when the user picked one out of order.
     pub armed: Option<String>,
     /// What the last Shift+click snapped to, in words.
@@ -167,6 +170,7 @@ impl Session {
             textures: FrameTextures::default(),
             active_object: (!annotation.objects.is_empty()).then_some(0),
             selected: None,
+            rename_problem: None,
             armed: None,
             last_snap: None,
             dragged: None,

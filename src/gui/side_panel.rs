@@ -125,7 +125,6 @@ fn objects_section(
                                 object: o,
                                 keypoint,
                             });
-                            widgets.rename_text.clone_from(name);
                         }
                         None => commands.push(Command::ArmKeypoint(name.clone())),
                     }
@@ -135,13 +134,23 @@ fn objects_section(
                 && so == o
                 && sk < object.keypoints.len()
             {
+                // The field holds the selected keypoint's name, however it was selected
+                // (the list or the 3D view).
+                if widgets.rename_target != Some((so, sk)) {
+                    widgets.rename_text.clone_from(&object.keypoints[sk].name);
+                    widgets.rename_target = Some((so, sk));
+                }
                 ui.horizontal(|ui| {
                     let label = ui.label("name");
-                    ui.add(
-                        egui::TextEdit::singleline(&mut widgets.rename_text).desired_width(90.0),
-                    )
-                    .labelled_by(label.id);
-                    if ui.button("Rename").clicked() {
+                    let field = ui
+                        .add(
+                            egui::TextEdit::singleline(&mut widgets.rename_text)
+                                .desired_width(90.0),
+                        )
+                        .labelled_by(label.id);
+                    let entered =
+                        field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
+                    if ui.button("Rename").clicked() || entered {
                         commands.push(Command::RenameKeypoint {
                             object: o,
                             keypoint: sk,
@@ -152,6 +161,11 @@ fn objects_section(
                         commands.push(Command::DeleteSelected);
                     }
                 });
+                if let Some((target, problem)) = &session.rename_problem
+                    && *target == (so, sk)
+                {
+                    ui.colored_label(ui.visuals().warn_fg_color, problem);
+                }
             }
             if ui.button("Remove object").clicked() {
                 commands.push(Command::RemoveObject(o));

@@ -10,6 +10,9 @@ use crate::refine::RefineMethod;
 pub struct WidgetState {
     /// Text of the rename field.
     pub rename_text: String,
+    /// The keypoint (object, index) the rename field's text was filled for: another
+    /// selection refills it with that keypoint's name.
+    pub rename_target: Option<(usize, usize)>,
     /// Class chosen for a new object.
     pub new_object_class: String,
     /// Name of a class typed in.
