@@ -6,6 +6,7 @@ use egui::{Color32, RichText};
 
 use crate::gui::command::{Command, Commands};
 use crate::gui::frame_view::{ImageToScreen, OverlayCounts, paint_image, paint_overlay};
+use crate::gui::jobs::DriftSample;
 use crate::gui::session::Session;
 use crate::gui::side_panel::method_combo;
 
@@ -202,19 +203,17 @@ fn drift_plot(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
     let Some(samples) = &session.drift_samples else {
         return;
     };
-    let fitness: Vec<[f64; 2]> = samples
+    let fitness = runs(samples, |s| s.fitness);
+    let max_mm = samples
         .iter()
-        .map(|s| [s.frame as f64, s.fitness])
-        .collect();
-    let max_mm = samples.iter().map(|s| s.correction_mm).fold(1.0, f64::max);
-    let correction: Vec<[f64; 2]> = samples
-        .iter()
-        .map(|s| [s.frame as f64, s.correction_mm / max_mm])
-        .collect();
+        .filter_map(|s| s.correction_mm)
+        .fold(1.0, f64::max);
+    let correction = runs(samples, |s| s.correction_mm.map(|mm| mm / max_mm));
+    // Flagged frames kept their pose: a mark above the curves, not a value of 0.
     let flagged: Vec<[f64; 2]> = samples
         .iter()
         .filter(|s| s.flagged)
-        .map(|s| [s.frame as f64, 0.0])
+        .map(|s| [s.frame as f64, FLAGGED_MARK_Y])
         .collect();
     let current = session.frame as f64;
     let response = egui_plot::Plot::new("drift")
@@ -226,14 +225,20 @@ fn drift_plot(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
         .allow_zoom(false)
         .allow_scroll(false)
         .show(ui, |plot| {
-            plot.line(egui_plot::Line::new(
-                "ICP fitness",
-                egui_plot::PlotPoints::new(fitness),
-            ));
-            plot.line(egui_plot::Line::new(
-                format!("correction (1 = {max_mm:.1} mm)"),
-                egui_plot::PlotPoints::new(correction),
-            ));
+            // One line per run of frames with a value (items of one name share the
+            // legend entry): a gap where a frame has none.
+            for run in fitness {
+                plot.line(egui_plot::Line::new(
+                    "ICP fitness",
+                    egui_plot::PlotPoints::new(run),
+                ));
+            }
+            for run in correction {
+                plot.line(egui_plot::Line::new(
+                    format!("correction (1 = {max_mm:.1} mm)"),
+                    egui_plot::PlotPoints::new(run),
+                ));
+            }
             plot.points(
                 egui_plot::Points::new("flagged", egui_plot::PlotPoints::new(flagged))
                     .radius(3.0)
@@ -246,5 +251,69 @@ fn drift_plot(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
         && let Some(point) = response.inner
     {
         commands.push(Command::SetFrame(point.x.round().max(0.0) as usize));
+    }
+}
+
+/// Height of the marks of flagged frames in the drift plot (above the curves' 0..1).
+const FLAGGED_MARK_Y: f64 = 1.03;
+
+/// The runs of consecutive samples that have a value, as plot points (frame, value): a
+/// frame without one (no ICP answer, or a flagged correction) ends a run.
+fn runs(
+    samples: &[DriftSample],
+    value: impl Fn(&DriftSample) -> Option<f64>,
+) -> Vec<Vec<[f64; 2]>> {
+    let mut runs: Vec<Vec<[f64; 2]>> = Vec::new();
+    let mut previous_frame: Option<usize> = None;
+    for sample in samples {
+        match value(sample) {
+            Some(v) => {
+                let continues = previous_frame.is_some_and(|f| f + 1 == sample.frame);
+                if !continues || runs.is_empty() {
+                    runs.push(Vec::new());
+                }
+                if let Some(run) = runs.last_mut() {
+                    run.push([sample.frame as f64, v]);
+                }
+                previous_frame = Some(sample.frame);
+            }
+            None => previous_frame = None,
+        }
+    }
+    runs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(frame: usize, correction_mm: Option<f64>) -> DriftSample {
+        DriftSample {
+            frame,
+            fitness: correction_mm.map(|_| 0.8),
+            correction_mm,
+            flagged: correction_mm.is_none(),
+        }
+    }
+
+    #[test]
+    fn frames_without_a_value_break_the_curve_instead_of_reading_as_zero() {
+        let samples = [
+            sample(0, Some(2.0)),
+            sample(1, Some(3.0)),
+            sample(2, None),
+            sample(3, Some(4.0)),
+            sample(5, Some(1.0)),
+        ];
+        let runs = runs(&samples, |s| s.correction_mm);
+        assert_eq!(
+            runs,
+            vec![
+                vec![[0.0, 2.0], [1.0, 3.0]],
+                vec![[3.0, 4.0]],
+                vec![[5.0, 1.0]],
+            ]
+        );
+        assert!(runs.iter().flatten().all(|p| p[1] > 0.0));
     }
 }

@@ -108,10 +108,11 @@ fn in_window_words(error: &ExportError) -> String {
 pub struct DriftSample {
     /// Frame index.
     pub frame: usize,
-    /// ICP fitness of the first object, 0..1.
-    pub fitness: f64,
-    /// Size of the pose correction ICP found, millimetres (0 when it failed).
-    pub correction_mm: f64,
+    /// ICP fitness of the first object, 0..1 (none when ICP gave no answer).
+    pub fitness: Option<f64>,
+    /// Size of the pose correction applied, millimetres (none when the frame keeps its
+    /// pose because ICP failed or was flagged).
+    pub correction_mm: Option<f64>,
     /// Whether the frame was flagged.
     pub flagged: bool,
 }
@@ -203,8 +204,8 @@ fn drift_sample(
 ) -> DriftSample {
     let mut sample = DriftSample {
         frame,
-        fitness: 0.0,
-        correction_mm: 0.0,
+        fitness: None,
+        correction_mm: None,
         flagged: true,
     };
     let (Some(pose), Ok(measured)) = (
@@ -217,9 +218,9 @@ fn drift_sample(
     if let Some(first) = results.first() {
         sample.flagged = !first.flags.is_empty();
         if let Some(icp) = first.icp {
-            sample.fitness = icp.fitness;
+            sample.fitness = Some(icp.fitness);
             if first.corrected_world_from_camera.is_some() {
-                sample.correction_mm = icp.estimated_from_true.translation.length() * 1e3;
+                sample.correction_mm = Some(icp.estimated_from_true.translation.length() * 1e3);
             }
         }
     }
