@@ -441,6 +441,16 @@ fn a_selected_keypoint_dragged_along_the_surface_follows_the_cursor_in_one_undo_
     assert_eq!(annotation_of(&harness), before);
 }
 
+/// Replaces the rename field's text with `name` and presses Enter.
+fn rename_with_enter(harness: &mut Harness<'static, KpaApp>, name: &str) {
+    harness.get_by_label("name").focus();
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
+    harness.get_by_label("name").type_text(name);
+    harness.run_steps(1);
+    harness.key_press(Key::Enter);
+    harness.run_steps(2);
+}
+
 #[test]
 fn the_rename_field_follows_the_selection_commits_on_enter_and_says_why_it_refuses() {
     let dir = tempfile::tempdir().unwrap();
@@ -459,12 +469,7 @@ fn the_rename_field_follows_the_selection_commits_on_enter_and_says_why_it_refus
     harness.run_steps(2);
     assert_eq!(field_text(&harness), "top_back_right");
     // A name another keypoint has is refused, in words.
-    harness.get_by_label("name").focus();
-    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
-    harness.get_by_label("name").type_text("top_front_left");
-    harness.run_steps(1);
-    harness.key_press(Key::Enter);
-    harness.run_steps(2);
+    rename_with_enter(&mut harness, "top_front_left");
     harness.get_by_label_contains("is named top_front_left already: not renamed");
     assert_eq!(
         annotation_of(&harness).objects[0]
@@ -475,12 +480,7 @@ fn the_rename_field_follows_the_selection_commits_on_enter_and_says_why_it_refus
         1
     );
     // Enter commits a free name.
-    harness.get_by_label("name").focus();
-    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
-    harness.get_by_label("name").type_text("lid_back_right");
-    harness.run_steps(1);
-    harness.key_press(Key::Enter);
-    harness.run_steps(2);
+    rename_with_enter(&mut harness, "lid_back_right");
     let names: Vec<String> = annotation_of(&harness).objects[0]
         .keypoints
         .iter()

@@ -269,7 +269,7 @@ fn runs(
         match value(sample) {
             Some(v) => {
                 let continues = previous_frame.is_some_and(|f| f + 1 == sample.frame);
-                if !continues || runs.is_empty() {
+                if !continues {
                     runs.push(Vec::new());
                 }
                 if let Some(run) = runs.last_mut() {
