@@ -1056,9 +1056,7 @@ fn attach_trajectory(
     }
     let mut without_pose = Vec::new();
     for (index, frame) in frames.iter_mut().enumerate() {
-        frame.world_from_camera = trajectory
-            .nearest(frame.depth_timestamp_s, max_difference_s)
-            .map(|p| p.world_from_camera);
+        frame.world_from_camera = trajectory.at(frame.depth_timestamp_s, max_difference_s);
         if frame.world_from_camera.is_none() {
             without_pose.push(index);
         }

@@ -162,6 +162,39 @@ impl Trajectory {
             })
     }
 
+    /// The pose at `timestamp_s`: interpolated between the poses on either side of it
+    /// (translation linearly, rotation along the shortest arc) when both lie within
+    /// `max_difference_s`, else the nearest within `max_difference_s`, else none. A pose
+    /// at the very time is returned as it is. Motion capture runs at 100-300 Hz and depth
+    /// at 30 Hz: the nearest pose can be 5 ms off, a quarter of a degree at the 50°/s of a
+    /// hand-held sweep.
+    #[must_use]
+    pub fn at(&self, timestamp_s: f64, max_difference_s: f64) -> Option<DAffine3> {
+        let nearest = self.nearest(timestamp_s, max_difference_s)?;
+        if (nearest.timestamp_s - timestamp_s).abs() <= SAME_TIME_S {
+            return Some(nearest.world_from_camera);
+        }
+        let after = self.poses.partition_point(|p| p.timestamp_s < timestamp_s);
+        let bracket = after
+            .checked_sub(1)
+            .and_then(|before| Some((self.poses.get(before)?, self.poses.get(after)?)));
+        let Some((before, after)) = bracket.filter(|(b, a)| {
+            timestamp_s - b.timestamp_s <= max_difference_s
+                && a.timestamp_s - timestamp_s <= max_difference_s
+        }) else {
+            return Some(nearest.world_from_camera);
+        };
+        let share = (timestamp_s - before.timestamp_s) / (after.timestamp_s - before.timestamp_s);
+        let rotation = |pose: &DAffine3| glam::DQuat::from_mat3(&pose.matrix3).normalize();
+        let turned =
+            rotation(&before.world_from_camera).slerp(rotation(&after.world_from_camera), share);
+        let moved = before
+            .world_from_camera
+            .translation
+            .lerp(after.world_from_camera.translation, share);
+        Some(DAffine3::from_rotation_translation(turned, moved))
+    }
+
     /// The largest time between consecutive poses, seconds (0 with fewer than two poses).
     #[must_use]
     pub fn largest_gap_s(&self) -> f64 {
@@ -189,6 +222,45 @@ mod tests {
     }
 
     use super::*;
+
+    #[test]
+    fn a_pose_between_two_is_interpolated_and_one_at_the_time_is_returned_as_it_is() {
+        let turned = |deg: f64, x: f64| {
+            DAffine3::from_rotation_translation(
+                glam::DQuat::from_rotation_z(deg.to_radians()),
+                glam::DVec3::new(x, 0.0, 0.0),
+            )
+        };
+        let trajectory = Trajectory {
+            path: PathBuf::from("t.txt"),
+            poses: vec![
+                TimedPose {
+                    timestamp_s: 1.00,
+                    world_from_camera: turned(0.0, 0.0),
+                },
+                TimedPose {
+                    timestamp_s: 1.01,
+                    world_from_camera: turned(20.0, 1.0),
+                },
+                TimedPose {
+                    timestamp_s: 1.50,
+                    world_from_camera: turned(40.0, 2.0),
+                },
+            ],
+            problems: Vec::new(),
+        };
+        // A quarter of the way: a quarter of the turn and of the shift.
+        let between = trajectory.at(1.0025, 0.02).unwrap();
+        assert!(between.abs_diff_eq(turned(5.0, 0.25), 1e-9), "{between:?}");
+        // At a pose's own time: that pose, bit for bit.
+        assert_eq!(trajectory.at(1.01, 0.02), Some(turned(20.0, 1.0)));
+        // Only one neighbour within reach: the nearest, not an extrapolation.
+        assert_eq!(trajectory.at(1.02, 0.02), Some(turned(20.0, 1.0)));
+        assert_eq!(trajectory.at(1.49, 0.02), Some(turned(40.0, 2.0)));
+        // None within reach: no pose.
+        assert_eq!(trajectory.at(1.3, 0.02), None);
+        assert_eq!(trajectory.at(0.9, 0.02), None);
+    }
 
     #[test]
     fn round_trip_and_rejections() {
