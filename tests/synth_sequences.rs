@@ -29,6 +29,7 @@ fn synth(folder: &Path, class: &str, frames: usize, surfels: bool) {
         height_px: 240,
         subdivision: 1,
         camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
+        random_world_frame: false,
     };
     write_synthetic_sequence(folder, &options, false).unwrap();
 }
@@ -345,6 +346,7 @@ fn the_bundled_samples_are_what_kpa_synth_writes() {
             height_px: 240,
             subdivision: 1,
             camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
+            random_world_frame: false,
         };
         write_synthetic_sequence(&dir.path().join(name), &options, false).unwrap();
         let (fresh, committed) = (files(&dir.path().join(name)), files(&samples.join(name)));
@@ -385,6 +387,7 @@ fn a_nearer_camera_loop_films_the_object_bigger_and_a_loop_through_it_is_refused
         height_px: 240,
         subdivision,
         camera_distance_m,
+        random_world_frame: false,
     };
     let default = dir.path().join("default");
     let close = dir.path().join("close");
@@ -415,4 +418,77 @@ fn a_nearer_camera_loop_films_the_object_bigger_and_a_loop_through_it_is_refused
     };
     let ratio = count(&dense) / count(&sparse);
     assert!((3.8..4.2).contains(&ratio), "{ratio}");
+}
+
+#[test]
+fn a_random_world_frame_moves_the_world_and_films_the_same_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, random_world_frame: bool| {
+        let options = SynthOptions {
+            class: "car".to_owned(),
+            frames: 12,
+            seed: 5,
+            width_px: 320,
+            height_px: 240,
+            random_world_frame,
+            ..SynthOptions::default()
+        };
+        let facts = write_synthetic_sequence(&dir.path().join(name), &options, false).unwrap();
+        (dir.path().join(name), facts)
+    };
+    let (table, table_facts) = write("table", false);
+    let (moved, moved_facts) = write("moved", true);
+    let rows = |r: [[f64; 4]; 4]| {
+        glam::DAffine3::from_mat4(glam::DMat4::from_cols_array_2d(&r).transpose())
+    };
+    assert_eq!(rows(table_facts.world_from_table), glam::DAffine3::IDENTITY);
+    let world_from_table = rows(moved_facts.world_from_table);
+    let turned = glam::DQuat::from_mat3(&world_from_table.matrix3)
+        .angle_between(glam::DQuat::IDENTITY)
+        .to_degrees();
+    assert!(
+        turned > 5.0 || world_from_table.translation.length() > 0.05,
+        "the world frame barely moved: {world_from_table:?}"
+    );
+    // The keypoints and the object's pose are moved by the world's motion.
+    let (a, b) = (
+        read_annotation(&table.join("annotation.json")).unwrap(),
+        read_annotation(&moved.join("annotation.json")).unwrap(),
+    );
+    for (ka, kb) in a.objects[0].keypoints.iter().zip(&b.objects[0].keypoints) {
+        let expected = world_from_table.transform_point3(glam::DVec3::from_array(ka.position_m));
+        assert!(
+            expected.distance(glam::DVec3::from_array(kb.position_m)) < 1e-6,
+            "{}",
+            ka.name
+        );
+    }
+    let object = rows(moved_facts.world_from_object);
+    assert!(object.abs_diff_eq(world_from_table * rows(table_facts.world_from_object), 1e-9));
+    // The cameras moved with it: the same pictures, the same true labels.
+    let (ta, tb) = (
+        read_coco(&table.join("synthetic/true_labels.coco.json")).unwrap(),
+        read_coco(&moved.join("synthetic/true_labels.coco.json")).unwrap(),
+    );
+    assert_eq!(ta.annotations.len(), tb.annotations.len());
+    for (x, y) in ta.annotations.iter().zip(&tb.annotations) {
+        for (u, v) in x.keypoints.iter().zip(&y.keypoints) {
+            assert!(
+                (u.x_px - v.x_px).abs() < 1e-3 && (u.y_px - v.y_px).abs() < 1e-3,
+                "{u:?} {v:?}"
+            );
+            assert_eq!(u.visibility, v.visibility);
+        }
+    }
+    // And the reconstruction is the same surface, moved.
+    let open = |folder: &Path| {
+        let sequence = Sequence::open(folder, &OpenOptions::default()).unwrap();
+        sequence.load_reconstruction().unwrap().unwrap().0
+    };
+    let (ra, rb) = (open(&table), open(&moved));
+    assert_eq!(ra.positions_m.len(), rb.positions_m.len());
+    for (p, q) in ra.positions_m.iter().zip(&rb.positions_m).step_by(97) {
+        let expected = world_from_table.transform_point3(p.as_dvec3());
+        assert!(expected.distance(q.as_dvec3()) < 1e-5);
+    }
 }

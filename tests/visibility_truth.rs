@@ -23,6 +23,7 @@ fn synth(folder: &Path, class: &str, surfels: bool) {
         height_px: 480,
         subdivision: 1,
         camera_distance_m: kpa::synth::sequence::DEFAULT_CAMERA_DISTANCE_M,
+        random_world_frame: false,
     };
     write_synthetic_sequence(folder, &options, false).unwrap();
 }

@@ -33,6 +33,12 @@ pub struct SynthArgs {
     /// crate's box covers a third of the image). A loop through the object is refused.
     #[arg(long, default_value_t = crate::synth::sequence::DEFAULT_CAMERA_DISTANCE_M, value_name = "M")]
     pub camera_distance_m: f64,
+    /// Move the whole world (scene, trajectories, annotation) by a seeded random rigid
+    /// motion, as a SLAM system's world frame lies wherever its first camera was: with
+    /// another seed, the same object instance in another scene and frame (for `kpa
+    /// transfer`).
+    #[arg(long)]
+    pub random_world_frame: bool,
     /// Replace the output folder if it exists.
     #[arg(long)]
     pub force: bool,
@@ -67,6 +73,7 @@ pub fn run(args: &SynthArgs) -> Result<SceneFacts, SynthError> {
         height_px: args.resolution.1,
         subdivision: args.subdivide,
         camera_distance_m: args.camera_distance_m,
+        random_world_frame: args.random_world_frame,
     };
     write_synthetic_sequence(&args.out, &options, args.force)
 }

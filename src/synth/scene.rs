@@ -36,6 +36,9 @@ pub struct SyntheticScene {
     /// The hand, in the camera frame of the frames that see it, moved by
     /// [`SyntheticScene::hand_at`].
     pub hand: Reconstruction,
+    /// Where the table's frame (z up, table top at z = 0, the object's base at the
+    /// origin) lies in the world: the identity unless [`SyntheticScene::move_world`] moved it.
+    pub world_from_table: DAffine3,
 }
 
 impl SyntheticScene {
@@ -147,7 +150,30 @@ impl SyntheticScene {
             keypoints_m,
             object_centre_m,
             hand: hand.build(),
+            world_from_table: DAffine3::IDENTITY,
         })
+    }
+
+    /// Moves everything in the world frame (reconstruction, object, keypoints) by
+    /// `motion`; the hand stays in the camera frame.
+    pub fn move_world(&mut self, motion: DAffine3) {
+        let rotation = motion.matrix3.as_mat3();
+        let moved = |r: &mut Reconstruction| {
+            for p in &mut r.positions_m {
+                *p = motion.transform_point3(p.as_dvec3()).as_vec3();
+            }
+            for n in &mut r.normals {
+                *n = rotation * *n;
+            }
+        };
+        moved(&mut self.reconstruction);
+        moved(&mut self.object);
+        self.world_from_object = motion * self.world_from_object;
+        for (_, p) in &mut self.keypoints_m {
+            *p = motion.transform_point3(*p);
+        }
+        self.object_centre_m = motion.transform_point3(self.object_centre_m);
+        self.world_from_table = motion * self.world_from_table;
     }
 
     /// The annotation a user would have made: the object's true keypoints, normals left

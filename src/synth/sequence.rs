@@ -59,6 +59,10 @@ pub struct SynthOptions {
     /// (0.95: the loop at 0.6-1.5 m; nearer puts the object close and big in the image,
     /// as users film it).
     pub camera_distance_m: f64,
+    /// Moves the whole world (scene, trajectories, annotation) by a seeded random rigid
+    /// motion, as a SLAM system puts its world frame wherever its first camera was: the
+    /// same object filmed in two scenes then shares no frame (`kpa transfer`'s tests).
+    pub random_world_frame: bool,
 }
 
 impl Default for SynthOptions {
@@ -72,6 +76,7 @@ impl Default for SynthOptions {
             height_px: 480,
             subdivision: 1,
             camera_distance_m: DEFAULT_CAMERA_DISTANCE_M,
+            random_world_frame: false,
         }
     }
 }
@@ -122,6 +127,10 @@ pub struct SceneFacts {
     pub frames: usize,
     /// The object's pose, row-major 4×4.
     pub world_from_object: [[f64; 4]; 4],
+    /// Where the table's frame (z up, the table top at z = 0, the object's base centred at
+    /// the origin) lies in the world, row-major 4×4: the identity unless the world frame
+    /// was moved (`random_world_frame`).
+    pub world_from_table: [[f64; 4]; 4],
     /// Largest drift translation over the sequence, metres.
     pub drift_peak_translation_m: f64,
     /// Largest drift rotation, degrees.
@@ -207,6 +216,9 @@ pub fn write_synthetic_sequence(
     let mut scene = SyntheticScene::new(&options.class, &mut stream(options.seed, 1))
         .ok_or_else(|| SynthError::UnknownClass(options.class.clone()))?;
     check_camera_distance(options.camera_distance_m, &scene)?;
+    if options.random_world_frame {
+        scene.move_world(random_world_from_table(&mut stream(options.seed, 7)));
+    }
     if options.subdivision > 1 && !options.surfels {
         scene.reconstruction =
             crate::synth::mesh_builder::subdivide(&scene.reconstruction, options.subdivision);
@@ -252,6 +264,21 @@ pub fn write_synthetic_sequence(
         std::fs::remove_dir_all(&aside).map_err(file_error(&aside))?;
     }
     Ok(facts)
+}
+
+/// A rigid motion with a uniformly random rotation and a translation up to 1 m along each
+/// axis: a world frame as arbitrary as a SLAM system's.
+fn random_world_from_table(rng: &mut ChaCha8Rng) -> DAffine3 {
+    let q = glam::DVec4::new(normal(rng), normal(rng), normal(rng), normal(rng));
+    let rotation = q
+        .try_normalize()
+        .map_or(glam::DQuat::IDENTITY, glam::DQuat::from_vec4);
+    let translation = DVec3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
+    DAffine3::from_rotation_translation(rotation, translation)
 }
 
 /// Refuses a camera loop that would pass through the object or beyond the floor.
@@ -321,10 +348,13 @@ fn write_reconstruction(
         let object_hi = (prepared.region_max_m + DVec3::splat(0.05)).as_vec3();
         // Cameras are always above the table: faces looking down are never seen.
         let densify = options.subdivision.max(1) as f32;
+        let table_from_world = scene.world_from_table.inverse();
+        let up_in_world = scene.world_from_table.matrix3.col(2).as_vec3();
         let spacing = |p: glam::Vec3, normal: glam::Vec3| {
-            if normal.z < -0.9 {
+            let height_m = table_from_world.transform_point3(p.as_dvec3()).z;
+            if normal.dot(up_in_world) < -0.9 {
                 None
-            } else if p.z < -0.5 {
+            } else if height_m < -0.5 {
                 Some(0.03 / densify)
             } else if p.cmpge(object_lo).all() && p.cmple(object_hi).all() {
                 Some(0.004 / densify)
@@ -400,12 +430,18 @@ fn write_into(
 ) -> Result<SceneFacts, SynthError> {
     let intrinsics = intrinsics_for(options.width_px, options.height_px);
     let frames = options.frames;
-    let true_poses = camera_loop(
+    let table_from_world = scene.world_from_table.inverse();
+    let mut true_poses = camera_loop(
         frames,
-        scene.object_centre_m,
+        table_from_world.transform_point3(scene.object_centre_m),
         options.camera_distance_m,
         &mut stream(options.seed, 2),
     );
+    if options.random_world_frame {
+        for pose in &mut true_poses {
+            *pose = scene.world_from_table * *pose;
+        }
+    }
     let drifts = drift::drift(frames, &mut stream(options.seed, 3));
     let estimated: Vec<DAffine3> = true_poses
         .iter()
@@ -528,6 +564,7 @@ fn write_into(
         class: scene.class.clone(),
         frames,
         world_from_object: crate::model::pose::pose_to_rows(&scene.world_from_object),
+        world_from_table: crate::model::pose::pose_to_rows(&scene.world_from_table),
         drift_peak_translation_m: peak(|d| d.translation.length()),
         drift_peak_rotation_deg: peak(|d| {
             glam::DQuat::from_mat3(&d.matrix3)
