@@ -29,3 +29,4 @@ pub mod reconstruct;
 pub mod refine;
 pub mod review;
 pub mod synth;
+pub mod transfer;

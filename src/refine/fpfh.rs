@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::model::Intrinsics;
 
 /// Bins per angular feature.
-const BINS: usize = 11;
+pub const BINS: usize = 11;
 /// Descriptor length.
 pub const FPFH_LENGTH: usize = 3 * BINS;
 /// A descriptor.

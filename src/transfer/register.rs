@@ -1,0 +1,446 @@
+//! Global registration of an object's surface into a whole scene: FPFH correspondences,
+//! RANSAC over triples of them with an edge-length check (as Open3D's
+//! `registration_ransac_based_on_feature_matching`), then point-to-plane ICP from each of
+//! the best distinct hypotheses, ranked by how much of the object's surface they lay on
+//! the scene's.
+
+use glam::{DAffine3, DMat3, DQuat, DVec3};
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::pose::linalg::weighted_procrustes;
+use crate::refine::fpfh::Fpfh;
+use crate::transfer::cloud::{OrientedCloud, PointGrid};
+use crate::transfer::features::{cloud_descriptors, distance_squared, salience};
+
+/// Registration parameters; distances in voxels of the sampling grid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RegisterParams {
+    /// The voxel is this fraction of the object's diagonal...
+    pub voxel_of_diagonal: f64,
+    /// ...but at least this, metres...
+    pub min_voxel_m: f64,
+    /// ...and at most this, metres.
+    pub max_voxel_m: f64,
+    /// Descriptor radius, voxels (Open3D's examples: 5).
+    pub feature_radius_voxels: f64,
+    /// Points whose descriptor is this close to a plane's are not matched
+    /// ([`salience`]).
+    pub min_salience: f64,
+    /// At most this many of the object's points are matched (the most salient).
+    pub max_object_features: usize,
+    /// At most this many of the scene's points are matched (the most salient).
+    pub max_scene_features: usize,
+    /// RANSAC draws of three correspondences.
+    pub ransac_iterations: usize,
+    /// A correspondence agrees with a hypothesis within this, voxels.
+    pub inlier_voxels: f64,
+    /// Edges of a drawn triple must have lengths within this ratio in both clouds.
+    pub edge_ratio: f64,
+    /// ICP is run from at most this many distinct hypotheses.
+    pub hypotheses: usize,
+    /// ICP iterations per hypothesis.
+    pub icp_iterations: usize,
+    /// A point of the object lies on the scene when the scene's nearest point is within
+    /// this, voxels, with a normal within 60°.
+    pub fit_voxels: f64,
+}
+
+impl Default for RegisterParams {
+    fn default() -> Self {
+        Self {
+            voxel_of_diagonal: 1.0 / 40.0,
+            min_voxel_m: 0.004,
+            max_voxel_m: 0.02,
+            feature_radius_voxels: 5.0,
+            min_salience: 0.15,
+            max_object_features: 1500,
+            max_scene_features: 20_000,
+            ransac_iterations: 40_000,
+            inlier_voxels: 2.0,
+            edge_ratio: 0.9,
+            hypotheses: 10,
+            icp_iterations: 30,
+            fit_voxels: 1.5,
+        }
+    }
+}
+
+/// One placement of the object in the scene, after ICP.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// Maps the object's recording's world into the scene's.
+    pub scene_from_object: DAffine3,
+    /// Share of the object's points that lie on the scene's surface.
+    pub fitness: f64,
+    /// RMS distance of those points to the scene's nearest ones, metres.
+    pub inlier_rmse_m: f64,
+    /// Correspondences RANSAC found in agreement before ICP.
+    pub ransac_inliers: usize,
+}
+
+/// The object and the scene as registration sees them.
+pub struct Prepared {
+    /// Voxel size both were sampled at, metres.
+    pub voxel_m: f64,
+    /// The object's surface.
+    pub object: OrientedCloud,
+    /// The scene's surface.
+    pub scene: OrientedCloud,
+}
+
+/// The voxel for an object whose surface spans `diagonal_m`.
+#[must_use]
+pub fn voxel_for(diagonal_m: f64, params: &RegisterParams) -> f64 {
+    (diagonal_m * params.voxel_of_diagonal).clamp(params.min_voxel_m, params.max_voxel_m)
+}
+
+/// The `limit` most salient points' indices (salience at least `min_salience`), in index
+/// order.
+fn salient(descriptors: &[Fpfh], min_salience: f64, limit: usize) -> Vec<usize> {
+    let mut ranked: Vec<(f64, usize)> = descriptors
+        .iter()
+        .enumerate()
+        .map(|(i, d)| (salience(d), i))
+        .filter(|(s, _)| *s >= min_salience)
+        .collect();
+    ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    ranked.truncate(limit);
+    let mut kept: Vec<usize> = ranked.into_iter().map(|(_, i)| i).collect();
+    kept.sort_unstable();
+    kept
+}
+
+/// Pairs (object point, scene point) of nearest descriptors, both ways: each salient
+/// object point with its nearest salient scene point, and each salient scene point with
+/// its nearest salient object point (Open3D's non-mutual matching).
+fn correspondences(
+    object: &[Fpfh],
+    scene: &[Fpfh],
+    params: &RegisterParams,
+) -> Vec<(usize, usize)> {
+    let from = salient(object, params.min_salience, params.max_object_features);
+    let to = salient(scene, params.min_salience, params.max_scene_features);
+    if from.is_empty() || to.is_empty() {
+        return Vec::new();
+    }
+    let nearest = |d: &Fpfh, among: &[usize], descriptors: &[Fpfh]| -> usize {
+        let mut best = (f64::INFINITY, among[0]);
+        for &j in among {
+            let e = distance_squared(d, &descriptors[j]);
+            if e < best.0 {
+                best = (e, j);
+            }
+        }
+        best.1
+    };
+    let mut pairs: Vec<(usize, usize)> = from
+        .par_iter()
+        .map(|&i| (i, nearest(&object[i], &to, scene)))
+        .collect();
+    let backward: Vec<(usize, usize)> = to
+        .par_iter()
+        .map(|&j| (nearest(&scene[j], &from, object), j))
+        .collect();
+    pairs.extend(backward);
+    pairs.sort_unstable();
+    pairs.dedup();
+    pairs
+}
+
+fn to_na(p: DVec3) -> nalgebra::Vector3<f64> {
+    nalgebra::Vector3::new(p.x, p.y, p.z)
+}
+
+/// The rigid motion taking `from` onto `to` in the least-squares sense.
+fn rigid_fit(from: &[DVec3], to: &[DVec3]) -> DAffine3 {
+    let a: Vec<_> = from.iter().copied().map(to_na).collect();
+    let b: Vec<_> = to.iter().copied().map(to_na).collect();
+    let (r, t) = weighted_procrustes(&a, &b, &vec![1.0; a.len()]);
+    let rotation = DMat3::from_cols(
+        DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
+        DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
+        DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
+    );
+    DAffine3::from_mat3_translation(rotation, DVec3::new(t.x, t.y, t.z))
+}
+
+/// RANSAC draws per chunk: each chunk has its own seeded stream, so that the hypotheses
+/// are the same whatever the number of threads.
+const DRAWS_PER_CHUNK: usize = 2000;
+
+/// The best hypotheses of RANSAC, most correspondences in agreement first.
+fn ransac(
+    prepared: &Prepared,
+    pairs: &[(usize, usize)],
+    params: &RegisterParams,
+) -> Vec<(usize, DAffine3)> {
+    if pairs.len() < 3 {
+        return Vec::new();
+    }
+    let (object, scene) = (&prepared.object.points_m, &prepared.scene.points_m);
+    let inlier2 = (params.inlier_voxels * prepared.voxel_m).powi(2);
+    let min_edge = 3.0 * prepared.voxel_m;
+    let chunks = params.ransac_iterations.div_ceil(DRAWS_PER_CHUNK);
+    let mut found: Vec<(usize, DAffine3)> = (0..chunks)
+        .into_par_iter()
+        .flat_map_iter(|chunk| {
+            let mut rng = crate::synth::random::stream(0x7261_6e73, chunk as u64);
+            let mut kept: Vec<(usize, DAffine3)> = Vec::new();
+            for _ in 0..DRAWS_PER_CHUNK {
+                let picks = [0; 3].map(|_| rng.random_range(0..pairs.len()));
+                if picks[0] == picks[1] || picks[1] == picks[2] || picks[0] == picks[2] {
+                    continue;
+                }
+                let a = picks.map(|k| object[pairs[k].0]);
+                let b = picks.map(|k| scene[pairs[k].1]);
+                let consistent = [(0, 1), (1, 2), (0, 2)].iter().all(|&(i, j)| {
+                    let (la, lb) = (a[i].distance(a[j]), b[i].distance(b[j]));
+                    la >= min_edge && la.min(lb) >= params.edge_ratio * la.max(lb)
+                });
+                if !consistent {
+                    continue;
+                }
+                let motion = rigid_fit(&a, &b);
+                let agree = pairs
+                    .iter()
+                    .filter(|(i, j)| {
+                        motion
+                            .transform_point3(object[*i])
+                            .distance_squared(scene[*j])
+                            <= inlier2
+                    })
+                    .count();
+                kept.push((agree, motion));
+                kept.sort_by(|x, y| y.0.cmp(&x.0));
+                kept.truncate(4 * params.hypotheses);
+            }
+            kept
+        })
+        .collect();
+    found.sort_by(|x, y| y.0.cmp(&x.0));
+    found
+}
+
+/// How far `a` and `b` move the object's points apart at most (its centroid and the ends
+/// of its three axes), metres.
+fn motion_difference_m(a: &DAffine3, b: &DAffine3, centroid: DVec3, reach_m: f64) -> f64 {
+    [
+        DVec3::ZERO,
+        DVec3::X * reach_m,
+        DVec3::Y * reach_m,
+        DVec3::Z * reach_m,
+    ]
+    .iter()
+    .map(|d| {
+        let p = centroid + *d;
+        a.transform_point3(p).distance(b.transform_point3(p))
+    })
+    .fold(0.0, f64::max)
+}
+
+/// Point-to-plane ICP of the object's points onto the scene's, from `start`; the
+/// correspondence reach shrinks from three voxels to `fit_voxels`.
+fn refine(
+    prepared: &Prepared,
+    grid: &PointGrid,
+    start: DAffine3,
+    params: &RegisterParams,
+) -> DAffine3 {
+    let (object, scene) = (&prepared.object, &prepared.scene);
+    let mut motion = start;
+    for iteration in 0..params.icp_iterations {
+        let share = iteration as f64 / params.icp_iterations.max(2).saturating_sub(1) as f64;
+        let reach =
+            prepared.voxel_m * (3.0 + (params.fit_voxels - 3.0) * share).max(params.fit_voxels);
+        let rotation = motion.matrix3;
+        let moved: Vec<DVec3> = object
+            .points_m
+            .iter()
+            .map(|p| motion.transform_point3(*p))
+            .collect();
+        let pivot = moved.iter().copied().sum::<DVec3>() / moved.len().max(1) as f64;
+        let mut h = nalgebra::Matrix6::<f64>::zeros();
+        let mut g = nalgebra::Vector6::<f64>::zeros();
+        let mut count = 0usize;
+        for (q, n_object) in moved.iter().zip(&object.normals) {
+            let Some((j, _)) = grid.nearest(&scene.points_m, *q, reach) else {
+                continue;
+            };
+            let (b, n) = (scene.points_m[j as usize], scene.normals[j as usize]);
+            if n.dot(rotation * *n_object) < 0.5 {
+                continue;
+            }
+            let r = (*q - b).dot(n);
+            let m = (*q - pivot).cross(n);
+            let jac = nalgebra::Vector6::new(m.x, m.y, m.z, n.x, n.y, n.z);
+            h += jac * jac.transpose();
+            g += jac * r;
+            count += 1;
+        }
+        if count < 6 {
+            break;
+        }
+        let Some(step) = h.cholesky().map(|c| c.solve(&(-g))) else {
+            break;
+        };
+        let omega = DVec3::new(step[0], step[1], step[2]);
+        let turn = DMat3::from_quat(DQuat::from_scaled_axis(omega));
+        let shift = DVec3::new(step[3], step[4], step[5]);
+        let update = DAffine3::from_mat3_translation(turn, pivot + shift - turn * pivot);
+        motion = update * motion;
+        if shift.length() < 1e-6 && omega.length() < 1e-6 {
+            break;
+        }
+    }
+    motion
+}
+
+/// Share of the object's points on the scene's surface under `motion`, and their RMS
+/// distance to it.
+fn fit(prepared: &Prepared, grid: &PointGrid, motion: &DAffine3, fit_voxels: f64) -> (f64, f64) {
+    let reach = fit_voxels * prepared.voxel_m;
+    let (object, scene) = (&prepared.object, &prepared.scene);
+    let (mut on, mut squared) = (0usize, 0.0);
+    for (p, n) in object.points_m.iter().zip(&object.normals) {
+        let q = motion.transform_point3(*p);
+        if let Some((j, d2)) = grid.nearest(&scene.points_m, q, reach)
+            && scene.normals[j as usize].dot(motion.matrix3 * *n) >= 0.5
+        {
+            on += 1;
+            squared += d2;
+        }
+    }
+    let fitness = on as f64 / object.len().max(1) as f64;
+    (fitness, (squared / on.max(1) as f64).sqrt())
+}
+
+/// Registers the object into the scene: the distinct placements ICP reaches from the best
+/// RANSAC hypotheses, best fit first (duplicates that converged to the same placement
+/// removed).
+#[must_use]
+pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> {
+    let radius = params.feature_radius_voxels * prepared.voxel_m;
+    let (object_features, scene_features) = rayon::join(
+        || cloud_descriptors(&prepared.object, radius),
+        || cloud_descriptors(&prepared.scene, radius),
+    );
+    let pairs = correspondences(&object_features, &scene_features, params);
+    let hypotheses = ransac(prepared, &pairs, params);
+    let (centroid, diagonal) = prepared.object.centroid_and_diagonal_m();
+    let distinct_m = 3.0 * prepared.voxel_m;
+    let mut starts: Vec<(usize, DAffine3)> = Vec::new();
+    for (agree, motion) in hypotheses {
+        if starts.len() >= params.hypotheses {
+            break;
+        }
+        if starts
+            .iter()
+            .all(|(_, m)| motion_difference_m(m, &motion, centroid, diagonal / 2.0) > distinct_m)
+        {
+            starts.push((agree, motion));
+        }
+    }
+    let grid = PointGrid::new(&prepared.scene.points_m, 3.0 * prepared.voxel_m);
+    let mut placements: Vec<Placement> = starts
+        .par_iter()
+        .map(|(agree, start)| {
+            let motion = refine(prepared, &grid, *start, params);
+            let (fitness, inlier_rmse_m) = fit(prepared, &grid, &motion, params.fit_voxels);
+            Placement {
+                scene_from_object: motion,
+                fitness,
+                inlier_rmse_m,
+                ransac_inliers: *agree,
+            }
+        })
+        .collect();
+    placements.sort_by(|a, b| {
+        b.fitness
+            .total_cmp(&a.fitness)
+            .then(a.inlier_rmse_m.total_cmp(&b.inlier_rmse_m))
+    });
+    let mut distinct: Vec<Placement> = Vec::new();
+    for p in placements {
+        if distinct.iter().all(|q| {
+            motion_difference_m(
+                &q.scene_from_object,
+                &p.scene_from_object,
+                centroid,
+                diagonal / 2.0,
+            ) > distinct_m
+        }) {
+            distinct.push(p);
+        }
+    }
+    distinct
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Reconstruction;
+
+    /// An L-shaped block on a floor: an asymmetric object in a plain scene.
+    fn scene_mesh() -> Reconstruction {
+        let mut b = crate::synth::mesh_builder::MeshBuilder::new();
+        b.aligned_box(
+            glam::Vec3::new(-0.5, -0.5, -0.02),
+            glam::Vec3::new(0.5, 0.5, 0.0),
+            [100, 100, 100],
+            8,
+        );
+        b.aligned_box(
+            glam::Vec3::new(0.0, 0.0, 0.0),
+            glam::Vec3::new(0.2, 0.08, 0.1),
+            [200, 0, 0],
+            2,
+        );
+        b.aligned_box(
+            glam::Vec3::new(0.0, 0.08, 0.0),
+            glam::Vec3::new(0.06, 0.2, 0.16),
+            [200, 0, 0],
+            2,
+        );
+        b.build()
+    }
+
+    #[test]
+    fn an_object_cut_from_a_scene_is_found_in_a_moved_copy_of_it() {
+        let mesh = scene_mesh();
+        let params = RegisterParams::default();
+        let lo = DVec3::new(-0.02, -0.02, -0.01);
+        let hi = DVec3::new(0.22, 0.22, 0.18);
+        let object_cloud = |voxel| {
+            OrientedCloud::sample(&mesh, voxel, |p: DVec3| {
+                p.cmpge(lo).all() && p.cmple(hi).all()
+            })
+        };
+        let (_, diagonal) = object_cloud(0.01).centroid_and_diagonal_m();
+        let voxel_m = voxel_for(diagonal, &params);
+        let truth = DAffine3::from_rotation_translation(
+            DQuat::from_euler(glam::EulerRot::ZYX, 2.0, 0.3, -0.4),
+            DVec3::new(0.4, -1.2, 0.7),
+        );
+        let mut moved = mesh.clone();
+        for p in &mut moved.positions_m {
+            *p = truth.transform_point3(p.as_dvec3()).as_vec3();
+        }
+        for n in &mut moved.normals {
+            *n = (truth.matrix3 * n.as_dvec3()).as_vec3();
+        }
+        let prepared = Prepared {
+            voxel_m,
+            object: object_cloud(voxel_m),
+            scene: OrientedCloud::sample(&moved, voxel_m, |_| true),
+        };
+        let placements = register(&prepared, &params);
+        let best = placements.first().expect("a placement");
+        let (centroid, _) = prepared.object.centroid_and_diagonal_m();
+        let error = motion_difference_m(&best.scene_from_object, &truth, centroid, 0.1);
+        assert!(error < 0.002, "{error} m off; {placements:?}");
+        assert!(best.fitness > 0.9, "{best:?}");
+    }
+}
