@@ -70,6 +70,26 @@ fn main() -> anyhow::Result<()> {
             );
         }
         Command::Reconstruct(args) => println!("{}", reconstruct::run(&args)?),
+        Command::Transfer(args) => {
+            let outcomes = kpa::cli::transfer::run(&args)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&outcomes)?);
+            } else {
+                for outcome in &outcomes {
+                    println!("{}", outcome.line());
+                }
+                let unsure = outcomes.iter().filter(|o| !o.confident).count();
+                if unsure > 0 {
+                    println!(
+                        "{unsure} of {} need a look: open them in the window",
+                        outcomes.len()
+                    );
+                }
+            }
+            if outcomes.iter().any(|o| o.error.is_some()) {
+                std::process::exit(1);
+            }
+        }
         Command::Dataset(args) => println!("{}", kpa::cli::dataset::run(&args)?.line()),
         Command::Synth(args) => {
             let facts = synth::run(&args)?;

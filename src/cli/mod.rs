@@ -8,6 +8,7 @@ pub mod pose;
 pub mod reconstruct;
 pub mod review;
 pub mod synth;
+pub mod transfer;
 
 use std::path::PathBuf;
 
@@ -79,6 +80,10 @@ pub enum Command {
     /// Fuse a recording's depth frames at its trajectory's poses (TSDF, marching cubes)
     /// into `reconstruction.ply`, the mesh the sequence then opens with.
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Carry an annotated object's keypoints to other recordings of the same object: its
+    /// surface is found in each one's reconstruction (FPFH, RANSAC, ICP) and the keypoints
+    /// follow; each target says whether the placement is trusted, and why not.
+    Transfer(transfer::TransferArgs),
     /// Merge sequences' exports into one training dataset (COCO, YOLO-pose, hourglass,
     /// BOP scenes, per-class shape models), split by sequence without leakage.
     Dataset(dataset::DatasetArgs),

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::model::Reconstruction;
 use crate::model::annotation::{AnnotatedObject, Annotation};
 use crate::transfer::cloud::OrientedCloud;
-use crate::transfer::register::{Placement, Prepared, RegisterParams, register, voxel_for};
+use crate::transfer::register::{Placement, Prepared, RegisterParams, polish, register, voxel_for};
 
 /// Transfer parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -25,8 +25,9 @@ pub struct TransferParams {
     /// Above this RMS distance of the object's surface to the scene's, in voxels, a
     /// placement is not trusted.
     pub max_rmse_voxels: f64,
-    /// Another placement whose fitness is within this of the best's is as good...
-    pub ambiguity_margin: f64,
+    /// Another placement is as good unless the best fits surely better: McNemar's z of
+    /// the best over it (see [`Placement::worse_than_best_z`]) reaches this...
+    pub min_better_z: f64,
     /// ...and makes the transfer ambiguous when it puts the keypoints farther than this
     /// from the best's (mean over keypoints), metres.
     pub keypoint_tolerance_m: f64,
@@ -39,7 +40,7 @@ impl Default for TransferParams {
             region_margin_m: 0.02,
             min_fitness: 0.5,
             max_rmse_voxels: 0.75,
-            ambiguity_margin: 0.03,
+            min_better_z: 3.0,
             keypoint_tolerance_m: 0.01,
         }
     }
@@ -91,11 +92,12 @@ pub enum Doubt {
 pub struct Transfer {
     /// The distinct placements, best first.
     pub placements: Vec<Placement>,
-    /// The voxel both surfaces were sampled at, metres.
+    /// The voxel the placements were polished and measured at, metres (a third of the
+    /// registration's).
     pub voxel_m: f64,
-    /// Points of the object's surface registered.
+    /// Points of the object's surface registered (at the coarse voxel).
     pub object_points: usize,
-    /// Points of the scene's surface.
+    /// Points of the scene's surface (at the coarse voxel).
     pub scene_points: usize,
     /// Why the best placement is not trusted; `None`: it is.
     pub doubt: Option<Doubt>,
@@ -170,11 +172,14 @@ pub fn find_object(
         object: object_cloud,
         scene: OrientedCloud::sample(to, voxel_m, |_| true),
     };
-    let placements = register(&prepared, &params.register);
-    let doubt = judge(&placements, object, voxel_m, params);
+    let coarse = register(&prepared, &params.register);
+    let fine_voxel_m = voxel_m / 3.0;
+    let object_fine = OrientedCloud::sample(from, fine_voxel_m, inside);
+    let placements = polish(&object_fine, to, &coarse, voxel_m, &params.register);
+    let doubt = judge(&placements, object, fine_voxel_m, params);
     Ok(Transfer {
         placements,
-        voxel_m,
+        voxel_m: fine_voxel_m,
         object_points: prepared.object.len(),
         scene_points: prepared.scene.len(),
         doubt,
@@ -219,7 +224,7 @@ fn judge(
     }
     let rivals: Vec<(&Placement, f64)> = placements[1..]
         .iter()
-        .filter(|p| p.fitness >= best.fitness - params.ambiguity_margin)
+        .filter(|p| p.worse_than_best_z < params.min_better_z)
         .map(|p| {
             (
                 p,

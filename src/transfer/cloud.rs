@@ -3,6 +3,7 @@
 //! reconstruction's kind (mesh, surfel map or point cloud) and density.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use glam::{DVec3, Vec3};
 
@@ -40,7 +41,17 @@ impl OrientedCloud {
         voxel_m: f64,
         keep: impl Fn(DVec3) -> bool,
     ) -> Self {
-        let mut voxels: HashMap<[i64; 3], VoxelSums> = HashMap::new();
+        Self::sample_triangles(reconstruction, &reconstruction.triangles, voxel_m, keep)
+    }
+
+    /// [`OrientedCloud::sample`] over `triangles` only (of a mesh).
+    fn sample_triangles(
+        reconstruction: &Reconstruction,
+        triangles: &[[u32; 3]],
+        voxel_m: f64,
+        keep: impl Fn(DVec3) -> bool,
+    ) -> Self {
+        let mut voxels: CellMap<VoxelSums> = CellMap::default();
         let mut add = |p: DVec3, n: DVec3| {
             if !keep(p) {
                 return;
@@ -51,7 +62,7 @@ impl OrientedCloud {
             sums.count += 1;
         };
         if reconstruction.kind == ReconstructionKind::Mesh && !reconstruction.triangles.is_empty() {
-            for triangle in &reconstruction.triangles {
+            for triangle in triangles {
                 sample_triangle(reconstruction, *triangle, voxel_m, &mut add);
             }
         } else {
@@ -74,6 +85,36 @@ impl OrientedCloud {
             }
         }
         cloud
+    }
+
+    /// [`OrientedCloud::sample`] of the part of `reconstruction` inside the box `lo..hi`,
+    /// visiting only the triangles that reach into it.
+    #[must_use]
+    pub fn sample_in_box(
+        reconstruction: &Reconstruction,
+        voxel_m: f64,
+        lo: DVec3,
+        hi: DVec3,
+    ) -> Self {
+        let inside = |p: DVec3| p.cmpge(lo).all() && p.cmple(hi).all();
+        if reconstruction.kind != ReconstructionKind::Mesh || reconstruction.triangles.is_empty() {
+            return Self::sample(reconstruction, voxel_m, inside);
+        }
+        let positions = &reconstruction.positions_m;
+        let (lo32, hi32) = (lo.as_vec3(), hi.as_vec3());
+        let reaching: Vec<[u32; 3]> = reconstruction
+            .triangles
+            .iter()
+            .filter(|t| {
+                let corners = t.map(|i| positions.get(i as usize).copied());
+                let [Some(a), Some(b), Some(c)] = corners else {
+                    return false;
+                };
+                a.min(b).min(c).cmple(hi32).all() && a.max(b).max(c).cmpge(lo32).all()
+            })
+            .copied()
+            .collect();
+        Self::sample_triangles(reconstruction, &reaching, voxel_m, inside)
     }
 
     /// How many points.
@@ -165,17 +206,48 @@ fn sample_triangle(
     }
 }
 
+/// A hasher for grid cells: the cell's three integers mixed by multiplication, far
+/// cheaper than the default hasher's protection against chosen keys, which cells from a
+/// reconstruction do not need.
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+
+    fn write_u64(&mut self, value: u64) {
+        self.0 = (self.0.rotate_left(5) ^ value).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+
+    fn write_i64(&mut self, value: i64) {
+        self.write_u64(value as u64);
+    }
+}
+
+/// Cells hashed with [`CellHasher`].
+type CellMap<V> = HashMap<[i64; 3], V, BuildHasherDefault<CellHasher>>;
+
 /// The points of a cloud bucketed by a cubic grid, for finding those near a place.
 pub struct PointGrid {
     cell_m: f64,
-    cells: HashMap<[i64; 3], Vec<u32>>,
+    cells: CellMap<Vec<u32>>,
 }
 
 impl PointGrid {
     /// Buckets `points_m` into cells of side `cell_m` (queries reach at most `cell_m`).
     #[must_use]
     pub fn new(points_m: &[DVec3], cell_m: f64) -> Self {
-        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        let mut cells: CellMap<Vec<u32>> = CellMap::default();
         for (i, p) in points_m.iter().enumerate() {
             cells
                 .entry(voxel_of(*p, cell_m))

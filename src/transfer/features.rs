@@ -2,46 +2,126 @@
 //! FORMATS.md; the pair features and histograms are [`crate::refine::fpfh`]'s), and how
 //! much a descriptor says about the shape around its point.
 
+use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::refine::fpfh::{BINS, FPFH_LENGTH, Fpfh, fpfh, spfh};
 use crate::transfer::cloud::{OrientedCloud, PointGrid};
 
-/// The descriptor of every point of `cloud` from its neighbours within `radius_m`.
+/// Neighbours facing away (normals more than 90° apart: the other side of a thin wall or
+/// slab) are left out of a point's neighbourhood: a surface's features are its own side's.
+fn same_side(a: DVec3, b: DVec3) -> bool {
+    a.dot(b) > 0.0
+}
+
+/// A point is locally flat when every neighbour within [`LOCAL_OF_RADIUS`] of the
+/// descriptor radius has a normal within about 8° of its own...
+const FLAT_NORMAL_COSINE: f64 = 0.99;
+/// ...and lies within this share of that reach of the point's tangent plane.
+const FLAT_OFFSET: f64 = 0.1;
+/// The reach of the flatness test, as a share of the descriptor radius.
+const LOCAL_OF_RADIUS: f64 = 0.4;
+
+/// The descriptors of a cloud's points that are not on a plane.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SalientFeatures {
+    /// Indices into the cloud, ascending.
+    pub indices: Vec<u32>,
+    /// Their descriptors.
+    pub descriptors: Vec<Fpfh>,
+}
+
+/// Whether each point's close neighbourhood is a plane (see [`FLAT_NORMAL_COSINE`]).
+fn locally_flat(cloud: &OrientedCloud, reach_m: f64) -> Vec<bool> {
+    let grid = PointGrid::new(&cloud.points_m, reach_m);
+    let (points, normals) = (&cloud.points_m, &cloud.normals);
+    (0..points.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut flat = true;
+            grid.for_each_within(points, points[i], reach_m, |j, _| {
+                let j = j as usize;
+                if same_side(normals[i], normals[j])
+                    && (normals[i].dot(normals[j]) < FLAT_NORMAL_COSINE
+                        || (points[j] - points[i]).dot(normals[i]).abs() > FLAT_OFFSET * reach_m)
+                {
+                    flat = false;
+                }
+            });
+            flat
+        })
+        .collect()
+}
+
+/// The FPFH descriptors, from neighbours within `radius_m`, of the points of `cloud` whose
+/// [`salience`] reaches `min_salience`. Only points within `radius_m` of a locally curved
+/// or creased place are described: the rest of a scene (floor, walls, table tops) has a
+/// plane's descriptor, salience 0.
 #[must_use]
-pub fn cloud_descriptors(cloud: &OrientedCloud, radius_m: f64) -> Vec<Fpfh> {
-    let grid = PointGrid::new(&cloud.points_m, radius_m);
-    let points = &cloud.points_m;
+pub fn salient_descriptors(
+    cloud: &OrientedCloud,
+    radius_m: f64,
+    min_salience: f64,
+) -> SalientFeatures {
+    let (points, normals) = (&cloud.points_m, &cloud.normals);
+    let flat = locally_flat(cloud, LOCAL_OF_RADIUS * radius_m);
+    let grid = PointGrid::new(points, radius_m);
     let neighbours_of = |i: usize| -> Vec<(u32, f64)> {
         let mut found = Vec::new();
         grid.for_each_within(points, points[i], radius_m, |j, d2| {
-            if j as usize != i {
+            if j as usize != i && same_side(normals[i], normals[j as usize]) {
                 found.push((j, d2));
             }
         });
         found.sort_unstable_by_key(|(j, _)| *j);
         found
     };
-    let simple: Vec<Fpfh> = (0..points.len())
-        .into_par_iter()
-        .map(|i| {
+    // Described: the points near a curved place; needed: their neighbours' simple
+    // histograms too.
+    let mut candidate = vec![false; points.len()];
+    for i in (0..points.len()).filter(|&i| !flat[i]) {
+        candidate[i] = true;
+        grid.for_each_within(points, points[i], radius_m, |j, _| {
+            candidate[j as usize] = true
+        });
+    }
+    let candidates: Vec<usize> = (0..points.len()).filter(|&i| candidate[i]).collect();
+    let mut needed = candidate.clone();
+    for &i in &candidates {
+        grid.for_each_within(points, points[i], radius_m, |j, _| {
+            needed[j as usize] = true
+        });
+    }
+    let slots: Vec<usize> = (0..points.len()).filter(|&i| needed[i]).collect();
+    let mut slot_of = vec![u32::MAX; points.len()];
+    for (slot, &i) in slots.iter().enumerate() {
+        slot_of[i] = slot as u32;
+    }
+    let simple: Vec<Fpfh> = slots
+        .par_iter()
+        .map(|&i| {
             let neighbours: Vec<_> = neighbours_of(i)
                 .iter()
-                .map(|(j, _)| (points[*j as usize], cloud.normals[*j as usize]))
+                .map(|(j, _)| (points[*j as usize], normals[*j as usize]))
                 .collect();
-            spfh(points[i], cloud.normals[i], &neighbours)
+            spfh(points[i], normals[i], &neighbours)
         })
         .collect();
-    (0..points.len())
-        .into_par_iter()
-        .map(|i| {
+    let described: Vec<(u32, Fpfh)> = candidates
+        .par_iter()
+        .filter_map(|&i| {
             let weighted: Vec<(f64, Fpfh)> = neighbours_of(i)
                 .iter()
-                .map(|(j, d2)| (*d2, simple[*j as usize]))
+                .map(|(j, d2)| (*d2, simple[slot_of[*j as usize] as usize]))
                 .collect();
-            fpfh(&simple[i], &weighted)
+            let descriptor = fpfh(&simple[slot_of[i] as usize], &weighted);
+            (salience(&descriptor) >= min_salience).then_some((i as u32, descriptor))
         })
-        .collect()
+        .collect();
+    SalientFeatures {
+        indices: described.iter().map(|(i, _)| *i).collect(),
+        descriptors: described.into_iter().map(|(_, d)| d).collect(),
+    }
 }
 
 /// How far a descriptor is from a plane's, 0–1: a plane puts every pair feature in the
@@ -67,8 +147,6 @@ pub fn distance_squared(a: &Fpfh, b: &Fpfh) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use glam::DVec3;
-
     use super::*;
 
     fn grid_cloud(height: impl Fn(f64, f64) -> f64) -> OrientedCloud {
@@ -87,23 +165,24 @@ mod tests {
     }
 
     #[test]
-    fn a_plane_has_no_salience_and_a_bump_has_some() {
+    fn a_plane_has_no_salient_points_and_a_bump_has_some() {
         let plane = grid_cloud(|_, _| 0.0);
-        let d = cloud_descriptors(&plane, 0.035);
-        assert!(d.iter().all(|h| salience(h) < 1e-9));
+        assert!(salient_descriptors(&plane, 0.035, 0.01).indices.is_empty());
         let bump =
             grid_cloud(|x, y| 0.03 * (-((x - 0.15).powi(2) + (y - 0.15).powi(2)) / 0.002).exp());
-        let d = cloud_descriptors(&bump, 0.035);
-        let at_flank = d[12 * 30 + 15];
-        assert!(salience(&at_flank) > 0.3, "{}", salience(&at_flank));
-        // Far from the bump, the surface is a plane again.
-        assert!(salience(&d[0]) < 0.05, "{}", salience(&d[0]));
+        let found = salient_descriptors(&bump, 0.035, 0.3);
+        let flank = 12 * 30 + 15;
+        let at = found.indices.iter().position(|&i| i == flank).unwrap();
+        assert!(salience(&found.descriptors[at]) > 0.3);
+        // Far from the bump, the surface is a plane again: not salient.
+        assert!(!found.indices.contains(&0));
         // The same shape moved gives the same descriptors.
         let motion = glam::DAffine3::from_rotation_translation(
             glam::DQuat::from_rotation_y(0.7),
             DVec3::new(0.3, -1.0, 2.0),
         );
-        let moved = cloud_descriptors(&bump.moved(&motion), 0.035);
-        assert!(distance_squared(&moved[12 * 30 + 15], &at_flank) < 1e-6);
+        let moved = salient_descriptors(&bump.moved(&motion), 0.035, 0.3);
+        assert_eq!(moved.indices, found.indices);
+        assert!(distance_squared(&moved.descriptors[at], &found.descriptors[at]) < 1e-6);
     }
 }

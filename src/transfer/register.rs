@@ -10,9 +10,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::pose::linalg::weighted_procrustes;
-use crate::refine::fpfh::Fpfh;
 use crate::transfer::cloud::{OrientedCloud, PointGrid};
-use crate::transfer::features::{cloud_descriptors, distance_squared, salience};
+use crate::transfer::features::{SalientFeatures, distance_squared, salience, salient_descriptors};
 
 /// Registration parameters; distances in voxels of the sampling grid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -75,10 +74,15 @@ pub struct Placement {
     pub scene_from_object: DAffine3,
     /// Share of the object's points that lie on the scene's surface.
     pub fitness: f64,
-    /// RMS distance of those points to the scene's nearest ones, metres.
+    /// RMS distance of those points to the scene's surface, metres.
     pub inlier_rmse_m: f64,
     /// Correspondences RANSAC found in agreement before ICP.
     pub ransac_inliers: usize,
+    /// How surely the best placement fits better than this one (0 for the best itself, and
+    /// before polishing): McNemar's z over the coarse voxels of the object's surface
+    /// where one of the two lays more points on the scene's surface than the other
+    /// (neighbouring points fit or miss together, so voxels, not points, are the trials).
+    pub worse_than_best_z: f64,
 }
 
 /// The object and the scene as registration sees them.
@@ -97,14 +101,13 @@ pub fn voxel_for(diagonal_m: f64, params: &RegisterParams) -> f64 {
     (diagonal_m * params.voxel_of_diagonal).clamp(params.min_voxel_m, params.max_voxel_m)
 }
 
-/// The `limit` most salient points' indices (salience at least `min_salience`), in index
-/// order.
-fn salient(descriptors: &[Fpfh], min_salience: f64, limit: usize) -> Vec<usize> {
-    let mut ranked: Vec<(f64, usize)> = descriptors
+/// The positions in `features` of its `limit` most salient points, in index order.
+fn most_salient(features: &SalientFeatures, limit: usize) -> Vec<usize> {
+    let mut ranked: Vec<(f64, usize)> = features
+        .descriptors
         .iter()
         .enumerate()
         .map(|(i, d)| (salience(d), i))
-        .filter(|(s, _)| *s >= min_salience)
         .collect();
     ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     ranked.truncate(limit);
@@ -113,42 +116,34 @@ fn salient(descriptors: &[Fpfh], min_salience: f64, limit: usize) -> Vec<usize> 
     kept
 }
 
-/// Pairs (object point, scene point) of nearest descriptors, both ways: each salient
-/// object point with its nearest salient scene point, and each salient scene point with
-/// its nearest salient object point (Open3D's non-mutual matching).
+/// Pairs (object point, scene point) of near descriptors: each salient object point with
+/// the `CANDIDATES` salient scene points whose descriptors are nearest to its own.
 fn correspondences(
-    object: &[Fpfh],
-    scene: &[Fpfh],
+    object: &SalientFeatures,
+    scene: &SalientFeatures,
     params: &RegisterParams,
 ) -> Vec<(usize, usize)> {
-    let from = salient(object, params.min_salience, params.max_object_features);
-    let to = salient(scene, params.min_salience, params.max_scene_features);
-    if from.is_empty() || to.is_empty() {
-        return Vec::new();
-    }
-    let nearest = |d: &Fpfh, among: &[usize], descriptors: &[Fpfh]| -> usize {
-        let mut best = (f64::INFINITY, among[0]);
-        for &j in among {
-            let e = distance_squared(d, &descriptors[j]);
-            if e < best.0 {
-                best = (e, j);
+    let from = most_salient(object, params.max_object_features);
+    let to = most_salient(scene, params.max_scene_features);
+    from.par_iter()
+        .flat_map_iter(|&a| {
+            let mut best = [(f64::INFINITY, usize::MAX); CANDIDATES];
+            for &b in &to {
+                let e = distance_squared(&object.descriptors[a], &scene.descriptors[b]);
+                if e < best[CANDIDATES - 1].0 {
+                    best[CANDIDATES - 1] = (e, b);
+                    best.sort_by(|x, y| x.0.total_cmp(&y.0));
+                }
             }
-        }
-        best.1
-    };
-    let mut pairs: Vec<(usize, usize)> = from
-        .par_iter()
-        .map(|&i| (i, nearest(&object[i], &to, scene)))
-        .collect();
-    let backward: Vec<(usize, usize)> = to
-        .par_iter()
-        .map(|&j| (nearest(&scene[j], &from, object), j))
-        .collect();
-    pairs.extend(backward);
-    pairs.sort_unstable();
-    pairs.dedup();
-    pairs
+            best.into_iter()
+                .filter(|(_, b)| *b != usize::MAX)
+                .map(move |(_, b)| (object.indices[a] as usize, scene.indices[b] as usize))
+        })
+        .collect()
 }
+
+/// Scene points paired with each object point.
+const CANDIDATES: usize = 2;
 
 fn to_na(p: DVec3) -> nalgebra::Vector3<f64> {
     nalgebra::Vector3::new(p.x, p.y, p.z)
@@ -167,6 +162,10 @@ fn rigid_fit(from: &[DVec3], to: &[DVec3]) -> DAffine3 {
     DAffine3::from_mat3_translation(rotation, DVec3::new(t.x, t.y, t.z))
 }
 
+/// A drawn triple's normals must meet at the same angles in both clouds within this
+/// difference of cosines (about 15° near a right angle).
+const NORMAL_ANGLE_COSINE: f64 = 0.25;
+
 /// RANSAC draws per chunk: each chunk has its own seeded stream, so that the hypotheses
 /// are the same whatever the number of threads.
 const DRAWS_PER_CHUNK: usize = 2000;
@@ -181,6 +180,7 @@ fn ransac(
         return Vec::new();
     }
     let (object, scene) = (&prepared.object.points_m, &prepared.scene.points_m);
+    let (object_normals, scene_normals) = (&prepared.object.normals, &prepared.scene.normals);
     let inlier2 = (params.inlier_voxels * prepared.voxel_m).powi(2);
     let min_edge = 3.0 * prepared.voxel_m;
     let chunks = params.ransac_iterations.div_ceil(DRAWS_PER_CHUNK);
@@ -196,9 +196,15 @@ fn ransac(
                 }
                 let a = picks.map(|k| object[pairs[k].0]);
                 let b = picks.map(|k| scene[pairs[k].1]);
+                let na = picks.map(|k| object_normals[pairs[k].0]);
+                let nb = picks.map(|k| scene_normals[pairs[k].1]);
+                // A rigid motion keeps the lengths of the triple's edges and the angles
+                // between its normals.
                 let consistent = [(0, 1), (1, 2), (0, 2)].iter().all(|&(i, j)| {
                     let (la, lb) = (a[i].distance(a[j]), b[i].distance(b[j]));
-                    la >= min_edge && la.min(lb) >= params.edge_ratio * la.max(lb)
+                    la >= min_edge
+                        && la.min(lb) >= params.edge_ratio * la.max(lb)
+                        && (na[i].dot(na[j]) - nb[i].dot(nb[j])).abs() <= NORMAL_ANGLE_COSINE
                 });
                 if !consistent {
                     continue;
@@ -241,6 +247,9 @@ fn motion_difference_m(a: &DAffine3, b: &DAffine3, centroid: DVec3, reach_m: f64
     .fold(0.0, f64::max)
 }
 
+/// ICP aligns at most about this many of the object's points (a regular subset).
+const ICP_POINTS: usize = 4000;
+
 /// Point-to-plane ICP of the object's points onto the scene's, from `start`; the
 /// correspondence reach shrinks from three voxels to `fit_voxels`.
 fn refine(
@@ -250,22 +259,25 @@ fn refine(
     params: &RegisterParams,
 ) -> DAffine3 {
     let (object, scene) = (&prepared.object, &prepared.scene);
+    let stride = object.len().div_ceil(ICP_POINTS).max(1);
     let mut motion = start;
     for iteration in 0..params.icp_iterations {
         let share = iteration as f64 / params.icp_iterations.max(2).saturating_sub(1) as f64;
         let reach =
             prepared.voxel_m * (3.0 + (params.fit_voxels - 3.0) * share).max(params.fit_voxels);
         let rotation = motion.matrix3;
-        let moved: Vec<DVec3> = object
+        let moved: Vec<(DVec3, DVec3)> = object
             .points_m
             .iter()
-            .map(|p| motion.transform_point3(*p))
+            .zip(&object.normals)
+            .step_by(stride)
+            .map(|(p, n)| (motion.transform_point3(*p), *n))
             .collect();
-        let pivot = moved.iter().copied().sum::<DVec3>() / moved.len().max(1) as f64;
+        let pivot = moved.iter().map(|(q, _)| *q).sum::<DVec3>() / moved.len().max(1) as f64;
         let mut h = nalgebra::Matrix6::<f64>::zeros();
         let mut g = nalgebra::Vector6::<f64>::zeros();
         let mut count = 0usize;
-        for (q, n_object) in moved.iter().zip(&object.normals) {
+        for (q, n_object) in &moved {
             let Some((j, _)) = grid.nearest(&scene.points_m, *q, reach) else {
                 continue;
             };
@@ -299,22 +311,60 @@ fn refine(
 }
 
 /// Share of the object's points on the scene's surface under `motion`, and their RMS
-/// distance to it.
+/// distance to it (along the scene's normals: the sampling grids' offsets along the
+/// surface do not count).
 fn fit(prepared: &Prepared, grid: &PointGrid, motion: &DAffine3, fit_voxels: f64) -> (f64, f64) {
+    let (on, rmse) = fit_per_point(prepared, grid, motion, fit_voxels);
+    let count = on.iter().filter(|o| **o).count();
+    (count as f64 / on.len().max(1) as f64, rmse)
+}
+
+/// Which of the object's points lie on the scene's surface under `motion`, and their RMS
+/// distance to it.
+fn fit_per_point(
+    prepared: &Prepared,
+    grid: &PointGrid,
+    motion: &DAffine3,
+    fit_voxels: f64,
+) -> (Vec<bool>, f64) {
     let reach = fit_voxels * prepared.voxel_m;
     let (object, scene) = (&prepared.object, &prepared.scene);
-    let (mut on, mut squared) = (0usize, 0.0);
-    for (p, n) in object.points_m.iter().zip(&object.normals) {
-        let q = motion.transform_point3(*p);
-        if let Some((j, d2)) = grid.nearest(&scene.points_m, q, reach)
-            && scene.normals[j as usize].dot(motion.matrix3 * *n) >= 0.5
-        {
-            on += 1;
-            squared += d2;
-        }
+    let mut squared = 0.0;
+    let on: Vec<bool> = object
+        .points_m
+        .iter()
+        .zip(&object.normals)
+        .map(|(p, n)| {
+            let q = motion.transform_point3(*p);
+            match grid.nearest(&scene.points_m, q, reach) {
+                Some((j, _)) if scene.normals[j as usize].dot(motion.matrix3 * *n) >= 0.5 => {
+                    squared += (q - scene.points_m[j as usize])
+                        .dot(scene.normals[j as usize])
+                        .powi(2);
+                    true
+                }
+                _ => false,
+            }
+        })
+        .collect();
+    let count = on.iter().filter(|o| **o).count();
+    (on, (squared / count.max(1) as f64).sqrt())
+}
+
+/// McNemar's z that `best` lays more of the object on the scene than `other`: each cell
+/// (`cells[i]` is point `i`'s) where more points fit under one than under the other is a
+/// trial won by that one.
+fn mcnemar_z(best: &[bool], other: &[bool], cells: &[[i64; 3]]) -> f64 {
+    let mut score: std::collections::BTreeMap<[i64; 3], i64> = std::collections::BTreeMap::new();
+    for ((b, o), cell) in best.iter().zip(other).zip(cells) {
+        *score.entry(*cell).or_default() += i64::from(*b) - i64::from(*o);
     }
-    let fitness = on as f64 / object.len().max(1) as f64;
-    (fitness, (squared / on.max(1) as f64).sqrt())
+    let won = score.values().filter(|s| **s > 0).count() as f64;
+    let lost = score.values().filter(|s| **s < 0).count() as f64;
+    if won + lost == 0.0 {
+        return 0.0;
+    }
+    (won - lost) / (won + lost).sqrt()
 }
 
 /// Registers the object into the scene: the distinct placements ICP reaches from the best
@@ -324,8 +374,8 @@ fn fit(prepared: &Prepared, grid: &PointGrid, motion: &DAffine3, fit_voxels: f64
 pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> {
     let radius = params.feature_radius_voxels * prepared.voxel_m;
     let (object_features, scene_features) = rayon::join(
-        || cloud_descriptors(&prepared.object, radius),
-        || cloud_descriptors(&prepared.scene, radius),
+        || salient_descriptors(&prepared.object, radius, params.min_salience),
+        || salient_descriptors(&prepared.scene, radius, params.min_salience),
     );
     let pairs = correspondences(&object_features, &scene_features, params);
     let hypotheses = ransac(prepared, &pairs, params);
@@ -354,6 +404,7 @@ pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> 
                 fitness,
                 inlier_rmse_m,
                 ransac_inliers: *agree,
+                worse_than_best_z: 0.0,
             }
         })
         .collect();
@@ -371,6 +422,92 @@ pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> 
                 centroid,
                 diagonal / 2.0,
             ) > distinct_m
+        }) {
+            distinct.push(p);
+        }
+    }
+    distinct
+}
+
+/// The fine stage samples at the coarse voxel divided by this.
+const FINE_DIVISOR: f64 = 3.0;
+/// At most this many coarse placements are polished at the fine voxel.
+const POLISHED: usize = 6;
+
+/// Polishes the best `placements` at a third of the voxel: the object's surface sampled
+/// finely (`object_fine`) is aligned again with the scene's surface around each placement,
+/// sampled as finely, and the fit measured there. Small features a coarse grid blurs (a
+/// car's cabin a centimetre off centre, a bung) then separate placements that a
+/// symmetric silhouette makes look alike. Best first, duplicates removed.
+#[must_use]
+pub fn polish(
+    object_fine: &OrientedCloud,
+    scene: &crate::model::Reconstruction,
+    placements: &[Placement],
+    coarse_voxel_m: f64,
+    params: &RegisterParams,
+) -> Vec<Placement> {
+    let voxel_m = coarse_voxel_m / FINE_DIVISOR;
+    let margin = DVec3::splat(3.0 * coarse_voxel_m);
+    let mut polished: Vec<(Placement, Vec<bool>)> = placements
+        .iter()
+        .take(POLISHED)
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|coarse| {
+            let moved = object_fine.moved(&coarse.scene_from_object);
+            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+            for p in &moved.points_m {
+                lo = lo.min(*p);
+                hi = hi.max(*p);
+            }
+            let prepared = Prepared {
+                voxel_m,
+                object: object_fine.clone(),
+                scene: OrientedCloud::sample_in_box(scene, voxel_m, lo - margin, hi + margin),
+            };
+            let grid = PointGrid::new(&prepared.scene.points_m, 3.0 * voxel_m);
+            let motion = refine(&prepared, &grid, coarse.scene_from_object, params);
+            let (on, inlier_rmse_m) = fit_per_point(&prepared, &grid, &motion, params.fit_voxels);
+            let fitness = on.iter().filter(|o| **o).count() as f64 / on.len().max(1) as f64;
+            let placement = Placement {
+                scene_from_object: motion,
+                fitness,
+                inlier_rmse_m,
+                ransac_inliers: coarse.ransac_inliers,
+                worse_than_best_z: 0.0,
+            };
+            (placement, on)
+        })
+        .collect();
+    polished.sort_by(|(a, _), (b, _)| {
+        b.fitness
+            .total_cmp(&a.fitness)
+            .then(a.inlier_rmse_m.total_cmp(&b.inlier_rmse_m))
+    });
+    let cells: Vec<[i64; 3]> = object_fine
+        .points_m
+        .iter()
+        .map(|p| {
+            let c = (*p / coarse_voxel_m).floor();
+            [c.x as i64, c.y as i64, c.z as i64]
+        })
+        .collect();
+    if let Some((_, best_on)) = polished.first().cloned() {
+        for (placement, on) in &mut polished {
+            placement.worse_than_best_z = mcnemar_z(&best_on, on, &cells);
+        }
+    }
+    let (centroid, diagonal) = object_fine.centroid_and_diagonal_m();
+    let mut distinct: Vec<Placement> = Vec::new();
+    for (p, _) in polished {
+        if distinct.iter().all(|q| {
+            motion_difference_m(
+                &q.scene_from_object,
+                &p.scene_from_object,
+                centroid,
+                diagonal / 2.0,
+            ) > 3.0 * voxel_m
         }) {
             distinct.push(p);
         }
