@@ -49,63 +49,95 @@ fn scene(class: &str, seed: u64, moved: bool, surfels: bool) -> (Reconstruction,
     (reconstruction, scene)
 }
 
-/// Carries `class`'s keypoints from scene `seed` to scene `seed + 1000`: the mean keypoint
-/// error of the best placement, metres, and whether it was trusted.
-fn carry(class: &str, seed: u64, surfels: bool) -> (f64, bool, String) {
+/// What one transfer gave against the truth.
+struct Outcome {
+    /// Mean keypoint error of the best placement, metres (infinite without one).
+    best_error_m: f64,
+    /// The smallest mean keypoint error among the best and the rivals the verdict names.
+    offered_error_m: f64,
+    /// Whether the best placement was trusted.
+    confident: bool,
+    /// For the failure message.
+    words: String,
+}
+
+/// Carries `class`'s keypoints from scene `seed` to scene `seed + 1000` (its world moved).
+fn carry(class: &str, seed: u64, surfels: bool) -> Outcome {
     let (from, a) = scene(class, seed, false, false);
     let (to, b) = scene(class, seed + 1000, true, surfels);
     let object: AnnotatedObject = a.annotation("a").objects.remove(0);
-    let transfer = find_object(&from, &object, &to, &TransferParams::default()).unwrap();
-    let Some(best) = transfer.best() else {
-        return (f64::INFINITY, transfer.doubt.is_none(), "none".to_owned());
+    let params = TransferParams::default();
+    let transfer = find_object(&from, &object, &to, &params).unwrap();
+    let error_of = |motion: &DAffine3| {
+        let errors: Vec<f64> = object
+            .keypoints
+            .iter()
+            .zip(&b.keypoints_m)
+            .map(|(k, (_, truth))| {
+                motion
+                    .transform_point3(DVec3::from_array(k.position_m))
+                    .distance(*truth)
+            })
+            .collect();
+        errors.iter().sum::<f64>() / errors.len() as f64
     };
-    let errors: Vec<f64> = object
-        .keypoints
-        .iter()
-        .zip(&b.keypoints_m)
-        .map(|(k, (_, truth))| {
-            best.scene_from_object
-                .transform_point3(DVec3::from_array(k.position_m))
-                .distance(*truth)
-        })
-        .collect();
-    let words = format!(
-        "fitness {:.3} rmse {:.1} mm, {} placements, voxel {:.1} mm, {} / {} points, doubt {:?}",
-        best.fitness,
-        best.inlier_rmse_m * 1e3,
-        transfer.placements.len(),
-        transfer.voxel_m * 1e3,
-        transfer.object_points,
-        transfer.scene_points,
-        transfer.doubt.as_ref().map(ToString::to_string)
-    ) + &transfer
+    let best_error_m = transfer
+        .best()
+        .map_or(f64::INFINITY, |p| error_of(&p.scene_from_object));
+    let offered_error_m = transfer
         .placements
         .iter()
-        .map(|p| format!(" [{:.3} z {:.1}]", p.fitness, p.worse_than_best_z))
-        .collect::<String>();
-    (
-        errors.iter().sum::<f64>() / errors.len() as f64,
-        transfer.doubt.is_none(),
+        .enumerate()
+        .filter(|(i, p)| *i == 0 || p.worse_than_best_z < params.min_better_z)
+        .map(|(_, p)| error_of(&p.scene_from_object))
+        .fold(f64::INFINITY, f64::min);
+    let words = format!(
+        "{class} seed {seed}{}: best {:.1} mm, offered {:.1} mm, {} placements {}, doubt {:?}",
+        if surfels { " (surfels)" } else { "" },
+        best_error_m * 1e3,
+        offered_error_m * 1e3,
+        transfer.placements.len(),
+        transfer
+            .placements
+            .iter()
+            .map(|p| format!("[{:.3} z {:.1}]", p.fitness, p.worse_than_best_z))
+            .collect::<String>(),
+        transfer.doubt.as_ref().map(ToString::to_string)
+    );
+    Outcome {
+        best_error_m,
+        offered_error_m,
+        confident: transfer.doubt.is_none(),
         words,
-    )
+    }
 }
 
+/// Classes with no rotation that maps their shape onto itself: a transfer must be trusted.
+const ASYMMETRIC: [&str; 4] = ["gas_can", "robot", "car", "keyboard"];
+
 #[test]
-fn probe_pairs() {
-    let pairs: u64 = std::env::var("TRANSFER_PAIRS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(2);
-    let classes = std::env::var("TRANSFER_CLASSES").unwrap_or_else(|_| "crate".to_owned());
-    for class in classes.split(',') {
-        for seed in 1..=pairs {
-            let started = std::time::Instant::now();
-            let (error, confident, words) = carry(class, seed, false);
-            println!(
-                "{class} {seed}: error {:.1} mm, confident {confident}, {:.2} s; {words}",
-                error * 1e3,
-                started.elapsed().as_secs_f64()
-            );
+fn keypoints_carried_to_other_scenes_are_right_when_trusted_and_offered_when_not() {
+    // A mesh to a mesh, and a mesh to a surfel map sampled at another density.
+    let mut cases: Vec<(&str, u64, bool)> = kpa::synth::classes::SYNTHETIC_CLASSES
+        .iter()
+        .map(|c| (*c, 1, false))
+        .collect();
+    cases.extend([("gas_can", 2, true), ("car", 3, true)]);
+    let mut errors_mm = Vec::new();
+    for (class, seed, surfels) in cases {
+        let outcome = carry(class, seed, surfels);
+        println!("{}", outcome.words);
+        // Nothing wrong is ever reported as trusted...
+        if outcome.confident {
+            assert!(outcome.best_error_m < 0.005, "{}", outcome.words);
+            errors_mm.push(outcome.best_error_m * 1e3);
+        }
+        // ...the right placement is among those offered when the verdict is unsure...
+        assert!(outcome.offered_error_m < 0.005, "{}", outcome.words);
+        // ...and objects without a symmetry are placed without doubt.
+        if ASYMMETRIC.contains(&class) {
+            assert!(outcome.confident, "{}", outcome.words);
         }
     }
+    assert!(common::median(&errors_mm) < 1.0, "{errors_mm:?}");
 }

@@ -8,10 +8,11 @@ use rayon::prelude::*;
 use crate::refine::fpfh::{BINS, FPFH_LENGTH, Fpfh, fpfh, spfh};
 use crate::transfer::cloud::{OrientedCloud, PointGrid};
 
-/// Neighbours facing away (normals more than 90° apart: the other side of a thin wall or
-/// slab) are left out of a point's neighbourhood: a surface's features are its own side's.
+/// Neighbours facing away (normals more than 120° apart: the other side of a thin wall
+/// or slab, not a face meeting this one at an edge) are left out of a point's
+/// neighbourhood: a surface's features are its own side's.
 fn same_side(a: DVec3, b: DVec3) -> bool {
-    a.dot(b) > 0.0
+    a.dot(b) > -0.5
 }
 
 /// A point is locally flat when every neighbour within [`LOCAL_OF_RADIUS`] of the
