@@ -5,10 +5,16 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
+#[path = "common/real_regions.rs"]
+#[allow(dead_code)]
+mod real_regions;
+
+use std::path::PathBuf;
 
 use glam::{DAffine3, DQuat, DVec3};
 use rand::Rng;
 
+use kpa::io::annotation::read_annotation;
 use kpa::model::Reconstruction;
 use kpa::model::annotation::AnnotatedObject;
 use kpa::synth::random::{normal, stream};
@@ -140,4 +146,200 @@ fn keypoints_carried_to_other_scenes_are_right_when_trusted_and_offered_when_not
         }
     }
     assert!(common::median(&errors_mm) < 1.0, "{errors_mm:?}");
+}
+
+/// Writes `kpa synth` sequences of `class`: scene `seed`, and another scene of the same
+/// object in a moved world, whose own (true) annotation is set aside as `truth.json`.
+fn synth_pair(dir: &std::path::Path, class: &str, seed: u64) -> (PathBuf, PathBuf) {
+    let write = |name: &str, seed: u64, random_world_frame: bool| {
+        let folder = dir.join(name);
+        let options = kpa::synth::sequence::SynthOptions {
+            class: class.to_owned(),
+            frames: 2,
+            seed,
+            width_px: 64,
+            height_px: 48,
+            random_world_frame,
+            ..kpa::synth::sequence::SynthOptions::default()
+        };
+        kpa::synth::sequence::write_synthetic_sequence(&folder, &options, false).unwrap();
+        folder
+    };
+    let a = write(&format!("{class}-a"), seed, false);
+    let b = write(&format!("{class}-b"), seed + 1000, true);
+    std::fs::rename(b.join("annotation.json"), b.join("truth.json")).unwrap();
+    (a, b)
+}
+
+#[test]
+fn kpa_transfer_writes_trusted_placements_refuses_to_overwrite_and_holds_back_unsure_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = synth_pair(dir.path(), "gas_can", 4);
+    let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let output = common::kpa(&["transfer", "--from", a_str, "--to", b_str]);
+    let text = common::said(&output);
+    assert!(output.status.success(), "{text}");
+    assert!(
+        text.contains("confident") && !text.contains("NOT confident"),
+        "{text}"
+    );
+    let written = read_annotation(&b.join("annotation.json")).unwrap();
+    let truth = read_annotation(&b.join("truth.json")).unwrap();
+    let (carried, true_object) = (&written.objects[0], &truth.objects[0]);
+    assert_eq!(carried.instance, true_object.instance);
+    for (k, t) in carried.keypoints.iter().zip(&true_object.keypoints) {
+        assert_eq!(k.name, t.name);
+        let error = DVec3::from_array(k.position_m).distance(DVec3::from_array(t.position_m));
+        assert!(error < 0.003, "{}: {error} m", k.name);
+    }
+    // The object says where it came from and how well it fits.
+    let record = &carried.extra["transfer"];
+    assert_eq!(record["confident"], serde_json::Value::Bool(true));
+    assert!(record["fitness"].as_f64().unwrap() > 0.9, "{record}");
+    assert!(
+        record["from"].as_str().unwrap().ends_with("gas_can-a"),
+        "{record}"
+    );
+    // A second run finds the object there and refuses; --force replaces it.
+    let again = common::kpa(&["transfer", "--from", a_str, "--to", b_str]);
+    common::fails_saying(&again, &["already has object", "--force"]);
+    let forced = common::kpa(&["transfer", "--from", a_str, "--to", b_str, "--force"]);
+    assert!(forced.status.success(), "{}", common::said(&forced));
+    assert_eq!(
+        read_annotation(&b.join("annotation.json"))
+            .unwrap()
+            .objects
+            .len(),
+        1
+    );
+
+    // A symmetric crate: not trusted, nothing written unless asked for.
+    let (a, b) = synth_pair(dir.path(), "crate", 1);
+    let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let output = common::kpa(&["transfer", "--from", a_str, "--to", b_str]);
+    let text = common::said(&output);
+    assert!(output.status.success(), "{text}");
+    assert!(
+        text.contains("NOT confident") && text.contains("symmetric"),
+        "{text}"
+    );
+    assert!(text.contains("1 of 1 need a look"), "{text}");
+    assert!(!b.join("annotation.json").exists());
+    let output = common::kpa(&["transfer", "--from", a_str, "--to", b_str, "--write-unsure"]);
+    assert!(output.status.success(), "{}", common::said(&output));
+    let written = read_annotation(&b.join("annotation.json")).unwrap();
+    let record = &written.objects[0].extra["transfer"];
+    assert_eq!(record["confident"], serde_json::Value::Bool(false));
+    assert!(
+        record["doubt"].as_str().unwrap().contains("symmetric"),
+        "{record}"
+    );
+}
+
+#[test]
+fn kpa_transfer_names_the_file_when_the_source_has_no_annotation_or_several_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = synth_pair(dir.path(), "robot", 1);
+    let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
+    // The target has no annotation: carrying from it names its missing file.
+    let output = common::kpa(&["transfer", "--from", b_str, "--to", a_str]);
+    common::fails_saying(&output, &["robot-b", "annotation.json"]);
+    // Two objects in the source: --instance chooses, and a wrong name lists them.
+    let mut annotation = read_annotation(&a.join("annotation.json")).unwrap();
+    let mut second = annotation.objects[0].clone();
+    second.instance = "robot-2".to_owned();
+    annotation.objects.push(second);
+    kpa::io::annotation::write_annotation(&a.join("annotation.json"), &annotation).unwrap();
+    let output = common::kpa(&["transfer", "--from", a_str, "--to", b_str]);
+    common::fails_saying(&output, &["2 objects", "robot-1, robot-2", "--instance"]);
+    let output = common::kpa(&[
+        "transfer",
+        "--from",
+        a_str,
+        "--instance",
+        "nope",
+        "--to",
+        b_str,
+    ]);
+    common::fails_saying(&output, &["no object \"nope\"", "robot-1, robot-2"]);
+}
+
+/// The shared RealSense recording's desk regions, carried from its reconstruction to a
+/// copy of it moved by a known rigid motion and cropped to another part of the desk.
+#[test]
+fn regions_of_the_real_tabletop_are_carried_to_a_moved_and_cropped_copy_of_it() {
+    let Some(path) = common::shared_data("apc-tabletop-realsense") else {
+        return;
+    };
+    let sequence =
+        kpa::io::sequence::Sequence::open(&path, &kpa::io::sequence::OpenOptions::default())
+            .unwrap();
+    let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
+    let motion = DAffine3::from_rotation_translation(
+        DQuat::from_euler(glam::EulerRot::ZYX, 2.4, -0.5, 0.9),
+        DVec3::new(-0.7, 1.3, 0.25),
+    );
+    // Another part of the desk: everything left of the median vertex is cut away (x in
+    // the recording's frame).
+    let xs: Vec<f64> = mesh.positions_m.iter().map(|p| f64::from(p.x)).collect();
+    let cut_x = common::median(&xs);
+    let kept: Vec<[u32; 3]> = mesh
+        .triangles
+        .iter()
+        .filter(|t| {
+            t.iter()
+                .all(|&i| f64::from(mesh.positions_m[i as usize].x) > cut_x)
+        })
+        .copied()
+        .collect();
+    println!(
+        "the copy keeps {} of {} triangles",
+        kept.len(),
+        mesh.triangles.len()
+    );
+    let mut copy = mesh.clone();
+    copy.triangles = kept;
+    for p in &mut copy.positions_m {
+        *p = motion.transform_point3(p.as_dvec3()).as_vec3();
+    }
+    for n in &mut copy.normals {
+        *n = motion.transform_vector3(n.as_dvec3()).as_vec3();
+    }
+    let mut carried = 0;
+    for (name, rect) in real_regions::REALSENSE_OBJECTS {
+        let (region_lo, region_hi) =
+            kpa::review::reference_check::region_seen_m(&sequence, 0, rect).unwrap();
+        if region_lo.x < cut_x {
+            println!("{name}: cut away in the copy");
+            continue;
+        }
+        let object = kpa::review::reference_check::region_annotation(name, region_lo, region_hi)
+            .objects
+            .remove(0);
+        let transfer = find_object(&mesh, &object, &copy, &TransferParams::default()).unwrap();
+        let best = transfer.best().unwrap();
+        let errors: Vec<f64> = object
+            .keypoints
+            .iter()
+            .map(|k| {
+                let p = DVec3::from_array(k.position_m);
+                best.scene_from_object
+                    .transform_point3(p)
+                    .distance(motion.transform_point3(p))
+            })
+            .collect();
+        let error = errors.iter().sum::<f64>() / errors.len() as f64;
+        println!(
+            "{name}: {:.2} mm, fitness {:.3}, {:.1} mm RMS, doubt {:?}",
+            error * 1e3,
+            best.fitness,
+            best.inlier_rmse_m * 1e3,
+            transfer.doubt.as_ref().map(ToString::to_string)
+        );
+        if transfer.doubt.is_none() {
+            assert!(error < 0.005, "{name}: {error} m off, reported as trusted");
+            carried += 1;
+        }
+    }
+    assert!(carried >= 2, "only {carried} regions carried with trust");
 }
