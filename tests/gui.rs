@@ -847,3 +847,106 @@ fn a_sequence_without_a_reconstruction_is_reconstructed_from_the_window_and_open
     assert!(message.contains("50 frames fused"), "{message}");
     harness.get_by_label(&message);
 }
+
+/// Writes a `kpa synth` sequence of `class` from `seed` into `dir/name`.
+fn synth_into(dir: &Path, name: &str, class: &str, seed: u64, random_world_frame: bool) -> PathBuf {
+    let folder = dir.join(name);
+    let options = kpa::synth::sequence::SynthOptions {
+        class: class.to_owned(),
+        frames: 4,
+        seed,
+        width_px: 160,
+        height_px: 120,
+        random_world_frame,
+        ..kpa::synth::sequence::SynthOptions::default()
+    };
+    kpa::synth::sequence::write_synthetic_sequence(&folder, &options, false).unwrap();
+    folder
+}
+
+/// Types `text` into the field labelled `label`, replacing what it held.
+fn type_into(harness: &mut Harness<'static, KpaApp>, label: &str, text: &str) {
+    harness.get_by_label(label).click();
+    harness.run_steps(2);
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::A);
+    harness.get_by_label(label).type_text(text);
+    harness.run_steps(2);
+}
+
+#[test]
+fn keypoints_from_another_recording_are_brought_in_when_trusted_and_offered_when_not() {
+    let dir = tempfile::tempdir().unwrap();
+    // The same gas can in another scene, its world moved; its own annotation set aside.
+    let source = synth_into(dir.path(), "can-a", "gas_can", 3, false);
+    let here = synth_into(dir.path(), "can-b", "gas_can", 1003, true);
+    std::fs::rename(here.join("annotation.json"), here.join("truth.json")).unwrap();
+    let truth = read_annotation(&here.join("truth.json")).unwrap();
+    let mut harness = harness(&here, dir.path(), false);
+    assert!(annotation_of(&harness).objects.is_empty());
+    harness
+        .get_by_label("Bring keypoints from another recording")
+        .click();
+    harness.run_steps(2);
+    type_into(&mut harness, "from", source.to_str().unwrap());
+    harness.get_by_label("Find the object here").click();
+    harness.run_steps(2);
+    wait_until(&mut harness, |app| {
+        app.session.as_ref().is_some_and(|s| s.transfer.is_none())
+    });
+    // Trusted: in the annotation at once, where the true keypoints are, one undo step.
+    let brought = annotation_of(&harness);
+    assert_eq!(
+        brought.objects.len(),
+        1,
+        "{:?}",
+        harness.state().session.as_ref().unwrap().transfer_message
+    );
+    for (k, t) in brought.objects[0]
+        .keypoints
+        .iter()
+        .zip(&truth.objects[0].keypoints)
+    {
+        let error = DVec3::from_array(k.position_m).distance(DVec3::from_array(t.position_m));
+        assert!(error < 0.003, "{}: {error} m", k.name);
+    }
+    harness.get_by_label_contains("placement 1 of 1 in use");
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    harness.run_steps(2);
+    assert!(annotation_of(&harness).objects.is_empty());
+}
+
+#[test]
+fn a_symmetric_object_from_another_recording_waits_for_a_placement_to_be_chosen() {
+    let dir = tempfile::tempdir().unwrap();
+
+    // A symmetric crate: nothing is put in until a placement is chosen, and choosing
+    // another replaces it.
+    let source = synth_into(dir.path(), "crate-a", "crate", 1, false);
+    let here = synth_into(dir.path(), "crate-b", "crate", 1001, true);
+    std::fs::remove_file(here.join("annotation.json")).unwrap();
+    let mut harness = harness(&here, dir.path(), false);
+    harness
+        .get_by_label("Bring keypoints from another recording")
+        .click();
+    harness.run_steps(2);
+    type_into(&mut harness, "from", source.to_str().unwrap());
+    harness.get_by_label("Find the object here").click();
+    harness.run_steps(2);
+    wait_until(&mut harness, |app| {
+        app.session.as_ref().is_some_and(|s| s.transfer.is_none())
+    });
+    harness.get_by_label_contains("not trusted");
+    harness.get_by_label_contains("symmetric");
+    assert!(annotation_of(&harness).objects.is_empty());
+    harness.get_by_label("Use 2").click();
+    harness.run_steps(3);
+    let second = annotation_of(&harness);
+    assert_eq!(second.objects.len(), 1);
+    harness.get_by_label("Use 1").click();
+    harness.run_steps(3);
+    let first = annotation_of(&harness);
+    assert_eq!(first.objects.len(), 1);
+    assert_ne!(first.objects[0].keypoints, second.objects[0].keypoints);
+    let record = &first.objects[0].extra["transfer"];
+    assert_eq!(record["confident"], serde_json::Value::Bool(false));
+}

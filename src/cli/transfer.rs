@@ -136,12 +136,21 @@ fn chosen_object(
     })
 }
 
+/// The object to carry from the sequence at `root` (the named instance, or its only
+/// object) and that sequence's reconstruction.
+pub fn load_source(
+    root: &Path,
+    instance: Option<&str>,
+) -> anyhow::Result<(AnnotatedObject, Reconstruction)> {
+    let path = root.join(ANNOTATION_FILE);
+    let annotation = read_annotation(&path)?;
+    let object = chosen_object(&annotation, &path, instance)?;
+    Ok((object, open_reconstruction(root)?))
+}
+
 /// Runs the command: one outcome per target, in order.
 pub fn run(args: &TransferArgs) -> anyhow::Result<Vec<TransferOutcome>> {
-    let from_path = args.from.join(ANNOTATION_FILE);
-    let annotation = read_annotation(&from_path)?;
-    let object = chosen_object(&annotation, &from_path, args.instance.as_deref())?;
-    let from = open_reconstruction(&args.from)?;
+    let (object, from) = load_source(&args.from, args.instance.as_deref())?;
     let params = TransferParams::default();
     Ok(args
         .to

@@ -11,7 +11,7 @@ use egui::{Color32, Key, KeyboardShortcut, Modifiers, RichText};
 
 use crate::export::run::ExportOptions;
 use crate::gui::command::{Command, Commands};
-use crate::gui::jobs::{DriftJob, ExportJob, ReconstructJob, ReviewJob};
+use crate::gui::jobs::{DriftJob, ExportJob, ReconstructJob, ReviewJob, TransferJob};
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::{Session, default_reference};
 use crate::gui::widgets::WidgetState;
@@ -433,6 +433,17 @@ fn apply_to_session(
         }
         Command::StartDrift => start_drift(session, ctx),
         Command::StartReview(reference) => start_review(session, reference, ctx),
+        Command::StartTransfer(source) => {
+            if session.transfer.is_none() {
+                session.transfer_message = None;
+                session.transfer = Some(TransferJob::start(
+                    source,
+                    Arc::clone(&session.scene.reconstruction),
+                    ctx.clone(),
+                ));
+            }
+        }
+        Command::UsePlacement(index) => use_placement(session, index),
         Command::OpenReviewFrame { frame, reference } => {
             session.reference_overlay = Some((frame, reference));
             session.frame = frame.min(last_frame);
@@ -447,6 +458,51 @@ fn apply_to_session(
         | Command::ShowTab(_) => {}
     }
     None
+}
+
+/// Puts the transfer's object into the annotation at placement `index` (one undo step),
+/// replacing an object of that instance only when a transfer put it there.
+fn use_placement(session: &mut Session, index: usize) {
+    let Some(offer) = session.transfer_offer.clone() else {
+        return;
+    };
+    let Some(placement) = offer.transfer.placements.get(index) else {
+        return;
+    };
+    let carried = crate::transfer::carry::carried_object(
+        &offer.object,
+        placement,
+        &offer.source.display().to_string(),
+        offer.transfer.doubt.as_ref(),
+    );
+    let objects = &session.document.annotation().objects;
+    if let Some(existing) = objects.iter().find(|o| o.instance == carried.instance)
+        && !existing.extra.contains_key("transfer")
+    {
+        session.transfer_message = Some(format!(
+            "this recording has its own object {:?}: remove it first to bring the other one in",
+            carried.instance
+        ));
+        return;
+    }
+    let instance = carried.instance.clone();
+    session.document.edit(|a| {
+        let _ = crate::transfer::carry::add_object(a, carried, true);
+    });
+    session.active_object = session
+        .document
+        .annotation()
+        .objects
+        .iter()
+        .position(|o| o.instance == instance);
+    session.fix_selection();
+    session.transfer_used = Some(index);
+    session.transfer_message = Some(format!(
+        "{instance}: placement {} of {} in use ({:.0}% of its surface on this one); Undo takes it back",
+        index + 1,
+        offer.transfer.placements.len(),
+        100.0 * placement.fitness
+    ));
 }
 
 /// Starts the drift analysis, unless it runs.
@@ -494,6 +550,32 @@ fn poll_jobs(session: &mut Session, widgets: &mut WidgetState) {
             },
             Err(error) => error,
         });
+    }
+    if let Some(result) = session.transfer.as_ref().and_then(TransferJob::finished) {
+        session.transfer = None;
+        match result {
+            Ok(offer) => {
+                let trusted = offer.transfer.doubt.is_none();
+                let doubt = offer.transfer.doubt.as_ref().map(ToString::to_string);
+                let found = !offer.transfer.placements.is_empty();
+                session.transfer_offer = Some(offer);
+                session.transfer_used = None;
+                if trusted {
+                    use_placement(session, 0);
+                } else {
+                    session.transfer_message = Some(format!(
+                        "not trusted: {}{}",
+                        doubt.unwrap_or_default(),
+                        if found {
+                            "; use a placement below and check it"
+                        } else {
+                            ""
+                        }
+                    ));
+                }
+            }
+            Err(error) => session.transfer_message = Some(error),
+        }
     }
     if let Some(samples) = session.drift.as_ref().and_then(DriftJob::samples) {
         session.drift = None;

@@ -118,6 +118,12 @@ pub enum Command {
     StartDrift,
     /// Review the sequence against a reference file.
     StartReview(PathBuf),
+    /// Look for the object annotated in another recording (this folder) in this
+    /// reconstruction.
+    StartTransfer(PathBuf),
+    /// Put the object found by the transfer into the annotation at this placement (best
+    /// first), replacing what an earlier use of the transfer put there.
+    UsePlacement(usize),
     /// Open a frame from the review with its reference keypoints drawn.
     OpenReviewFrame {
         /// The frame.

@@ -1,6 +1,7 @@
 //! Long work off the UI thread: the export (the headless run, with progress and cancel),
-//! the drift analysis over all frames, the review against a reference file, and the
-//! reconstruction of a sequence that has none. Each job
+//! the drift analysis over all frames, the review against a reference file, the
+//! reconstruction of a sequence that has none, and keypoints brought from another
+//! recording of the object. Each job
 //! runs on its own thread and asks the window to repaint when something changed.
 
 use std::fmt::Write as _;
@@ -22,6 +23,64 @@ use crate::reconstruct::ReconstructOptions;
 use crate::reconstruct::run::{RunReport, RunRequest, run_reconstruction, will_track};
 use crate::refine::RefineMethod;
 use crate::review::{Review, review};
+use crate::transfer::carry::{Transfer, TransferParams, find_object};
+
+/// What a transfer from another recording found: the object as annotated there and its
+/// placements in this reconstruction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferOffer {
+    /// The recording the keypoints come from.
+    pub source: PathBuf,
+    /// The object as annotated there.
+    pub object: crate::model::annotation::AnnotatedObject,
+    /// Where it was found here.
+    pub transfer: Transfer,
+}
+
+/// `kpa transfer` into the open sequence, in the background.
+#[derive(Debug)]
+pub struct TransferJob {
+    /// The recording the keypoints come from.
+    pub source: PathBuf,
+    outcome: Outcome<Result<Arc<TransferOffer>, String>>,
+}
+
+impl TransferJob {
+    /// Starts looking for the object annotated in `source` (its only one) in `here`.
+    #[must_use]
+    pub fn start(
+        source: PathBuf,
+        here: Arc<crate::model::Reconstruction>,
+        ctx: egui::Context,
+    ) -> Self {
+        let outcome = Arc::new(Mutex::new(None));
+        let slot = Arc::clone(&outcome);
+        let root = source.clone();
+        std::thread::spawn(move || {
+            let result = crate::cli::transfer::load_source(&root, None)
+                .and_then(|(object, from)| {
+                    let transfer = find_object(&from, &object, &here, &TransferParams::default())?;
+                    Ok(Arc::new(TransferOffer {
+                        source: root,
+                        object,
+                        transfer,
+                    }))
+                })
+                .map_err(|e| format!("{e:#}"));
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(result);
+            }
+            ctx.request_repaint();
+        });
+        Self { source, outcome }
+    }
+
+    /// The result, once done.
+    #[must_use]
+    pub fn finished(&self) -> Option<Result<Arc<TransferOffer>, String>> {
+        self.outcome.lock().ok()?.clone()
+    }
+}
 
 /// A job's result slot, filled once when it ends.
 type Outcome<T> = Arc<Mutex<Option<T>>>;

@@ -93,6 +93,14 @@ pub struct Session {
     pub review_result: Option<Arc<Review>>,
     /// Why it failed.
     pub review_error: Option<String>,
+    /// Keypoints being looked for in another recording.
+    pub transfer: Option<crate::gui::jobs::TransferJob>,
+    /// What that found.
+    pub transfer_offer: Option<Arc<crate::gui::jobs::TransferOffer>>,
+    /// The placement of the offer in the annotation now, if one is.
+    pub transfer_used: Option<usize>,
+    /// What the last transfer did or why it failed, in words.
+    pub transfer_message: Option<String>,
     /// Reference keypoints to draw on a frame opened from the review: (frame, pixels).
     pub reference_overlay: Option<(usize, Vec<Option<[f64; 2]>>)>,
     /// Problems found while opening, in words.
@@ -181,6 +189,10 @@ impl Session {
             review: None,
             review_result: None,
             review_error: None,
+            transfer: None,
+            transfer_offer: None,
+            transfer_used: None,
+            transfer_message: None,
             reference_overlay: None,
             problems,
         })
@@ -359,8 +371,7 @@ impl Session {
             .active_object
             .is_some_and(|o| o >= annotation.objects.len())
         {
-            self.active_object =
-                (!annotation.objects.is_empty()).then_some(annotation.objects.len() - 1);
+            self.active_object = annotation.objects.len().checked_sub(1);
         }
         if let Some((o, k)) = self.selected
             && annotation

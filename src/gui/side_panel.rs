@@ -63,6 +63,8 @@ pub fn side_panel_ui(
         ui.separator();
         objects_section(ui, session, widgets, library, commands);
         ui.separator();
+        transfer_section(ui, session, widgets, commands);
+        ui.separator();
         skip_section(ui, session, widgets, commands);
         ui.separator();
         export_section(ui, session, widgets, commands);
@@ -74,6 +76,75 @@ pub fn side_panel_ui(
             ));
         }
     });
+}
+
+/// Keypoints of the same object annotated in another recording, found in this one.
+fn transfer_section(
+    ui: &mut egui::Ui,
+    session: &Session,
+    widgets: &mut WidgetState,
+    commands: &mut Commands,
+) {
+    egui::CollapsingHeader::new("Bring keypoints from another recording")
+        .default_open(session.transfer.is_some() || session.transfer_offer.is_some())
+        .show(ui, |ui| {
+            ui.horizontal(|ui| {
+                let label = ui.label("from");
+                ui.add(
+                    egui::TextEdit::singleline(&mut widgets.transfer_source_text)
+                        .desired_width(150.0),
+                )
+                .labelled_by(label.id);
+                if ui.button("Browse...").clicked()
+                    && let Some(folder) = rfd::FileDialog::new().pick_folder()
+                {
+                    widgets.transfer_source_text = folder.display().to_string();
+                }
+            });
+            let ready =
+                session.transfer.is_none() && !widgets.transfer_source_text.trim().is_empty();
+            if ui
+                .add_enabled(ready, egui::Button::new("Find the object here"))
+                .on_hover_text(
+                    "Registers the annotated object's surface of that recording into this \
+                     reconstruction (FPFH, RANSAC, ICP) and brings its keypoints along",
+                )
+                .clicked()
+            {
+                commands.push(Command::StartTransfer(std::path::PathBuf::from(
+                    widgets.transfer_source_text.trim(),
+                )));
+            }
+            if session.transfer.is_some() {
+                ui.horizontal(|ui| {
+                    ui.spinner();
+                    ui.label("looking for the object in this reconstruction");
+                });
+            }
+            if let Some(message) = &session.transfer_message {
+                ui.label(message);
+            }
+            if let Some(offer) = &session.transfer_offer {
+                for (i, p) in offer.transfer.placements.iter().enumerate() {
+                    ui.horizontal(|ui| {
+                        let used = session.transfer_used == Some(i);
+                        ui.label(format!(
+                            "{}{}: {:.0}% on the surface, {:.1} mm",
+                            if used { "> " } else { "" },
+                            i + 1,
+                            100.0 * p.fitness,
+                            1e3 * p.inlier_rmse_m
+                        ));
+                        if ui
+                            .add_enabled(!used, egui::Button::new(format!("Use {}", i + 1)))
+                            .clicked()
+                        {
+                            commands.push(Command::UsePlacement(i));
+                        }
+                    });
+                }
+            }
+        });
 }
 
 fn objects_section(

@@ -29,6 +29,8 @@ pub struct WidgetState {
     pub review_reference_text: String,
     /// Class whose histogram is shown.
     pub review_class: Option<String>,
+    /// The recording to bring keypoints from, as typed.
+    pub transfer_source_text: String,
 }
 
 impl WidgetState {
