@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 use crate::model::Reconstruction;
 use crate::model::annotation::{AnnotatedObject, Annotation};
 use crate::transfer::cloud::OrientedCloud;
-use crate::transfer::register::{Placement, Prepared, RegisterParams, polish, register, voxel_for};
+use crate::transfer::register::{
+    POLISHED, Placement, Prepared, RegisterParams, polish, register, self_symmetries, voxel_for,
+};
 
 /// Transfer parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -175,7 +177,43 @@ pub fn find_object(
     let coarse = register(&prepared, &params.register);
     let fine_voxel_m = voxel_m / 3.0;
     let object_fine = OrientedCloud::sample(from, fine_voxel_m, inside);
-    let placements = polish(&object_fine, to, &coarse, voxel_m, &params.register);
+    // The object's own symmetries, polished on the object itself so that a turn is as
+    // exact as a placement: the best placement turned by each is a rival.
+    let symmetries: Vec<Placement> = self_symmetries(
+        &prepared.object,
+        voxel_m,
+        params.min_fitness,
+        &params.register,
+    )
+    .into_iter()
+    .map(|s| Placement {
+        scene_from_object: s,
+        fitness: 0.0,
+        inlier_rmse_m: 0.0,
+        ransac_inliers: 0,
+        worse_than_best_z: 0.0,
+    })
+    .collect();
+    let symmetries: Vec<DAffine3> = polish(
+        &object_fine,
+        from,
+        &symmetries,
+        &[],
+        voxel_m,
+        &params.register,
+    )
+    .into_iter()
+    .map(|s| s.scene_from_object)
+    .collect();
+    let candidates: Vec<Placement> = coarse.iter().take(POLISHED).copied().collect();
+    let placements = polish(
+        &object_fine,
+        to,
+        &candidates,
+        &symmetries,
+        voxel_m,
+        &params.register,
+    );
     let doubt = judge(&placements, object, fine_voxel_m, params);
     Ok(Transfer {
         placements,

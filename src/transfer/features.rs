@@ -55,9 +55,9 @@ fn locally_flat(cloud: &OrientedCloud, reach_m: f64) -> Vec<bool> {
 }
 
 /// The FPFH descriptors, from neighbours within `radius_m`, of the points of `cloud` whose
-/// [`salience`] reaches `min_salience`. Only points within `radius_m` of a locally curved
-/// or creased place are described: the rest of a scene (floor, walls, table tops) has a
-/// plane's descriptor, salience 0.
+/// [`salience`] reaches `min_salience`. Only points where the surface is locally curved or
+/// creased are described: elsewhere (floor, walls, table tops, the middle of a box's face)
+/// a descriptor says little, and most of a scene is there.
 #[must_use]
 pub fn salient_descriptors(
     cloud: &OrientedCloud,
@@ -77,17 +77,10 @@ pub fn salient_descriptors(
         found.sort_unstable_by_key(|(j, _)| *j);
         found
     };
-    // Described: the points near a curved place; needed: their neighbours' simple
-    // histograms too.
-    let mut candidate = vec![false; points.len()];
-    for i in (0..points.len()).filter(|&i| !flat[i]) {
-        candidate[i] = true;
-        grid.for_each_within(points, points[i], radius_m, |j, _| {
-            candidate[j as usize] = true
-        });
-    }
-    let candidates: Vec<usize> = (0..points.len()).filter(|&i| candidate[i]).collect();
-    let mut needed = candidate.clone();
+    // Described: the points at a curved place or a crease; needed: their neighbours'
+    // simple histograms too.
+    let candidates: Vec<usize> = (0..points.len()).filter(|&i| !flat[i]).collect();
+    let mut needed: Vec<bool> = flat.iter().map(|f| !f).collect();
     for &i in &candidates {
         grid.for_each_within(points, points[i], radius_m, |j, _| {
             needed[j as usize] = true

@@ -61,7 +61,7 @@ impl Default for RegisterParams {
             inlier_voxels: 2.0,
             edge_ratio: 0.9,
             hypotheses: 10,
-            icp_iterations: 30,
+            icp_iterations: 20,
             fit_voxels: 1.5,
         }
     }
@@ -122,16 +122,22 @@ fn correspondences(
     object: &SalientFeatures,
     scene: &SalientFeatures,
     params: &RegisterParams,
+    allowed: &(dyn Fn(usize, usize) -> bool + Sync),
+    candidates: usize,
 ) -> Vec<(usize, usize)> {
     let from = most_salient(object, params.max_object_features);
     let to = most_salient(scene, params.max_scene_features);
     from.par_iter()
         .flat_map_iter(|&a| {
-            let mut best = [(f64::INFINITY, usize::MAX); CANDIDATES];
+            let mut best = vec![(f64::INFINITY, usize::MAX); candidates.max(1)];
             for &b in &to {
+                if !allowed(object.indices[a] as usize, scene.indices[b] as usize) {
+                    continue;
+                }
                 let e = distance_squared(&object.descriptors[a], &scene.descriptors[b]);
-                if e < best[CANDIDATES - 1].0 {
-                    best[CANDIDATES - 1] = (e, b);
+                let last = best.len() - 1;
+                if e < best[last].0 {
+                    best[last] = (e, b);
                     best.sort_by(|x, y| x.0.total_cmp(&y.0));
                 }
             }
@@ -144,6 +150,9 @@ fn correspondences(
 
 /// Scene points paired with each object point.
 const CANDIDATES: usize = 2;
+/// Other points of the object paired with each of its points when looking for its
+/// symmetries: a box has several look-alikes of each corner.
+const SELF_CANDIDATES: usize = 6;
 
 fn to_na(p: DVec3) -> nalgebra::Vector3<f64> {
     nalgebra::Vector3::new(p.x, p.y, p.z)
@@ -262,7 +271,8 @@ fn refine(
     let stride = object.len().div_ceil(ICP_POINTS).max(1);
     let mut motion = start;
     for iteration in 0..params.icp_iterations {
-        let share = iteration as f64 / params.icp_iterations.max(2).saturating_sub(1) as f64;
+        // The reach shrinks over the first half of the iterations, then stays.
+        let share = (2.0 * iteration as f64 / params.icp_iterations.max(2) as f64).min(1.0);
         let reach =
             prepared.voxel_m * (3.0 + (params.fit_voxels - 3.0) * share).max(params.fit_voxels);
         let rotation = motion.matrix3;
@@ -303,7 +313,9 @@ fn refine(
         let shift = DVec3::new(step[3], step[4], step[5]);
         let update = DAffine3::from_mat3_translation(turn, pivot + shift - turn * pivot);
         motion = update * motion;
-        if shift.length() < 1e-6 && omega.length() < 1e-6 {
+        // Converged: the step moves no point by more than a micrometre per voxel.
+        let moved_m = shift.length() + omega.length() * prepared.voxel_m * 10.0;
+        if share >= 1.0 && moved_m < 1e-3 * prepared.voxel_m {
             break;
         }
     }
@@ -372,12 +384,28 @@ fn mcnemar_z(best: &[bool], other: &[bool], cells: &[[i64; 3]]) -> f64 {
 /// removed).
 #[must_use]
 pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> {
+    register_pairing(prepared, params, &|_, _| true, CANDIDATES)
+}
+
+/// [`register`], pairing object point `a` with scene point `b` only where `allowed(a, b)`.
+fn register_pairing(
+    prepared: &Prepared,
+    params: &RegisterParams,
+    allowed: &(dyn Fn(usize, usize) -> bool + Sync),
+    candidates: usize,
+) -> Vec<Placement> {
     let radius = params.feature_radius_voxels * prepared.voxel_m;
     let (object_features, scene_features) = rayon::join(
         || salient_descriptors(&prepared.object, radius, params.min_salience),
         || salient_descriptors(&prepared.scene, radius, params.min_salience),
     );
-    let pairs = correspondences(&object_features, &scene_features, params);
+    let pairs = correspondences(
+        &object_features,
+        &scene_features,
+        params,
+        allowed,
+        candidates,
+    );
     let hypotheses = ransac(prepared, &pairs, params);
     let (centroid, diagonal) = prepared.object.centroid_and_diagonal_m();
     let distinct_m = 3.0 * prepared.voxel_m;
@@ -432,59 +460,107 @@ pub fn register(prepared: &Prepared, params: &RegisterParams) -> Vec<Placement> 
 /// The fine stage samples at the coarse voxel divided by this.
 const FINE_DIVISOR: f64 = 3.0;
 /// At most this many coarse placements are polished at the fine voxel.
-const POLISHED: usize = 6;
+pub const POLISHED: usize = 6;
 
-/// Polishes the best `placements` at a third of the voxel: the object's surface sampled
+/// The rigid motions other than the identity that lay at least `min_fitness` of the
+/// object's surface onto itself: its symmetries as registration sees them (a crate turned
+/// by 180°, a barrel about its axis). For any placement `P` of the object in a scene,
+/// `P · S` fits about as well for each symmetry `S`, whether or not the scene's search
+/// found it.
+#[must_use]
+pub fn self_symmetries(
+    object: &OrientedCloud,
+    voxel_m: f64,
+    min_fitness: f64,
+    params: &RegisterParams,
+) -> Vec<DAffine3> {
+    let prepared = Prepared {
+        voxel_m,
+        object: object.clone(),
+        scene: object.clone(),
+    };
+    let (centroid, diagonal) = object.centroid_and_diagonal_m();
+    // A point is not paired with itself or its surroundings: only with look-alikes
+    // elsewhere on the object.
+    let apart_m = 3.0 * voxel_m;
+    let points = &object.points_m;
+    let elsewhere = |a: usize, b: usize| points[a].distance(points[b]) > apart_m;
+    register_pairing(&prepared, params, &elsewhere, SELF_CANDIDATES)
+        .into_iter()
+        .filter(|p| {
+            p.fitness >= min_fitness
+                && motion_difference_m(
+                    &DAffine3::IDENTITY,
+                    &p.scene_from_object,
+                    centroid,
+                    diagonal / 2.0,
+                ) > 3.0 * voxel_m
+        })
+        .map(|p| p.scene_from_object)
+        .collect()
+}
+
+/// Polishes `placements` at a third of the voxel: the object's surface sampled
 /// finely (`object_fine`) is aligned again with the scene's surface around each placement,
 /// sampled as finely, and the fit measured there. Small features a coarse grid blurs (a
 /// car's cabin a centimetre off centre, a bung) then separate placements that a
-/// symmetric silhouette makes look alike. Best first, duplicates removed.
+/// symmetric silhouette makes look alike. Then the best placement turned by each of
+/// `symmetries` (the object's own, [`self_symmetries`]) is polished too: a rival whether
+/// or not the search found it. Best first, duplicates removed.
 #[must_use]
 pub fn polish(
     object_fine: &OrientedCloud,
     scene: &crate::model::Reconstruction,
     placements: &[Placement],
+    symmetries: &[DAffine3],
     coarse_voxel_m: f64,
     params: &RegisterParams,
 ) -> Vec<Placement> {
     let voxel_m = coarse_voxel_m / FINE_DIVISOR;
     let margin = DVec3::splat(3.0 * coarse_voxel_m);
-    let mut polished: Vec<(Placement, Vec<bool>)> = placements
-        .iter()
-        .take(POLISHED)
-        .collect::<Vec<_>>()
-        .par_iter()
-        .map(|coarse| {
-            let moved = object_fine.moved(&coarse.scene_from_object);
-            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-            for p in &moved.points_m {
-                lo = lo.min(*p);
-                hi = hi.max(*p);
-            }
-            let prepared = Prepared {
-                voxel_m,
-                object: object_fine.clone(),
-                scene: OrientedCloud::sample_in_box(scene, voxel_m, lo - margin, hi + margin),
-            };
-            let grid = PointGrid::new(&prepared.scene.points_m, 3.0 * voxel_m);
-            let motion = refine(&prepared, &grid, coarse.scene_from_object, params);
-            let (on, inlier_rmse_m) = fit_per_point(&prepared, &grid, &motion, params.fit_voxels);
-            let fitness = on.iter().filter(|o| **o).count() as f64 / on.len().max(1) as f64;
-            let placement = Placement {
-                scene_from_object: motion,
-                fitness,
-                inlier_rmse_m,
-                ransac_inliers: coarse.ransac_inliers,
-                worse_than_best_z: 0.0,
-            };
-            (placement, on)
-        })
-        .collect();
-    polished.sort_by(|(a, _), (b, _)| {
+    let polish_one = |start: &DAffine3, ransac_inliers: usize| -> (Placement, Vec<bool>) {
+        let moved = object_fine.moved(start);
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for p in &moved.points_m {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        let prepared = Prepared {
+            voxel_m,
+            object: object_fine.clone(),
+            scene: OrientedCloud::sample_in_box(scene, voxel_m, lo - margin, hi + margin),
+        };
+        let grid = PointGrid::new(&prepared.scene.points_m, 3.0 * voxel_m);
+        let motion = refine(&prepared, &grid, *start, params);
+        let (on, inlier_rmse_m) = fit_per_point(&prepared, &grid, &motion, params.fit_voxels);
+        let fitness = on.iter().filter(|o| **o).count() as f64 / on.len().max(1) as f64;
+        let placement = Placement {
+            scene_from_object: motion,
+            fitness,
+            inlier_rmse_m,
+            ransac_inliers,
+            worse_than_best_z: 0.0,
+        };
+        (placement, on)
+    };
+    let by_fit = |(a, _): &(Placement, Vec<bool>), (b, _): &(Placement, Vec<bool>)| {
         b.fitness
             .total_cmp(&a.fitness)
             .then(a.inlier_rmse_m.total_cmp(&b.inlier_rmse_m))
-    });
+    };
+    let mut polished: Vec<(Placement, Vec<bool>)> = placements
+        .par_iter()
+        .map(|p| polish_one(&p.scene_from_object, p.ransac_inliers))
+        .collect();
+    polished.sort_by(by_fit);
+    if let Some((best, _)) = polished.first().cloned() {
+        let twins: Vec<(Placement, Vec<bool>)> = symmetries
+            .par_iter()
+            .map(|s| polish_one(&(best.scene_from_object * *s), best.ransac_inliers))
+            .collect();
+        polished.extend(twins);
+    }
+    polished.sort_by(by_fit);
     let cells: Vec<[i64; 3]> = object_fine
         .points_m
         .iter()
