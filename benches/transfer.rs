@@ -5,7 +5,8 @@
 //! whether the right placement was among those offered when not trusted. Then the time
 //! of one transfer into a scene of 300k+ triangles and into the real RealSense recording,
 //! beside the time to sample the scene's surface once.
-//! `cargo bench --no-default-features --bench transfer` (about five minutes on 2 cores).
+//! `cargo bench --no-default-features --bench transfer` (about six minutes on 2 cores;
+//! `-- speed` or `-- accuracy` runs one part).
 
 use std::time::Instant;
 
@@ -202,8 +203,18 @@ fn speed() {
 }
 
 fn main() {
+    // `cargo bench --bench transfer -- speed` (or `accuracy`) runs one part.
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let wanted = |part: &str| only.is_empty() || only.iter().any(|a| a == part);
     println!("threads: {}", rayon::current_num_threads());
-    speed();
-    println!();
-    accuracy();
+    if wanted("speed") {
+        speed();
+        println!();
+    }
+    if wanted("accuracy") {
+        accuracy();
+    }
 }

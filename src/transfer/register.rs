@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::pose::linalg::weighted_procrustes;
 use crate::transfer::cloud::{OrientedCloud, PointGrid};
-use crate::transfer::features::{SalientFeatures, distance_squared, salience, salient_descriptors};
+use crate::transfer::features::{SalientFeatures, distance_squared, salient_descriptors};
 
 /// Registration parameters; distances in voxels of the sampling grid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -28,9 +28,9 @@ pub struct RegisterParams {
     /// Points whose descriptor is this close to a plane's are not matched
     /// ([`salience`]).
     pub min_salience: f64,
-    /// At most this many of the object's points are matched (the most salient).
+    /// At most this many of the object's points are matched (spread over them).
     pub max_object_features: usize,
-    /// At most this many of the scene's points are matched (the most salient).
+    /// At most this many of the scene's points are matched (spread over them).
     pub max_scene_features: usize,
     /// RANSAC draws of three correspondences.
     pub ransac_iterations: usize,
@@ -101,19 +101,15 @@ pub fn voxel_for(diagonal_m: f64, params: &RegisterParams) -> f64 {
     (diagonal_m * params.voxel_of_diagonal).clamp(params.min_voxel_m, params.max_voxel_m)
 }
 
-/// The positions in `features` of its `limit` most salient points, in index order.
-fn most_salient(features: &SalientFeatures, limit: usize) -> Vec<usize> {
-    let mut ranked: Vec<(f64, usize)> = features
-        .descriptors
-        .iter()
-        .enumerate()
-        .map(|(i, d)| (salience(d), i))
-        .collect();
-    ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    ranked.truncate(limit);
-    let mut kept: Vec<usize> = ranked.into_iter().map(|(_, i)| i).collect();
-    kept.sort_unstable();
-    kept
+/// At most `limit` positions in `features`, spread evenly over them (in index order, so
+/// over the surface the cloud's voxel order sweeps). Not the most salient: on a real,
+/// noisy reconstruction those are noise, and the object's own points would be left out.
+fn spread_subset(features: &SalientFeatures, limit: usize) -> Vec<usize> {
+    let count = features.descriptors.len();
+    if count <= limit {
+        return (0..count).collect();
+    }
+    (0..limit).map(|k| k * count / limit).collect()
 }
 
 /// Pairs (object point, scene point) of near descriptors: each salient object point with
@@ -125,8 +121,8 @@ fn correspondences(
     allowed: &(dyn Fn(usize, usize) -> bool + Sync),
     candidates: usize,
 ) -> Vec<(usize, usize)> {
-    let from = most_salient(object, params.max_object_features);
-    let to = most_salient(scene, params.max_scene_features);
+    let from = spread_subset(object, params.max_object_features);
+    let to = spread_subset(scene, params.max_scene_features);
     from.par_iter()
         .flat_map_iter(|&a| {
             let mut best = vec![(f64::INFINITY, usize::MAX); candidates.max(1)];
