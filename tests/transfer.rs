@@ -9,6 +9,7 @@ mod common;
 #[allow(dead_code)]
 mod real_regions;
 
+use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use glam::{DAffine3, DQuat, DVec3};
@@ -106,8 +107,10 @@ fn carry(class: &str, seed: u64, surfels: bool) -> Outcome {
         transfer
             .placements
             .iter()
-            .map(|p| format!("[{:.3} z {:.1}]", p.fitness, p.worse_than_best_z))
-            .collect::<String>(),
+            .fold(String::new(), |mut text, p| {
+                let _ = write!(text, "[{:.3} z {:.1}]", p.fitness, p.worse_than_best_z);
+                text
+            }),
         transfer.doubt.as_ref().map(ToString::to_string)
     );
     Outcome {

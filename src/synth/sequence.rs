@@ -191,6 +191,24 @@ fn camera_loop(
         .collect()
 }
 
+/// The true camera poses: the loop around the object, built in the table's frame and
+/// moved with the world when it was moved.
+fn true_camera_poses(options: &SynthOptions, scene: &SyntheticScene) -> Vec<DAffine3> {
+    let table_from_world = scene.world_from_table.inverse();
+    let mut poses = camera_loop(
+        options.frames,
+        table_from_world.transform_point3(scene.object_centre_m),
+        options.camera_distance_m,
+        &mut stream(options.seed, 2),
+    );
+    if options.random_world_frame {
+        for pose in &mut poses {
+            *pose = scene.world_from_table * *pose;
+        }
+    }
+    poses
+}
+
 /// Writes a synthetic sequence into `folder` (which must be absent or empty unless
 /// `force`): all files are written to a temporary folder beside it, then renamed into
 /// place.
@@ -430,18 +448,7 @@ fn write_into(
 ) -> Result<SceneFacts, SynthError> {
     let intrinsics = intrinsics_for(options.width_px, options.height_px);
     let frames = options.frames;
-    let table_from_world = scene.world_from_table.inverse();
-    let mut true_poses = camera_loop(
-        frames,
-        table_from_world.transform_point3(scene.object_centre_m),
-        options.camera_distance_m,
-        &mut stream(options.seed, 2),
-    );
-    if options.random_world_frame {
-        for pose in &mut true_poses {
-            *pose = scene.world_from_table * *pose;
-        }
-    }
+    let true_poses = true_camera_poses(options, scene);
     let drifts = drift::drift(frames, &mut stream(options.seed, 3));
     let estimated: Vec<DAffine3> = true_poses
         .iter()

@@ -295,7 +295,12 @@ impl PointGrid {
     pub fn nearest(&self, points_m: &[DVec3], p: DVec3, radius_m: f64) -> Option<(u32, f64)> {
         let mut best: Option<(u32, f64)> = None;
         self.for_each_within(points_m, p, radius_m, |i, d2| {
-            if best.is_none_or(|(j, e)| d2 < e || (d2 == e && i < j)) {
+            let nearer = |(j, e): (u32, f64)| match d2.total_cmp(&e) {
+                std::cmp::Ordering::Less => true,
+                std::cmp::Ordering::Equal => i < j,
+                std::cmp::Ordering::Greater => false,
+            };
+            if best.is_none_or(nearer) {
                 best = Some((i, d2));
             }
         });

@@ -83,7 +83,7 @@ pub fn salient_descriptors(
     let mut needed: Vec<bool> = flat.iter().map(|f| !f).collect();
     for &i in &candidates {
         grid.for_each_within(points, points[i], radius_m, |j, _| {
-            needed[j as usize] = true
+            needed[j as usize] = true;
         });
     }
     let slots: Vec<usize> = (0..points.len()).filter(|&i| needed[i]).collect();

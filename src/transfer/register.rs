@@ -225,13 +225,13 @@ fn ransac(
                     })
                     .count();
                 kept.push((agree, motion));
-                kept.sort_by(|x, y| y.0.cmp(&x.0));
+                kept.sort_by_key(|x| std::cmp::Reverse(x.0));
                 kept.truncate(4 * params.hypotheses);
             }
             kept
         })
         .collect();
-    found.sort_by(|x, y| y.0.cmp(&x.0));
+    found.sort_by_key(|x| std::cmp::Reverse(x.0));
     found
 }
 
