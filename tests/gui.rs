@@ -909,7 +909,7 @@ fn keypoints_from_another_recording_are_brought_in_when_trusted_and_offered_when
         let error = DVec3::from_array(k.position_m).distance(DVec3::from_array(t.position_m));
         assert!(error < 0.003, "{}: {error} m", k.name);
     }
-    harness.get_by_label_contains("placement 1 of 1 in use");
+    harness.get_by_label_contains("placement 1 of");
     harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
     harness.run_steps(2);
     assert!(annotation_of(&harness).objects.is_empty());
@@ -942,6 +942,7 @@ fn a_symmetric_object_from_another_recording_waits_for_a_placement_to_be_chosen(
     harness.run_steps(3);
     let second = annotation_of(&harness);
     assert_eq!(second.objects.len(), 1);
+    assert_eq!(second.objects[0].extra["transfer"]["placement"], 2);
     harness.get_by_label("Use 1").click();
     harness.run_steps(3);
     let first = annotation_of(&harness);

@@ -204,6 +204,10 @@ fn carry_to(
     let Some(best) = transfer.best() else {
         return Ok(());
     };
+    let Some(carried) = carried_object(object, &transfer, 0, &from_root.display().to_string())
+    else {
+        return Ok(());
+    };
     outcome.fitness = Some(best.fitness);
     outcome.inlier_rmse_m = Some(best.inlier_rmse_m);
     if !outcome.confident && !args.write_unsure {
@@ -216,12 +220,6 @@ fn carry_to(
     } else {
         Annotation::default()
     };
-    let carried = carried_object(
-        object,
-        best,
-        &from_root.display().to_string(),
-        transfer.doubt.as_ref(),
-    );
     add_object(&mut annotation, carried, args.force)
         .map_err(|why| anyhow::anyhow!("{}: {why}", path.display()))?;
     write_annotation(&path, &annotation)?;

@@ -469,12 +469,14 @@ fn use_placement(session: &mut Session, index: usize) {
     let Some(placement) = offer.transfer.placements.get(index) else {
         return;
     };
-    let carried = crate::transfer::carry::carried_object(
+    let Some(carried) = crate::transfer::carry::carried_object(
         &offer.object,
-        placement,
+        &offer.transfer,
+        index,
         &offer.source.display().to_string(),
-        offer.transfer.doubt.as_ref(),
-    );
+    ) else {
+        return;
+    };
     let objects = &session.document.annotation().objects;
     if let Some(existing) = objects.iter().find(|o| o.instance == carried.instance)
         && !existing.extra.contains_key("transfer")

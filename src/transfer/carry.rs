@@ -293,22 +293,28 @@ pub struct TransferRecord {
     pub fitness: f64,
     /// RMS distance between the surfaces, metres.
     pub inlier_rmse_m: f64,
-    /// Whether the placement was trusted without a look.
+    /// Which of the placements found this is, best first from 1 (another than 1 was
+    /// chosen by a person in the window).
+    pub placement: usize,
+    /// Whether the placement is the best and was trusted without a look.
     pub confident: bool,
     /// Why not, when not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub doubt: Option<String>,
 }
 
-/// The object with its keypoints (and saved normals) moved by `placement`, recording the
-/// transfer in its `transfer` field.
+/// The object with its keypoints (and saved normals) moved by the placement of `transfer`
+/// at `rank` (0: the best), recording the transfer in its `transfer` field; `None` when
+/// there is no such placement.
 #[must_use]
 pub fn carried_object(
     object: &AnnotatedObject,
-    placement: &Placement,
+    transfer: &Transfer,
+    rank: usize,
     from: &str,
-    doubt: Option<&Doubt>,
-) -> AnnotatedObject {
+) -> Option<AnnotatedObject> {
+    let placement = transfer.placements.get(rank)?;
+    let doubt = transfer.doubt.as_ref();
     let motion = placement.scene_from_object;
     let mut carried = object.clone();
     for k in &mut carried.keypoints {
@@ -325,14 +331,15 @@ pub fn carried_object(
         here_from_there: crate::model::pose::pose_to_rows(&motion),
         fitness: placement.fitness,
         inlier_rmse_m: placement.inlier_rmse_m,
-        confident: doubt.is_none(),
+        placement: rank + 1,
+        confident: doubt.is_none() && rank == 0,
         doubt: doubt.map(ToString::to_string),
     };
     carried.extra.insert(
         "transfer".to_owned(),
         serde_json::to_value(record).unwrap_or_default(),
     );
-    carried
+    Some(carried)
 }
 
 /// Adds `carried` to `annotation`: refused when an object of the same instance is there
