@@ -9,7 +9,8 @@ use crate::model::Reconstruction;
 use crate::model::annotation::{AnnotatedObject, Annotation};
 use crate::transfer::cloud::OrientedCloud;
 use crate::transfer::register::{
-    POLISHED, Placement, Prepared, RegisterParams, polish, register, self_symmetries, voxel_for,
+    FINE_DIVISOR, POLISHED, Placement, Prepared, RegisterParams, polish, register, self_symmetries,
+    voxel_for,
 };
 
 /// Transfer parameters.
@@ -175,7 +176,7 @@ pub fn find_object(
         scene: OrientedCloud::sample(to, voxel_m, |_| true),
     };
     let coarse = register(&prepared, &params.register);
-    let fine_voxel_m = voxel_m / 3.0;
+    let fine_voxel_m = voxel_m / FINE_DIVISOR;
     let object_fine = OrientedCloud::sample(from, fine_voxel_m, inside);
     // The object's own symmetries, polished on the object itself so that a turn is as
     // exact as a placement: the best placement turned by each is a rival.

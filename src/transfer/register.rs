@@ -454,7 +454,7 @@ fn register_pairing(
 }
 
 /// The fine stage samples at the coarse voxel divided by this.
-const FINE_DIVISOR: f64 = 3.0;
+pub const FINE_DIVISOR: f64 = 3.0;
 /// At most this many coarse placements are polished at the fine voxel.
 pub const POLISHED: usize = 6;
 
