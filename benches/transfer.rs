@@ -11,11 +11,11 @@
 use std::time::Instant;
 
 use glam::{DAffine3, DQuat, DVec3};
-use rand::Rng;
 
 use kpa::model::Reconstruction;
-use kpa::synth::random::{normal, stream};
+use kpa::synth::random::stream;
 use kpa::synth::scene::SyntheticScene;
+use kpa::synth::sequence::random_world_from_table;
 use kpa::transfer::carry::{TransferParams, find_object};
 use kpa::transfer::cloud::OrientedCloud;
 
@@ -27,21 +27,7 @@ const WRONG_M: f64 = 0.005;
 fn scene(class: &str, seed: u64, moved: bool, subdivision: usize) -> SyntheticScene {
     let mut scene = SyntheticScene::new(class, &mut stream(seed, 1)).expect("class");
     if moved {
-        let mut rng = stream(seed, 7);
-        let q = glam::DVec4::new(
-            normal(&mut rng),
-            normal(&mut rng),
-            normal(&mut rng),
-            normal(&mut rng),
-        );
-        scene.move_world(DAffine3::from_rotation_translation(
-            DQuat::from_vec4(q.normalize()),
-            DVec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            ),
-        ));
+        scene.move_world(random_world_from_table(&mut stream(seed, 7)));
     }
     if subdivision > 1 {
         scene.reconstruction =

@@ -873,6 +873,20 @@ fn type_into(harness: &mut Harness<'static, KpaApp>, label: &str, text: &str) {
     harness.run_steps(2);
 }
 
+/// Opens the transfer section, types `source`, starts the search and waits for it.
+fn find_object_from(harness: &mut Harness<'static, KpaApp>, source: &Path) {
+    harness
+        .get_by_label("Bring keypoints from another recording")
+        .click();
+    harness.run_steps(2);
+    type_into(harness, "from", source.to_str().unwrap());
+    harness.get_by_label("Find the object here").click();
+    harness.run_steps(2);
+    wait_until(harness, |app| {
+        app.session.as_ref().is_some_and(|s| s.transfer.is_none())
+    });
+}
+
 #[test]
 fn keypoints_from_another_recording_are_brought_in_when_trusted_and_offered_when_not() {
     let dir = tempfile::tempdir().unwrap();
@@ -883,16 +897,7 @@ fn keypoints_from_another_recording_are_brought_in_when_trusted_and_offered_when
     let truth = read_annotation(&here.join("truth.json")).unwrap();
     let mut harness = harness(&here, dir.path(), false);
     assert!(annotation_of(&harness).objects.is_empty());
-    harness
-        .get_by_label("Bring keypoints from another recording")
-        .click();
-    harness.run_steps(2);
-    type_into(&mut harness, "from", source.to_str().unwrap());
-    harness.get_by_label("Find the object here").click();
-    harness.run_steps(2);
-    wait_until(&mut harness, |app| {
-        app.session.as_ref().is_some_and(|s| s.transfer.is_none())
-    });
+    find_object_from(&mut harness, &source);
     // Trusted: in the annotation at once, where the true keypoints are, one undo step.
     let brought = annotation_of(&harness);
     assert_eq!(
@@ -925,16 +930,7 @@ fn a_symmetric_object_from_another_recording_waits_for_a_placement_to_be_chosen(
     let here = synth_into(dir.path(), "crate-b", "crate", 1001, true);
     std::fs::remove_file(here.join("annotation.json")).unwrap();
     let mut harness = harness(&here, dir.path(), false);
-    harness
-        .get_by_label("Bring keypoints from another recording")
-        .click();
-    harness.run_steps(2);
-    type_into(&mut harness, "from", source.to_str().unwrap());
-    harness.get_by_label("Find the object here").click();
-    harness.run_steps(2);
-    wait_until(&mut harness, |app| {
-        app.session.as_ref().is_some_and(|s| s.transfer.is_none())
-    });
+    find_object_from(&mut harness, &source);
     harness.get_by_label_contains("not trusted");
     harness.get_by_label_contains("symmetric");
     assert!(annotation_of(&harness).objects.is_empty());

@@ -13,13 +13,13 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use glam::{DAffine3, DQuat, DVec3};
-use rand::Rng;
 
 use kpa::io::annotation::read_annotation;
 use kpa::model::Reconstruction;
 use kpa::model::annotation::AnnotatedObject;
-use kpa::synth::random::{normal, stream};
+use kpa::synth::random::stream;
 use kpa::synth::scene::SyntheticScene;
+use kpa::synth::sequence::random_world_from_table;
 use kpa::transfer::carry::{TransferParams, find_object};
 
 /// A scene of `class` from `seed`, its world moved by a seeded rigid motion when `moved`,
@@ -27,22 +27,7 @@ use kpa::transfer::carry::{TransferParams, find_object};
 fn scene(class: &str, seed: u64, moved: bool, surfels: bool) -> (Reconstruction, SyntheticScene) {
     let mut scene = SyntheticScene::new(class, &mut stream(seed, 1)).unwrap();
     if moved {
-        let mut rng = stream(seed, 7);
-        let q = glam::DVec4::new(
-            normal(&mut rng),
-            normal(&mut rng),
-            normal(&mut rng),
-            normal(&mut rng),
-        );
-        let motion = DAffine3::from_rotation_translation(
-            DQuat::from_vec4(q.normalize()),
-            DVec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            ),
-        );
-        scene.move_world(motion);
+        scene.move_world(random_world_from_table(&mut stream(seed, 7)));
     }
     let reconstruction = if surfels {
         kpa::synth::surfels::sample_surfels(

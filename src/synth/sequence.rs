@@ -285,8 +285,10 @@ pub fn write_synthetic_sequence(
 }
 
 /// A rigid motion with a uniformly random rotation and a translation up to 1 m along each
-/// axis: a world frame as arbitrary as a SLAM system's.
-fn random_world_from_table(rng: &mut ChaCha8Rng) -> DAffine3 {
+/// axis: a world frame as arbitrary as a SLAM system's (`random_world_frame` draws it
+/// from stream 7 of the seed).
+#[must_use]
+pub fn random_world_from_table(rng: &mut ChaCha8Rng) -> DAffine3 {
     let q = glam::DVec4::new(normal(rng), normal(rng), normal(rng), normal(rng));
     let rotation = q
         .try_normalize()

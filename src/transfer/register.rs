@@ -255,6 +255,31 @@ fn motion_difference_m(a: &DAffine3, b: &DAffine3, centroid: DVec3, reach_m: f64
 /// ICP aligns at most about this many of the object's points (a regular subset).
 const ICP_POINTS: usize = 4000;
 
+/// The placements (best first) without those that move the object's points (its
+/// centroid and the ends of its axes, `diagonal_m / 2` long) within `apart_m` of a
+/// better one's.
+fn distinct(
+    placements: impl Iterator<Item = Placement>,
+    centroid: DVec3,
+    diagonal_m: f64,
+    apart_m: f64,
+) -> Vec<Placement> {
+    let mut kept: Vec<Placement> = Vec::new();
+    for p in placements {
+        if kept.iter().all(|q| {
+            motion_difference_m(
+                &q.scene_from_object,
+                &p.scene_from_object,
+                centroid,
+                diagonal_m / 2.0,
+            ) > apart_m
+        }) {
+            kept.push(p);
+        }
+    }
+    kept
+}
+
 /// Point-to-plane ICP of the object's points onto the scene's, from `start`; the
 /// correspondence reach shrinks from three voxels to `fit_voxels`.
 fn refine(
@@ -437,20 +462,7 @@ fn register_pairing(
             .total_cmp(&a.fitness)
             .then(a.inlier_rmse_m.total_cmp(&b.inlier_rmse_m))
     });
-    let mut distinct: Vec<Placement> = Vec::new();
-    for p in placements {
-        if distinct.iter().all(|q| {
-            motion_difference_m(
-                &q.scene_from_object,
-                &p.scene_from_object,
-                centroid,
-                diagonal / 2.0,
-            ) > distinct_m
-        }) {
-            distinct.push(p);
-        }
-    }
-    distinct
+    distinct(placements.into_iter(), centroid, diagonal, distinct_m)
 }
 
 /// The fine stage samples at the coarse voxel divided by this.
@@ -571,20 +583,12 @@ pub fn polish(
         }
     }
     let (centroid, diagonal) = object_fine.centroid_and_diagonal_m();
-    let mut distinct: Vec<Placement> = Vec::new();
-    for (p, _) in polished {
-        if distinct.iter().all(|q| {
-            motion_difference_m(
-                &q.scene_from_object,
-                &p.scene_from_object,
-                centroid,
-                diagonal / 2.0,
-            ) > 3.0 * voxel_m
-        }) {
-            distinct.push(p);
-        }
-    }
-    distinct
+    distinct(
+        polished.into_iter().map(|(p, _)| p),
+        centroid,
+        diagonal,
+        3.0 * voxel_m,
+    )
 }
 
 #[cfg(test)]
