@@ -4,7 +4,9 @@
 //! detector would produce; the model is the export's shape model. Median rotation and
 //! translation errors of the plain and the robust fit, with confidence weights and with
 //! uniform weights, beside a reimplementation of OpenCV's `solvePnPRansac` (RANSAC +
-//! EPnP with its defaults, `support/ransac_epnp.rs`); then the time per image.
+//! EPnP with its defaults, `support/ransac_epnp.rs`) and the floor: the plain fit to the
+//! right detections alone, as if the wrong ones were known. An image without a pose
+//! counts as an infinite error. Then the time per image.
 //! `cargo bench --bench pose`.
 
 #[path = "support/ransac_epnp.rs"]
@@ -44,7 +46,8 @@ struct Case {
 }
 
 /// The ways of fitting compared.
-const METHODS: [&str; 5] = [
+const METHODS: [&str; 6] = [
+    "floor: kpa on the right detections only",
     "kpa, confidence",
     "kpa robust, confidence",
     "kpa, uniform",
@@ -67,10 +70,19 @@ fn fit(
     let robust = RobustParams::default();
     match method {
         0 => {
-            let f = fit_full_perspective(model, &case.pixels, &case.confidence, k, &params);
+            let right: Vec<f64> = case
+                .confidence
+                .iter()
+                .map(|c| f64::from(u8::from(*c > 0.5)))
+                .collect();
+            let f = fit_full_perspective(model, &case.pixels, &right, k, &params);
             Some((f.rotation, f.translation_m))
         }
         1 => {
+            let f = fit_full_perspective(model, &case.pixels, &case.confidence, k, &params);
+            Some((f.rotation, f.translation_m))
+        }
+        2 => {
             let f = fit_full_perspective_robust(
                 model,
                 &case.pixels,
@@ -82,11 +94,11 @@ fn fit(
             .fit;
             Some((f.rotation, f.translation_m))
         }
-        2 => {
+        3 => {
             let f = fit_full_perspective(model, &case.pixels, &uniform, k, &params);
             Some((f.rotation, f.translation_m))
         }
-        3 => {
+        4 => {
             let f =
                 fit_full_perspective_robust(model, &case.pixels, &uniform, k, &params, &robust).fit;
             Some((f.rotation, f.translation_m))
@@ -242,13 +254,15 @@ fn main() {
                     let start = Instant::now();
                     let pose = fit(method, case, &model, &k);
                     timings[method].push(start.elapsed().as_secs_f64());
-                    match pose {
-                        Some((r, t)) => {
-                            rotation.push(rotation_error_rad(&case.true_rotation, &r).to_degrees());
-                            translation.push((t - case.true_translation).norm() * 1e3);
-                        }
-                        None => failed += 1,
-                    }
+                    let (r, t) = pose.map_or((f64::INFINITY, f64::INFINITY), |(r, t)| {
+                        (
+                            rotation_error_rad(&case.true_rotation, &r).to_degrees(),
+                            (t - case.true_translation).norm() * 1e3,
+                        )
+                    });
+                    failed += usize::from(!r.is_finite());
+                    rotation.push(r);
+                    translation.push(t);
                 }
                 pooled[scenario][method].0.extend(&rotation);
                 pooled[scenario][method].1.extend(&translation);
@@ -278,12 +292,31 @@ fn main() {
         for (method, name) in METHODS.iter().enumerate() {
             let (rotation, translation) = &pooled[scenario][method];
             println!(
-                "| {fraction} | {name} | {} | {:.2}° | {:.1} mm |",
+                "| {fraction} | {name} | {} | {:.3}° | {:.2} mm |",
                 rotation.len(),
                 median(rotation.clone()),
                 median(translation.clone())
             );
         }
+    }
+    println!("\nPer image, kpa robust (uniform) against RANSAC+EPnP (same detections):\n");
+    println!(
+        "| wrong detections | rotation: kpa closer | RANSAC closer | translation: kpa closer | RANSAC closer |"
+    );
+    println!("|---:|---:|---:|---:|---:|");
+    for (scenario, fraction) in ["10%", "20%"].iter().enumerate() {
+        let (kpa, ransac) = (&pooled[scenario][4], &pooled[scenario][5]);
+        let closer = |a: &[f64], b: &[f64]| {
+            let (mut first, mut second) = (0, 0);
+            for (x, y) in a.iter().zip(b) {
+                first += usize::from(x < y);
+                second += usize::from(y < x);
+            }
+            (first, second)
+        };
+        let (kr, rr) = closer(&kpa.0, &ransac.0);
+        let (kt, rt) = closer(&kpa.1, &ransac.1);
+        println!("| {fraction} | {kr} | {rr} | {kt} | {rt} |");
     }
     println!("\ntime per image (12 keypoints or fewer, full perspective, one core):");
     for (name, times) in METHODS.iter().zip(timings) {

@@ -1,6 +1,7 @@
 //! The robust pose fits: with up to 30% gross outliers among noise-free keypoints (uniform
 //! confidence, so only the geometry can tell), the pose comes back exactly and the outliers
-//! are named; with none, nothing is called an outlier.
+//! are named; with none, nothing is called an outlier; with Gaussian noise beside wrong
+//! detections, the right keypoints are not called wrong.
 // Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
 #![allow(clippy::unwrap_used)]
 
@@ -213,4 +214,66 @@ fn noisy_keypoints_without_wrong_ones_have_no_outliers_and_the_plain_fit() {
         );
     }
     assert_eq!(false_outliers, 0);
+}
+
+#[test]
+fn right_keypoints_with_gaussian_noise_are_not_called_wrong_beside_wrong_ones() {
+    // σ comes from the few keypoints of one object and often comes out low; judging a
+    // right keypoint by a Gaussian of that estimate called right ones 4-5 px off wrong.
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let shape = model(&mut rng, 10, 0);
+    let (mut right_called_wrong, mut right_keypoints, mut wrong_missed) = (0, 0, 0);
+    for _ in 0..100 {
+        let r = random_rotation(&mut rng);
+        let t = Vector3::new(0.05, -0.03, 1.3);
+        let mut pixels: Vec<Vector2<f64>> = shape
+            .shape(&[])
+            .iter()
+            .map(|p| {
+                let q = r * p + t;
+                Vector2::new(
+                    CAMERA.fx_px * q.x / q.z + CAMERA.cx_px + 2.0 * normal(&mut rng),
+                    CAMERA.fy_px * q.y / q.z + CAMERA.cy_px + 2.0 * normal(&mut rng),
+                )
+            })
+            .collect();
+        let wrong = corrupt(&mut rng, &mut pixels, 2);
+        let robust = fit_full_perspective_robust(
+            &shape,
+            &pixels,
+            &[1.0; 10],
+            &CAMERA,
+            &FitParams::default(),
+            &RobustParams::default(),
+        );
+        wrong_missed += wrong
+            .iter()
+            .filter(|j| !robust.outliers.contains(j))
+            .count();
+        right_called_wrong += robust
+            .outliers
+            .iter()
+            .filter(|j| !wrong.contains(j))
+            .count();
+        right_keypoints += 10 - wrong.len();
+    }
+    println!(
+        "{right_called_wrong} of {right_keypoints} right keypoints called wrong, \
+         {wrong_missed} of 200 wrong ones missed"
+    );
+    assert!(
+        wrong_missed <= 4,
+        "{wrong_missed} of 200 wrong keypoints missed"
+    );
+    assert!(
+        right_called_wrong * 200 <= right_keypoints,
+        "{right_called_wrong} of {right_keypoints}"
+    );
+}
+
+/// A standard normal draw (Box–Muller).
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u: f64 = rng.random_range(f64::EPSILON..1.0);
+    let v: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }

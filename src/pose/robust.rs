@@ -10,18 +10,26 @@
 //! 2. **Scoring** in the manner of least median of squares, over the keypoints outside the
 //!    subset (those inside fit it by construction, and would let every hypothesis score
 //!    itself): the held-out distance below which lies as much held-out confidence as must
-//!    be right when up to `max_wrong_share` (40%) of all the confidence is wrong. A right
+//!    be right when up to 40% of all the confidence is wrong, and again for up to 50%
+//!    (`max_wrong_shares`): the best hypothesis under each is reweighted (step 3), and the
+//!    one whose mixture explains the keypoints more likely wins. A right
 //!    subset then scores a right keypoint's distance even where most of the held-out
 //!    keypoints are wrong (four wrong of eleven are four of the seven held out, where the
 //!    plain held-out median scored a wrong one and posed the object metres off).
 //! 3. **Reweighting** by expectation-maximisation of a mixture: a right keypoint's distance
-//!    from its projection is Gaussian (per-axis σ), a wrong one lands anywhere in the
+//!    from its projection is Gaussian (per-axis σ) at first, a wrong one lands anywhere in the
 //!    detections' box (uniform). The best hypothesis' held-out keypoints give the first σ
 //!    and share of right ones; then each round fits (shape modes included) with the
 //!    confidences times each keypoint's probability of being right, and re-estimates σ
 //!    (corrected for the parameters fitted, never below `min_scale_px`) and the share from
-//!    all the keypoints. A keypoint more likely wrong than right is an outlier; the last fit
-//!    is weighted by the confidences times those probabilities (near 1 within a few σ, so
+//!    all the keypoints. Since σ is estimated from a dozen keypoints, a right keypoint's
+//!    distance is judged by the Student t it then follows (degrees of freedom: the residual
+//!    components left after the fit), not by a Gaussian of the estimate: with a Gaussian,
+//!    σ estimated low (1 px where it was 2) called right keypoints 5 px off wrong, and
+//!    each one left out cost accuracy. σ is re-estimated as the t's maximum likelihood
+//!    does (far keypoints weigh less), so the heavier tail does not let σ grow to take in
+//!    the wrong ones. A keypoint more likely wrong than right is an outlier; the last fit
+//!    leaves them out and weighs the others by the confidences times those probabilities (near 1 within a few σ, so
 //!    with nothing wrong it is close to the plain fit, and exact on exact keypoints). Unlike a threshold in units of a scale estimated
 //!    from a median (Tukey's biweight at 6σ before), the decision follows from how likely a
 //!    distance is under each explanation, with σ from every right keypoint.
@@ -48,10 +56,14 @@ pub struct RobustParams {
     /// keypoints can be half the true scale, and keypoint detectors are not better than
     /// about a pixel; this keeps such keypoints from being called outliers.
     pub min_scale_px: f64,
-    /// The largest share of the confidence that may be wrong with a right hypothesis
-    /// still scoring as one: 0.4 (the median of the held-out keypoints, before, failed
-    /// with four wrong of eleven, which are four of the seven held out).
-    pub max_wrong_share: f64,
+    /// The largest shares of the confidence that may be wrong with a right hypothesis
+    /// still scoring as one: the best hypothesis under each is reweighted, and the one
+    /// whose mixture explains the keypoints more likely wins. 0.4 alone (the plain median
+    /// of the held-out keypoints failed with four wrong of eleven, which are four of the
+    /// seven held out) lost the images where five of twelve were wrong, one in fifteen at
+    /// 20% wrong detections; 0.5 alone lets a wrong hypothesis score on two lucky
+    /// keypoints when the shape has modes the rigid hypotheses lack.
+    pub max_wrong_shares: [f64; 2],
     /// Most expectation-maximisation rounds (each a fit and a re-estimate).
     pub rounds: usize,
     /// Seed of the subset draws.
@@ -63,7 +75,7 @@ impl Default for RobustParams {
         Self {
             max_hypotheses: 60,
             min_scale_px: 1.0,
-            max_wrong_share: 0.4,
+            max_wrong_shares: [0.4, 0.5],
             rounds: 6,
             seed: 1,
         }
@@ -139,7 +151,7 @@ pub fn fit_full_perspective_robust(
                 })
                 .collect::<Vec<f64>>()
         };
-    let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>, Subset)> = None;
+    let mut best: BestPerShare<(Matrix3<f64>, Vector3<f64>)> = [None, None];
     for subset in subsets(&judged, weights, robust) {
         let Some(start) = affine_start(&mean, &rays, weights, &subset) else {
             continue;
@@ -153,25 +165,12 @@ pub fn fit_full_perspective_robust(
         );
         let (rotation, translation) =
             perspective_gauss_newton(&mean, &rays, &subset, rotation, translation);
-        let score = held_out_score(
-            &distances_of(&rotation, &translation, &mean),
-            weights,
-            &subset,
-            robust.max_wrong_share,
-        );
-        if score.is_finite() && best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, rotation, translation, subset));
-        }
+        let distances = distances_of(&rotation, &translation, &mean);
+        keep_best(&mut best, &distances, weights, subset, robust, || {
+            (rotation, translation)
+        });
     }
-    let Some((_, rotation, translation, subset)) = best else {
-        let fit = fit_full_perspective(model, pixels, weights, intrinsics, params);
-        return RobustFit {
-            fit,
-            outliers: Vec::new(),
-            scale_px: f64::NAN,
-        };
-    };
-    let start = FullPerspectiveFit {
+    let start = |(rotation, translation): (Matrix3<f64>, Vector3<f64>)| FullPerspectiveFit {
         rotation,
         translation_m: translation,
         coefficients: vec![0.0; model.modes.len()],
@@ -189,9 +188,8 @@ pub fn fit_full_perspective_robust(
         )
     };
     let mixture = Mixture::new(pixels, weights, 6 + model.modes.len(), robust);
-    let found = mixture.reweight(
-        start,
-        &subset,
+    let Some(found) = mixture.reweight_best(
+        best.map(|b| b.map(|b| b.map_start(start))),
         |fit: &FullPerspectiveFit| {
             distances_of(
                 &fit.rotation,
@@ -200,7 +198,14 @@ pub fn fit_full_perspective_robust(
             )
         },
         refit,
-    );
+    ) else {
+        let fit = fit_full_perspective(model, pixels, weights, intrinsics, params);
+        return RobustFit {
+            fit,
+            outliers: Vec::new(),
+            scale_px: f64::NAN,
+        };
+    };
     RobustFit {
         fit: refit(&found.state, &found.weights),
         outliers: found.outliers,
@@ -235,30 +240,24 @@ pub fn fit_weak_perspective_robust(
             .map(|(s, p)| (p - start.scale * start.rotation_rows * s - start.translation).norm())
             .collect::<Vec<f64>>()
     };
-    let mut best: Option<(f64, WeakPerspectiveStart, Subset)> = None;
+    let mut best: BestPerShare<WeakPerspectiveStart> = [None, None];
     for subset in subsets(&judged, weights, robust) {
         let Some(start) = affine_start(&mean, pixels, weights, &subset) else {
             continue;
         };
-        let score = held_out_score(
-            &distances_of(&start),
-            weights,
-            &subset,
-            robust.max_wrong_share,
-        );
-        if score.is_finite() && best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, start, subset));
-        }
+        let distances = distances_of(&start);
+        keep_best(&mut best, &distances, weights, subset, robust, || {
+            start.clone()
+        });
     }
-    let Some((_, mut start, subset)) = best else {
-        return plain();
+    let rigid = |mut start: WeakPerspectiveStart| {
+        start.coefficients = vec![0.0; model.modes.len()];
+        start
     };
-    start.coefficients = vec![0.0; model.modes.len()];
     // Scale, rotation (3) and translation (2) of the image, and the shape coefficients.
     let mixture = Mixture::new(pixels, weights, 6 + model.modes.len(), robust);
-    let found = mixture.reweight(
-        start,
-        &subset,
+    let Some(found) = mixture.reweight_best(
+        best.map(|b| b.map(|b| b.map_start(rigid))),
         distances_of,
         |start: &WeakPerspectiveStart, reweighted: &[f64]| {
             let refined = refine_weak_perspective(model, pixels, reweighted, params, start.clone());
@@ -269,12 +268,59 @@ pub fn fit_weak_perspective_robust(
                 coefficients: refined.coefficients,
             }
         },
-    );
+    ) else {
+        return plain();
+    };
     let fit = refine_weak_perspective(model, pixels, &found.weights, params, found.state);
     RobustFit {
         fit,
         outliers: found.outliers,
         scale_px: found.scale_px,
+    }
+}
+
+/// The best-scoring hypothesis under one of [`RobustParams::max_wrong_shares`].
+struct Best<S> {
+    score: f64,
+    start: S,
+    subset: Subset,
+    max_wrong_share: f64,
+}
+
+impl<S> Best<S> {
+    fn map_start<T>(self, f: impl FnOnce(S) -> T) -> Best<T> {
+        Best {
+            score: self.score,
+            start: f(self.start),
+            subset: self.subset,
+            max_wrong_share: self.max_wrong_share,
+        }
+    }
+}
+
+/// The best hypothesis under each of [`RobustParams::max_wrong_shares`], if any.
+type BestPerShare<S> = [Option<Best<S>>; 2];
+
+/// Scores a hypothesis (its keypoints' `distances`) under each wrong share and keeps it
+/// where it beats the best so far; `start` makes its state only then.
+fn keep_best<S>(
+    best: &mut BestPerShare<S>,
+    distances: &[f64],
+    weights: &[f64],
+    subset: Subset,
+    robust: &RobustParams,
+    start: impl Fn() -> S,
+) {
+    for (kept, share) in best.iter_mut().zip(robust.max_wrong_shares) {
+        let score = held_out_score(distances, weights, &subset, share);
+        if score.is_finite() && kept.as_ref().is_none_or(|b| score < b.score) {
+            *kept = Some(Best {
+                score,
+                start: start(),
+                subset,
+                max_wrong_share: share,
+            });
+        }
     }
 }
 
@@ -499,6 +545,17 @@ struct Reweighted<S> {
     outliers: Vec<usize>,
     scale_px: f64,
     weights: Vec<f64>,
+    /// Of the keypoints under the last estimate (see [`Mixture::log_likelihood`]).
+    log_likelihood: f64,
+}
+
+/// One expectation-maximisation's outcome: each keypoint's probability of being right,
+/// σ, the share of right keypoints and the degrees of freedom of a right one's t.
+struct Estimate {
+    posterior: Vec<f64>,
+    scale: f64,
+    right: f64,
+    dof: f64,
 }
 
 /// The mixture of right detections (Gaussian distances, per-axis σ) and wrong ones
@@ -545,7 +602,14 @@ impl<'a> Mixture<'a> {
     }
 
     /// Each keypoint's probability of being right under σ `scale` and share `right`.
-    fn posteriors(&self, distances: &[f64], counted: &[f64], scale: f64, right: f64) -> Vec<f64> {
+    fn posteriors(
+        &self,
+        distances: &[f64],
+        counted: &[f64],
+        scale: f64,
+        right: f64,
+        dof: f64,
+    ) -> Vec<f64> {
         distances
             .iter()
             .zip(counted)
@@ -553,10 +617,7 @@ impl<'a> Mixture<'a> {
                 if *w <= 0.0 || !d.is_finite() {
                     return 0.0;
                 }
-                let variance = scale * scale;
-                let gaussian =
-                    (-d * d / (2.0 * variance)).exp() / (std::f64::consts::TAU * variance);
-                let explained = right * gaussian;
+                let explained = right * right_density(*d, scale, dof);
                 explained / (explained + (1.0 - right) * self.wrong_density)
             })
             .collect()
@@ -564,24 +625,23 @@ impl<'a> Mixture<'a> {
 
     /// Expectation-maximisation of σ and the share of right keypoints among those with a
     /// positive weight in `counted`, from `scale`; `fitted` parameters were fitted to them.
-    /// Returns the probabilities of being right and σ.
-    fn estimate(
-        &self,
-        distances: &[f64],
-        counted: &[f64],
-        scale: f64,
-        fitted: usize,
-    ) -> (Vec<f64>, f64) {
+    fn estimate(&self, distances: &[f64], counted: &[f64], scale: f64, fitted: usize) -> Estimate {
         let mut scale = scale.max(self.robust.min_scale_px);
         let mut right = START_RIGHT_SHARE;
-        let mut posterior = self.posteriors(distances, counted, scale, right);
+        let mut dof = f64::INFINITY;
+        let mut posterior = self.posteriors(distances, counted, scale, right, dof);
         for _ in 0..EM_STEPS {
             let (mut count, mut weight, mut squared, mut total) = (0.0, 0.0, 0.0, 0.0);
             for ((d, w), p) in distances.iter().zip(counted).zip(&posterior) {
                 if *w > 0.0 && d.is_finite() {
                     count += p;
                     weight += w * p;
-                    squared += w * p * d * d;
+                    let latent = if dof.is_finite() {
+                        (dof + 2.0) / (dof + d * d / (scale * scale))
+                    } else {
+                        1.0
+                    };
+                    squared += w * p * latent * d * d;
                     total += w;
                 }
             }
@@ -599,9 +659,60 @@ impl<'a> Mixture<'a> {
                 .sqrt()
                 .max(self.robust.min_scale_px);
             right = (weight / total).clamp(MIN_RIGHT_SHARE, MAX_RIGHT_SHARE);
-            posterior = self.posteriors(distances, counted, scale, right);
+            dof = (components - fitted as f64).max(1.0);
+            posterior = self.posteriors(distances, counted, scale, right, dof);
         }
-        (posterior, scale)
+        Estimate {
+            posterior,
+            scale,
+            right,
+            dof,
+        }
+    }
+
+    /// The log-likelihood of the keypoints' `distances` under an estimated mixture, each
+    /// keypoint weighted by its confidence.
+    fn log_likelihood(&self, distances: &[f64], estimate: &Estimate) -> f64 {
+        let Estimate {
+            scale, right, dof, ..
+        } = *estimate;
+        distances
+            .iter()
+            .zip(self.weights)
+            .filter(|(_, w)| **w > 0.0)
+            .map(|(d, w)| {
+                let explained = if d.is_finite() {
+                    right * right_density(*d, scale, dof)
+                } else {
+                    0.0
+                };
+                w * (explained + (1.0 - right) * self.wrong_density).ln()
+            })
+            .sum()
+    }
+
+    /// Reweights from each distinct best hypothesis and keeps the outcome whose mixture
+    /// explains the keypoints more likely (both fit as many parameters); `None` without
+    /// any hypothesis.
+    fn reweight_best<S>(
+        &self,
+        best: BestPerShare<S>,
+        distances_of: impl Fn(&S) -> Vec<f64>,
+        refit: impl Fn(&S, &[f64]) -> S,
+    ) -> Option<Reweighted<S>> {
+        let [first, second] = best;
+        let second = second.filter(|s| first.as_ref().is_none_or(|f| f.subset != s.subset));
+        [first, second]
+            .into_iter()
+            .flatten()
+            .map(|b| self.reweight(b, &distances_of, &refit))
+            .reduce(|a, b| {
+                if b.log_likelihood > a.log_likelihood {
+                    b
+                } else {
+                    a
+                }
+            })
     }
 
     /// Fits with the confidences times the probabilities of being right until the outliers
@@ -609,42 +720,57 @@ impl<'a> Mixture<'a> {
     /// held-out keypoints give the first estimate (the subset's count as right).
     fn reweight<S>(
         &self,
-        start: S,
-        subset: &[usize],
+        best: Best<S>,
         distances_of: impl Fn(&S) -> Vec<f64>,
         refit: impl Fn(&S, &[f64]) -> S,
     ) -> Reweighted<S> {
-        let held_out = without(self.weights, subset);
-        let distances = distances_of(&start);
-        let first_scale = held_out_score(
-            &distances,
-            self.weights,
+        let Best {
+            start,
             subset,
-            self.robust.max_wrong_share,
-        ) / MEDIAN_OF_2D_DISTANCE;
-        let (mut posterior, mut scale) = self.estimate(&distances, &held_out, first_scale, 0);
-        for &j in subset {
-            posterior[j] = 1.0;
+            max_wrong_share,
+            ..
+        } = best;
+        let held_out = without(self.weights, &subset);
+        let mut distances = distances_of(&start);
+        let first_scale = held_out_score(&distances, self.weights, &subset, max_wrong_share)
+            / MEDIAN_OF_2D_DISTANCE;
+        let mut estimate = self.estimate(&distances, &held_out, first_scale, 0);
+        for &j in &subset {
+            estimate.posterior[j] = 1.0;
         }
         let mut state = start;
-        let mut outliers = self.outliers_of(&posterior);
+        let mut outliers = self.outliers_of(&estimate.posterior);
         for _ in 0..self.robust.rounds {
-            let reweighted = self.times(&posterior);
+            let reweighted = self.times(&estimate.posterior);
             state = refit(&state, &reweighted);
-            let distances = distances_of(&state);
-            (posterior, scale) =
-                self.estimate(&distances, self.weights, scale, self.fitted_parameters);
-            let now = self.outliers_of(&posterior);
+            distances = distances_of(&state);
+            estimate = self.estimate(
+                &distances,
+                self.weights,
+                estimate.scale,
+                self.fitted_parameters,
+            );
+            let now = self.outliers_of(&estimate.posterior);
             if now == outliers {
                 break;
             }
             outliers = now;
         }
+        let log_likelihood = self.log_likelihood(&distances, &estimate);
+        let posterior = estimate.posterior;
         Reweighted {
-            weights: self.times(&posterior),
+            // The outliers are left out of the last fit: the t's tail gives a wrong keypoint
+            // a small weight that would otherwise pull an exact fit off.
+            weights: self.times(
+                &posterior
+                    .iter()
+                    .map(|p| if *p < 0.5 { 0.0 } else { *p })
+                    .collect::<Vec<f64>>(),
+            ),
             state,
             outliers,
-            scale_px: scale,
+            scale_px: estimate.scale,
+            log_likelihood,
         }
     }
 
@@ -662,6 +788,19 @@ impl<'a> Mixture<'a> {
             .filter(|&j| self.weights[j] > 0.0 && posterior[j] < 0.5)
             .collect()
     }
+}
+
+/// The density of a right keypoint's distance `d` from its projection (per-axis σ
+/// `scale`, pixels): a two-dimensional Student t with `dof` degrees of freedom, or a
+/// Gaussian where `dof` is infinite.
+fn right_density(d: f64, scale: f64, dof: f64) -> f64 {
+    let variance = scale * scale;
+    let shape = if dof.is_finite() {
+        (1.0 + d * d / (dof * variance)).powf(-(dof + 2.0) / 2.0)
+    } else {
+        (-d * d / (2.0 * variance)).exp()
+    };
+    shape / (std::f64::consts::TAU * variance)
 }
 
 /// Expectation-maximisation steps per estimate.
