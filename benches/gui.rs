@@ -82,7 +82,7 @@ fn main() {
             .unwrap()
             .scene_view
             .camera
-            .yaw_rad += 0.5;
+            .orbit(glam::DVec2::new(80.0, 0.0), 480.0);
         harness.step();
         let still_ms = harness
             .state()
@@ -109,7 +109,7 @@ fn main() {
                 .unwrap()
                 .scene_view
                 .camera
-                .yaw_rad += 0.02;
+                .orbit(glam::DVec2::new(3.0, 0.0), 480.0);
             let t = Instant::now();
             harness.step();
             ui_ms.push(t.elapsed().as_secs_f64() * 1e3);

@@ -947,3 +947,134 @@ fn a_symmetric_object_from_another_recording_waits_for_a_placement_to_be_chosen(
     let record = &first.objects[0].extra["transfer"];
     assert_eq!(record["confident"], serde_json::Value::Bool(false));
 }
+
+/// The world point that pixel `pixel` of frame `frame` sees on the reconstruction, by the
+/// z-buffer renderer at the frame's pose and intrinsics.
+fn seen_by_frame(harness: &Harness<'static, KpaApp>, frame: usize, pixel: [u32; 2]) -> DVec3 {
+    let session = harness.state().session.as_ref().unwrap();
+    let k = session.sequence.intrinsics.value;
+    let pose = session.sequence.frames[frame].world_from_camera.unwrap();
+    let view = Renderer::new().render(
+        &session.scene.reconstruction,
+        &k,
+        &pose.inverse(),
+        PixelWindow::full(&k),
+        RenderOutputs::default(),
+    );
+    let depth = view
+        .depth_at(pixel[0], pixel[1])
+        .unwrap_or_else(|| panic!("frame {frame} sees no surface at pixel {pixel:?}"));
+    pose.transform_point3(k.unproject(
+        glam::DVec2::new(f64::from(pixel[0]), f64::from(pixel[1])),
+        f64::from(depth),
+    ))
+}
+
+fn assert_view_is_frame_camera(harness: &Harness<'static, KpaApp>, frame: usize) {
+    let session = harness.state().session.as_ref().unwrap();
+    let pose = session.sequence.frames[frame].world_from_camera.unwrap();
+    let view = session.scene_view.camera.world_from_camera();
+    assert!(
+        view.matrix3.abs_diff_eq(pose.matrix3, 1e-9),
+        "{view:?} vs {pose:?}"
+    );
+    assert!(view.translation.abs_diff_eq(pose.translation, 1e-9));
+    // On screen: what a pixel of the frame sees lies in the view along the same ray (the
+    // view's field of view is its own), and what the frame sees below its centre is below
+    // it there too (the view is not upside down).
+    let k = session.sequence.intrinsics.value;
+    let (cu, cv) = (k.cx_px.round() as u32, k.cy_px.round() as u32);
+    let rect = session.scene_view.rect();
+    let view_k = OrbitCamera::intrinsics(rect.width().round() as u32, rect.height().round() as u32);
+    let expected = |pixel: [u32; 2]| {
+        let ray = k.unproject(
+            glam::DVec2::new(f64::from(pixel[0]), f64::from(pixel[1])),
+            1.0,
+        );
+        let p = view_k.project(ray).unwrap();
+        rect.min + egui::vec2(p.x as f32 + 0.5, p.y as f32 + 0.5)
+    };
+    let centre = screen_position(harness, seen_by_frame(harness, frame, [cu, cv]));
+    assert!(
+        (centre - expected([cu, cv])).length() < 0.5,
+        "{centre:?} vs {:?}",
+        expected([cu, cv])
+    );
+    assert!(
+        (centre - rect.center()).length() < 10.0,
+        "{centre:?} vs {:?}",
+        rect.center()
+    );
+    let below = screen_position(harness, seen_by_frame(harness, frame, [cu, cv + 20]));
+    assert!(
+        (below - expected([cu, cv + 20])).length() < 0.5,
+        "{below:?}"
+    );
+    assert!(
+        below.y > centre.y + 50.0 && (below.x - centre.x).abs() < 1.0,
+        "{below:?}"
+    );
+}
+
+#[test]
+fn the_3d_view_starts_at_the_first_camera_and_views_from_the_frame_camera_in_a_tilted_world() {
+    let dir = tempfile::tempdir().unwrap();
+    // A world frame that is not z-up (as a SLAM system's first camera frame is not), and no
+    // annotation yet: the view must start from the first frame's own viewpoint.
+    let sequence = synth_into(dir.path(), "tilted", "gas_can", 5, true);
+    std::fs::remove_file(sequence.join("annotation.json")).unwrap();
+    let mut harness = harness(&sequence, &dir.path().join("settings.json"), false);
+    harness.run_steps(3);
+    assert_view_is_frame_camera(&harness, 0);
+
+    // Another frame, then "View from frame camera".
+    for _ in 0..3 {
+        harness.key_press(Key::ArrowRight);
+        harness.run_steps(2);
+    }
+    let frame = harness.state().session.as_ref().unwrap().frame;
+    assert_eq!(frame, 3);
+    harness.get_by_label("View from frame camera").click();
+    harness.run_steps(3);
+    assert_view_is_frame_camera(&harness, 3);
+
+    // Look up, away from the scene, and click where the view shows nothing: it says so
+    // and places nothing.
+    {
+        let session = harness.state_mut().session.as_mut().unwrap();
+        let pose = session.sequence.frames[3].world_from_camera.unwrap();
+        let looking_up = pose * glam::DAffine3::from_rotation_x(1.3);
+        session.scene_view.view_from(&looking_up, 1.0);
+    }
+    harness.run_steps(3);
+    let session = harness.state().session.as_ref().unwrap();
+    let size = scene_view_size(&harness);
+    let camera = session.scene_view.camera;
+    let k = OrbitCamera::intrinsics(size[0], size[1]);
+    let render = Renderer::new().render(
+        &session.scene.reconstruction,
+        &k,
+        &camera.world_from_camera().inverse(),
+        PixelWindow::full(&k),
+        RenderOutputs::default(),
+    );
+    let empty = (0..size[1])
+        .step_by(10)
+        .flat_map(|v| (0..size[0]).step_by(10).map(move |u| (u, v)))
+        .find(|&(u, v)| render.depth_at(u, v).is_none())
+        .expect("some of the view shows no surface");
+    let at = session.scene_view.rect().min + egui::vec2(empty.0 as f32 + 0.5, empty.1 as f32 + 0.5);
+    let keypoints_before: usize = annotation_of(&harness)
+        .objects
+        .iter()
+        .map(|o| o.keypoints.len())
+        .sum();
+    click_at(&mut harness, at);
+    harness.get_by_label(kpa::gui::app::MISSED_CLICK);
+    let keypoints_after: usize = annotation_of(&harness)
+        .objects
+        .iter()
+        .map(|o| o.keypoints.len())
+        .sum();
+    assert_eq!(keypoints_after, keypoints_before);
+}

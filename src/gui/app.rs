@@ -33,6 +33,10 @@ pub const EXPORT: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, K
 /// Frames per second of playback.
 const PLAYBACK_FPS: f64 = 30.0;
 
+/// What the 3D view says when a click meets no surface.
+pub const MISSED_CLICK: &str =
+    "The click missed the surface: nothing placed (a hole in the reconstruction, or background)";
+
 /// Object colours, by object index.
 pub const OBJECT_COLORS: [Color32; 6] = [
     Color32::from_rgb(255, 200, 40),
@@ -226,6 +230,7 @@ impl KpaApp {
             (Key::Space, Command::TogglePlay),
             (Key::Delete, Command::DeleteSelected),
             (Key::R, Command::ResetView),
+            (Key::C, Command::ViewFromFrameCamera),
             (Key::F1, Command::ShowTab(Tab::Scene)),
             (Key::F2, Command::ShowTab(Tab::Frame)),
             (Key::F3, Command::ShowTab(Tab::Review)),
@@ -326,6 +331,10 @@ fn apply_to_session(
         Command::TogglePlay => session.playing = !session.playing,
         Command::SetFrameMethod(method) => session.method = method,
         Command::ResetView => session.scene_view.reset(),
+        Command::ViewFromFrameCamera => session.view_from_frame_camera(),
+        Command::ClickMissed => {
+            session.click_note = Some(MISSED_CLICK.to_owned());
+        }
         Command::SelectObject(object) => session.active_object = Some(object),
         Command::SelectKeypoint { object, keypoint } => {
             session.selected = Some((object, keypoint));
@@ -339,7 +348,7 @@ fn apply_to_session(
             let position_m = if snap {
                 session.snap(position_m)
             } else {
-                session.last_snap = None;
+                session.click_note = None;
                 position_m
             };
             session.place_keypoint(library, position_m, normal);

@@ -43,6 +43,10 @@ pub enum Command {
     SetFrameMethod(RefineMethod),
     /// Put the 3D view back to its home view.
     ResetView,
+    /// Look at the scene from the camera of the frame shown in the frame view.
+    ViewFromFrameCamera,
+    /// A click in the 3D view met no surface: say so.
+    ClickMissed,
     /// Make an object the one keypoints are placed on.
     SelectObject(usize),
     /// Select a placed keypoint of an object.

@@ -30,11 +30,24 @@ pub fn scene_tab_ui(
         if ui.button("Reset view").on_hover_text("R").clicked() {
             commands.push(Command::ResetView);
         }
+        let has_pose = session
+            .sequence
+            .frames
+            .get(session.frame)
+            .is_some_and(|f| f.world_from_camera.is_some());
+        if ui
+            .add_enabled(has_pose, egui::Button::new("View from frame camera"))
+            .on_hover_text("C: look from the camera of the frame shown in the frame view")
+            .on_disabled_hover_text("This frame has no pose")
+            .clicked()
+        {
+            commands.push(Command::ViewFromFrameCamera);
+        }
         if session.picker.get().is_none() {
             ui.spinner();
             ui.label("building the picking BVH...");
         }
-        if let Some(snap) = &session.last_snap {
+        if let Some(snap) = &session.click_note {
             ui.label(snap);
         }
         if show_timings {
@@ -67,6 +80,9 @@ pub fn scene_tab_ui(
     if let Some((object, keypoint)) = response.clicked_marker {
         commands.push(Command::SelectObject(object));
         commands.push(Command::SelectKeypoint { object, keypoint });
+    }
+    if response.missed_surface {
+        commands.push(Command::ClickMissed);
     }
     if let Some(hit) = response.clicked_surface {
         commands.push(Command::PlaceKeypoint {

@@ -18,6 +18,10 @@ use crate::model::{Intrinsics, Reconstruction};
 /// Markers closer than this to the cursor are hit, points.
 pub const MARKER_HIT_RADIUS: f32 = 9.0;
 
+/// Cameras of the trajectory nearer the view's eye than this share of its distance to
+/// the target are not drawn.
+const NEAR_FRUSTUM_SHARE: f64 = 0.3;
+
 /// Renders slower than this drop to half resolution while the camera moves, ms.
 const INTERACTIVE_BUDGET_MS: f64 = 30.0;
 
@@ -55,6 +59,8 @@ pub struct SceneGeometry<'a> {
 pub struct SceneResponse {
     /// A click (no drag) on the surface, away from markers.
     pub clicked_surface: Option<SurfaceHit>,
+    /// A click (no drag) away from markers whose ray meets no surface.
+    pub missed_surface: bool,
     /// A click on a marker: (object, keypoint).
     pub clicked_marker: Option<(usize, usize)>,
     /// A selected marker being dragged along the surface, with the surface point under
@@ -85,27 +91,47 @@ pub struct SceneView {
     dragging: Option<(usize, usize)>,
 }
 
+/// Where the 3D view starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HomeView {
+    /// The annotated keypoints' box (world frame, metres): framed, grown by a margin.
+    pub focus_m: Option<(DVec3, DVec3)>,
+    /// The scene's up direction, world frame.
+    pub up: DVec3,
+    /// The recording's first camera and how far in front of it its scene lies (metres):
+    /// the view starts from its viewpoint, as the recording does.
+    pub first_camera: Option<(DAffine3, f64)>,
+}
+
 impl SceneView {
-    /// A view with `up` vertical framing `focus_m` (the annotated keypoints, grown by a
-    /// margin) when given, else the whole reconstruction.
+    /// A view from the first camera's viewpoint when there is one, else from above with
+    /// `up` vertical; framing the focus when given, else showing what the first camera
+    /// saw (or the whole reconstruction).
     #[must_use]
-    pub fn new(
-        reconstruction: &Reconstruction,
-        focus_m: Option<(DVec3, DVec3)>,
-        up: DVec3,
-    ) -> Self {
-        let (lo, hi) = focus_m
-            .map(|(lo, hi)| {
-                let margin = DVec3::splat(((hi - lo).length() * 0.5).max(0.1));
-                (lo - margin, hi + margin)
-            })
-            .or_else(|| {
-                reconstruction
-                    .bounding_box_m()
-                    .map(|(lo, hi)| (lo.as_dvec3(), hi.as_dvec3()))
-            })
-            .unwrap_or((DVec3::splat(-0.5), DVec3::splat(0.5)));
-        let home = OrbitCamera::framing(lo, hi, up);
+    pub fn new(reconstruction: &Reconstruction, start: HomeView) -> Self {
+        let focus = start.focus_m.map(|(lo, hi)| {
+            let margin = DVec3::splat(((hi - lo).length() * 0.5).max(0.1));
+            (lo - margin, hi + margin)
+        });
+        let home = match (start.first_camera, focus) {
+            (Some((pose, _)), Some((lo, hi))) => {
+                let mut camera = OrbitCamera::from_pose(&pose, 1.0, start.up);
+                camera.target_m = (lo + hi) * 0.5;
+                camera.distance_m = OrbitCamera::framing_distance_m(lo, hi);
+                camera
+            }
+            (Some((pose, distance_m)), None) => OrbitCamera::from_pose(&pose, distance_m, start.up),
+            (None, _) => {
+                let (lo, hi) = focus
+                    .or_else(|| {
+                        reconstruction
+                            .bounding_box_m()
+                            .map(|(lo, hi)| (lo.as_dvec3(), hi.as_dvec3()))
+                    })
+                    .unwrap_or((DVec3::splat(-0.5), DVec3::splat(0.5)));
+                OrbitCamera::framing(lo, hi, start.up)
+            }
+        };
         Self {
             camera: home,
             home,
@@ -129,6 +155,12 @@ impl SceneView {
     /// Back to the initial view.
     pub fn reset(&mut self) {
         self.camera = self.home;
+    }
+
+    /// The view of a recording's camera at `world_from_camera`, orbiting the point
+    /// `distance_m` in front of it.
+    pub fn view_from(&mut self, world_from_camera: &DAffine3, distance_m: f64) {
+        self.camera = OrbitCamera::from_pose(world_from_camera, distance_m, self.camera.up);
     }
 
     /// Where a world point appears on screen, if in front of the camera.
@@ -226,6 +258,7 @@ impl SceneView {
             } else if let Some(picker) = picker {
                 let (origin, direction) = self.ray_at(pointer);
                 result.clicked_surface = picker.cast(origin, direction);
+                result.missed_surface = result.clicked_surface.is_none();
             }
         }
 
@@ -389,9 +422,15 @@ impl SceneView {
             let pixel = k.project(c)?;
             Some(self.rect.min + Vec2::new(pixel.x as f32 + 0.5, pixel.y as f32 + 0.5))
         };
+        let eye = self.camera.eye_m();
+        let too_near_m = NEAR_FRUSTUM_SHARE * self.camera.distance_m;
         for (i, pose) in trajectory.poses.iter().enumerate() {
             let current = trajectory.current == Some(i);
             if !current && i % trajectory.stride.max(1) != 0 {
+                continue;
+            }
+            // Seen from a recording's camera, it and its neighbours would frame the view.
+            if pose.translation.distance(eye) < too_near_m {
                 continue;
             }
             let color = if current {

@@ -11,7 +11,7 @@ use crate::gui::document::Document;
 use crate::gui::frame_view::{FrameRequest, FrameWorker, PreparedFrame};
 use crate::gui::jobs::{DriftJob, DriftSample, ExportJob, ReviewJob};
 use crate::gui::picking::SurfacePicker;
-use crate::gui::scene_view::{SceneView, Trajectory};
+use crate::gui::scene_view::{HomeView, SceneView, Trajectory};
 use crate::io::annotation::ANNOTATION_FILE;
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::{OpenOptions, Sequence};
@@ -75,8 +75,9 @@ pub struct Session {
     pub rename_problem: Option<((usize, usize), String)>,
     /// The keypoint to place next when the user picked one out of order.
     pub armed: Option<String>,
-    /// What the last Shift+click snapped to, in words.
-    pub last_snap: Option<String>,
+    /// What the last click in the 3D view did, in words: what a Shift+click snapped to, or
+    /// that a click missed the surface.
+    pub click_note: Option<String>,
     /// The keypoint being dragged: (object, keypoint, where, the surface normal there).
     pub dragged: Option<(usize, usize, DVec3, DVec3)>,
     /// Export in progress.
@@ -137,9 +138,25 @@ impl Session {
             .iter()
             .filter_map(|f| f.world_from_camera)
             .collect();
-        let up = scene_up(&poses);
-        let focus = document.annotation().keypoint_bounds_m();
-        let scene_view = SceneView::new(&scene.reconstruction, focus, up);
+        let first_camera = sequence
+            .labelable_frames()
+            .next()
+            .and_then(|(_, frame)| frame.world_from_camera)
+            .or_else(|| poses.first().copied())
+            .map(|pose| {
+                (
+                    pose,
+                    scene_distance_m(&sequence, &scene.reconstruction, &pose),
+                )
+            });
+        let scene_view = SceneView::new(
+            &scene.reconstruction,
+            HomeView {
+                focus_m: document.annotation().keypoint_bounds_m(),
+                up: scene_up(&poses),
+                first_camera,
+            },
+        );
         let trajectory = Trajectory {
             stride: (poses.len() / 40).max(1),
             poses,
@@ -180,7 +197,7 @@ impl Session {
             selected: None,
             rename_problem: None,
             armed: None,
-            last_snap: None,
+            click_note: None,
             dragged: None,
             export: None,
             export_message: None,
@@ -196,6 +213,20 @@ impl Session {
             reference_overlay: None,
             problems,
         })
+    }
+
+    /// Puts the 3D view at the camera of the frame shown, if it has a pose.
+    pub fn view_from_frame_camera(&mut self) {
+        let Some(pose) = self
+            .sequence
+            .frames
+            .get(self.frame)
+            .and_then(|f| f.world_from_camera)
+        else {
+            return;
+        };
+        let distance_m = scene_distance_m(&self.sequence, &self.scene.reconstruction, &pose);
+        self.scene_view.view_from(&pose, distance_m);
     }
 
     /// Asks the worker for the frame shown, if it is not what it has.
@@ -309,19 +340,19 @@ impl Session {
     }
 
     /// The feature a Shift+click at `position_m` snaps to (within twice the normal test's
-    /// radius), saying what it found in `last_snap`; the click itself when nothing is near.
+    /// radius), saying what it found in `click_note`; the click itself when nothing is near.
     pub fn snap(&mut self, position_m: DVec3) -> DVec3 {
         use crate::geometry::snapping::snap_to_feature;
         let radius_m = 2.0 * self.scene.params.visibility.min_normal_radius_m;
         if let Some(snap) = snap_to_feature(&self.scene.reconstruction, position_m, radius_m) {
-            self.last_snap = Some(format!(
+            self.click_note = Some(format!(
                 "snapped to the {} {:.1} mm from the click",
                 snap.kind.words(),
                 1000.0 * snap.distance_m
             ));
             snap.position_m
         } else {
-            self.last_snap = Some(format!(
+            self.click_note = Some(format!(
                 "nothing to snap to within {:.0} mm",
                 1000.0 * radius_m
             ));
@@ -403,6 +434,25 @@ fn unique_instance(annotation: &Annotation, class: &str) -> String {
         .map(|i| format!("{class}-{i}"))
         .find(|name| annotation.objects.iter().all(|o| &o.instance != name))
         .unwrap_or_else(|| class.to_owned())
+}
+
+/// How far in front of a camera at `world_from_camera` the recorded scene lies, metres:
+/// the recording's median depth, else the depth of the reconstruction's centre.
+fn scene_distance_m(
+    sequence: &Sequence,
+    reconstruction: &crate::model::Reconstruction,
+    world_from_camera: &glam::DAffine3,
+) -> f64 {
+    sequence.median_depth_m.unwrap_or_else(|| {
+        reconstruction.bounding_box_m().map_or(1.0, |(lo, hi)| {
+            let centre = (lo.as_dvec3() + hi.as_dvec3()) * 0.5;
+            world_from_camera
+                .inverse()
+                .transform_point3(centre)
+                .z
+                .max(0.3)
+        })
+    })
 }
 
 /// The scene's up direction: the mean of the cameras' "up" (−y) axes, as people hold
