@@ -1078,3 +1078,77 @@ fn the_3d_view_starts_at_the_first_camera_and_views_from_the_frame_camera_in_a_t
         .sum();
     assert_eq!(keypoints_after, keypoints_before);
 }
+
+#[test]
+fn without_a_file_dialog_the_window_says_so_and_opens_a_typed_path_with_completion() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let settings = dir.path().join("settings");
+    std::fs::create_dir(&settings).unwrap();
+    // The recent list names a folder that has been deleted since.
+    let gone = dir.path().join("gone-sequence");
+    std::fs::write(
+        settings.join("recent.json"),
+        serde_json::to_string(&[&gone]).unwrap(),
+    )
+    .unwrap();
+    let mut harness = Harness::builder()
+        .with_size(WINDOW)
+        .with_max_steps(1000)
+        .build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, None, Some(&settings)));
+    harness.state_mut().native_dialogs = false;
+    harness.run_steps(2);
+    assert!(
+        harness
+            .query_by_label(&gone.display().to_string())
+            .is_none()
+    );
+
+    // Ctrl+O finds no dialog: the prompt says so and takes a typed path.
+    harness.key_press_modifiers(Modifiers::COMMAND, Key::O);
+    harness.run_steps(3);
+    harness.get_by_label(kpa::gui::dialogs::NO_DIALOG);
+    let root = format!("{}/", dir.path().display());
+    type_into(&mut harness, "folder", &format!("{root}cra"));
+    // Tab completes as far as the folders agree (one here), the cursor at the end.
+    harness.key_press(Key::Tab);
+    harness.run_steps(2);
+    assert_eq!(
+        harness.state().open_prompt.as_ref().unwrap().text,
+        format!("{root}crate-mesh/")
+    );
+    // A completion is listed for what is typed and fills the field when clicked.
+    type_into(&mut harness, "folder", &format!("{root}crate-mesh/synth"));
+    harness
+        .get_by_label(&format!("{root}crate-mesh/synthetic/"))
+        .click();
+    harness.run_steps(2);
+    assert_eq!(
+        harness.state().open_prompt.as_ref().unwrap().text,
+        format!("{root}crate-mesh/synthetic/")
+    );
+    // A path that is no folder is refused in words; the right one opens.
+    type_into(
+        &mut harness,
+        "folder",
+        &format!("{root}crate-mesh/nothing-here"),
+    );
+    harness.get_by_label("Open").click();
+    harness.run_steps(2);
+    harness.get_by_label_contains("is not a folder");
+    type_into(&mut harness, "folder", &format!("{root}crate-mesh"));
+    harness.get_by_label("Open").click();
+    harness.run_steps(3);
+    let app = harness.state();
+    assert!(app.open_prompt.is_none());
+    assert_eq!(app.session.as_ref().unwrap().root, sequence);
+
+    // A Browse button without a dialog says so under its field.
+    harness
+        .get_by_label("Bring keypoints from another recording")
+        .click();
+    harness.run_steps(2);
+    harness.get_by_label("Browse...").click();
+    harness.run_steps(2);
+    harness.get_by_label(kpa::gui::dialogs::NO_DIALOG);
+}

@@ -11,7 +11,9 @@ use egui::{Color32, Key, KeyboardShortcut, Modifiers, RichText};
 
 use crate::export::run::ExportOptions;
 use crate::gui::command::{Command, Commands};
+use crate::gui::dialogs::{NO_DIALOG, PathKind, Picked, pick};
 use crate::gui::jobs::{DriftJob, ExportJob, ReconstructJob, ReviewJob, TransferJob};
+use crate::gui::open_prompt::OpenPrompt;
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::{Session, default_reference};
 use crate::gui::widgets::WidgetState;
@@ -90,6 +92,10 @@ pub struct KpaApp {
     /// Show render and preparation times and the active time (off for image snapshots,
     /// whose pixels must not depend on the machine's speed).
     pub show_timings: bool,
+    /// Use the system's file dialogs (off in tests, which must not open one).
+    pub native_dialogs: bool,
+    /// The typed-path prompt for opening a sequence, while shown.
+    pub open_prompt: Option<OpenPrompt>,
 }
 
 /// Take a screenshot of the window once the sequence is open and its views are ready,
@@ -140,6 +146,8 @@ impl KpaApp {
             last_frame: None,
             screenshot: None,
             show_timings: true,
+            native_dialogs: true,
+            open_prompt: None,
         };
         if let Some(path) = sequence {
             app.open(ctx, path);
@@ -147,11 +155,22 @@ impl KpaApp {
         app
     }
 
+    /// The typed-path prompt, starting from the folder of the last sequence opened.
+    fn new_open_prompt(&self, note: Option<String>) -> OpenPrompt {
+        let start = self
+            .recent
+            .existing()
+            .next()
+            .and_then(|p| p.parent().map(Path::to_path_buf));
+        OpenPrompt::new(start, note)
+    }
+
     /// Opens a sequence folder, replacing the open one; problems go to `open_error`.
     pub fn open(&mut self, ctx: &egui::Context, path: &Path) {
         match Session::open(path, &self.library, ctx) {
             Ok(session) => {
                 self.recent.add(path);
+                self.open_prompt = None;
                 self.widgets = WidgetState::for_sequence(
                     session.document.annotation(),
                     &self.library,
@@ -263,13 +282,20 @@ impl KpaApp {
         match command {
             Command::Open(path) => self.open(ctx, &path),
             Command::PickAndOpen => {
-                if let Some(folder) = rfd::FileDialog::new()
-                    .set_title("Open a sequence folder")
-                    .pick_folder()
-                {
-                    self.open(ctx, &folder);
+                match pick(
+                    PathKind::Folder,
+                    "Open a sequence folder",
+                    self.native_dialogs,
+                ) {
+                    Picked::Path(folder) => self.open(ctx, &folder),
+                    Picked::Cancelled => {}
+                    Picked::Unavailable => {
+                        self.open_prompt = Some(self.new_open_prompt(Some(NO_DIALOG.to_owned())));
+                    }
                 }
             }
+            Command::ShowOpenPrompt => self.open_prompt = Some(self.new_open_prompt(None)),
+            Command::CloseOpenPrompt => self.open_prompt = None,
             Command::DismissOpenError => {
                 self.open_error = None;
                 self.reconstruct_offer = None;
@@ -460,6 +486,8 @@ fn apply_to_session(
         }
         Command::Open(_)
         | Command::PickAndOpen
+        | Command::ShowOpenPrompt
+        | Command::CloseOpenPrompt
         | Command::DismissOpenError
         | Command::Reconstruct(_)
         | Command::CancelReconstruct
@@ -673,8 +701,14 @@ impl eframe::App for KpaApp {
             tab,
             commands,
             show_timings,
+            native_dialogs,
+            open_prompt,
             ..
         } = self;
+        widgets.native_dialogs = *native_dialogs;
+        if let Some(prompt) = open_prompt.as_mut() {
+            crate::gui::open_prompt::open_prompt_ui(ui.ctx(), prompt, commands);
+        }
         let reconstruction = ReconstructionState {
             offer: reconstruct_offer.as_deref(),
             job: reconstruct_job.as_ref(),
@@ -760,7 +794,10 @@ fn welcome_ui(
             ui.label(RichText::new(error).color(Color32::RED));
         }
         reconstruction_ui(ui, reconstruction, commands);
-        for path in &recent.paths {
+        if ui.button("Open by path...").clicked() {
+            commands.push(Command::ShowOpenPrompt);
+        }
+        for path in recent.existing() {
             if ui.link(path.display().to_string()).clicked() {
                 commands.push(Command::Open(path.clone()));
             }

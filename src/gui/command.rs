@@ -15,8 +15,13 @@ use crate::refine::RefineMethod;
 pub enum Command {
     /// Open a sequence folder, replacing the open one.
     Open(PathBuf),
-    /// Ask for a folder with the native dialog, then open it.
+    /// Ask for a folder with the native dialog, then open it; where none can be shown,
+    /// ask for a typed path.
     PickAndOpen,
+    /// Ask for a typed path to a sequence folder.
+    ShowOpenPrompt,
+    /// Close the typed-path prompt.
+    CloseOpenPrompt,
     /// Hide the message of a failed open.
     DismissOpenError,
     /// Make a reconstruction for the sequence in this folder (it has none), then open it.

@@ -24,13 +24,18 @@ pub fn menu_bar_ui(
             {
                 commands.push(Command::PickAndOpen);
             }
+            if ui.button("Open by path...").clicked() {
+                commands.push(Command::ShowOpenPrompt);
+            }
             ui.menu_button("Recent", |ui| {
-                for path in &recent.paths {
+                let mut any = false;
+                for path in recent.existing() {
+                    any = true;
                     if ui.button(path.display().to_string()).clicked() {
                         commands.push(Command::Open(path.clone()));
                     }
                 }
-                if recent.paths.is_empty() {
+                if !any {
                     ui.label("none yet");
                 }
             });

@@ -5,12 +5,15 @@
 
 pub mod app;
 pub mod command;
+pub mod dialogs;
 pub mod document;
 pub mod frame_tab;
 pub mod frame_view;
 pub mod jobs;
 pub mod menu_bar;
+pub mod open_prompt;
 pub mod orbit;
+pub mod path_field;
 pub mod picking;
 pub mod recent;
 pub mod review_tab;

@@ -39,6 +39,12 @@ impl RecentSequences {
         Self { file, paths }
     }
 
+    /// The listed folders that still exist, newest first (a folder moved or deleted since
+    /// is not offered).
+    pub fn existing(&self) -> impl Iterator<Item = &PathBuf> {
+        self.paths.iter().filter(|p| p.is_dir())
+    }
+
     /// Puts `path` first and saves the list (atomically; a failure only loses the list).
     pub fn add(&mut self, path: &Path) {
         let path = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
@@ -73,5 +79,10 @@ mod tests {
             again.paths,
             vec![PathBuf::from("/data/a"), PathBuf::from("/data/b")]
         );
+        // Folders that are gone are not offered.
+        let here = dir.path().join("here");
+        std::fs::create_dir(&here).expect("mkdir");
+        recent.add(&here);
+        assert_eq!(recent.existing().collect::<Vec<_>>(), vec![&here]);
     }
 }

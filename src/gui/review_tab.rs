@@ -6,9 +6,16 @@ use std::path::PathBuf;
 use egui::{Color32, RichText};
 
 use crate::gui::command::{Command, Commands};
+use crate::gui::dialogs::PathKind;
+use crate::gui::path_field::path_field;
 use crate::gui::session::Session;
 use crate::gui::widgets::WidgetState;
 use crate::refine::RefineMethod;
+
+/// The reference file's field.
+const REFERENCE_LABEL: &str = "reference (COCO keypoints)";
+/// What the reference file is.
+const REFERENCE_KIND: PathKind = PathKind::File("COCO JSON", &["json"]);
 
 /// Draws the review tab: the reference file, the tables, the histogram and the worst
 /// frames (a click opens one in the frame view).
@@ -18,14 +25,21 @@ pub fn review_tab_ui(
     widgets: &mut WidgetState,
     commands: &mut Commands,
 ) {
+    path_field(
+        ui,
+        REFERENCE_LABEL,
+        &mut widgets.review_reference_text,
+        REFERENCE_KIND,
+        360.0,
+    );
+    widgets.no_dialog_note(ui, REFERENCE_LABEL);
     ui.horizontal(|ui| {
-        let label = ui.label("reference (COCO keypoints)");
-        ui.add(egui::TextEdit::singleline(&mut widgets.review_reference_text).desired_width(360.0))
-            .labelled_by(label.id);
         if ui.button("Browse...").clicked()
-            && let Some(file) = rfd::FileDialog::new()
-                .add_filter("COCO JSON", &["json"])
-                .pick_file()
+            && let Some(file) = widgets.browse(
+                REFERENCE_LABEL,
+                REFERENCE_KIND,
+                "Manual labels to review against",
+            )
         {
             widgets.review_reference_text = file.display().to_string();
         }

@@ -5,6 +5,8 @@ use egui::{Color32, RichText};
 
 use crate::gui::app::{EXPORT, OBJECT_COLORS};
 use crate::gui::command::{Command, Commands};
+use crate::gui::dialogs::PathKind;
+use crate::gui::path_field::path_field;
 use crate::gui::session::{Session, keypoint_names_of};
 use crate::gui::widgets::WidgetState;
 use crate::io::class_schema::ClassLibrary;
@@ -88,19 +90,23 @@ fn transfer_section(
     egui::CollapsingHeader::new("Bring keypoints from another recording")
         .default_open(session.transfer.is_some() || session.transfer_offer.is_some())
         .show(ui, |ui| {
-            ui.horizontal(|ui| {
-                let label = ui.label("from");
-                ui.add(
-                    egui::TextEdit::singleline(&mut widgets.transfer_source_text)
-                        .desired_width(150.0),
+            path_field(
+                ui,
+                "from",
+                &mut widgets.transfer_source_text,
+                PathKind::Folder,
+                200.0,
+            );
+            if ui.button("Browse...").clicked()
+                && let Some(folder) = widgets.browse(
+                    "from",
+                    PathKind::Folder,
+                    "The recording to bring keypoints from",
                 )
-                .labelled_by(label.id);
-                if ui.button("Browse...").clicked()
-                    && let Some(folder) = rfd::FileDialog::new().pick_folder()
-                {
-                    widgets.transfer_source_text = folder.display().to_string();
-                }
-            });
+            {
+                widgets.transfer_source_text = folder.display().to_string();
+            }
+            widgets.no_dialog_note(ui, "from");
             let ready =
                 session.transfer.is_none() && !widgets.transfer_source_text.trim().is_empty();
             if ui

@@ -1,6 +1,9 @@
 //! What the window's widgets hold between frames (text fields and choices), apart from
 //! the document and the session they act on.
 
+use std::path::PathBuf;
+
+use crate::gui::dialogs::{NO_DIALOG, PathKind, Picked, pick};
 use crate::io::class_schema::ClassLibrary;
 use crate::model::annotation::Annotation;
 use crate::refine::RefineMethod;
@@ -31,6 +34,35 @@ pub struct WidgetState {
     pub review_class: Option<String>,
     /// The recording to bring keypoints from, as typed.
     pub transfer_source_text: String,
+    /// Whether Browse buttons may show the system's dialog (the app sets it each frame).
+    pub native_dialogs: bool,
+    /// The label of the path field whose Browse found no dialog to show.
+    pub no_dialog_for: Option<&'static str>,
+}
+
+impl WidgetState {
+    /// Browse for the path field labelled `label` holding `text`: the system's dialog,
+    /// or, where none can be shown, a note under the field (see [`Self::no_dialog_for`]).
+    pub fn browse(&mut self, label: &'static str, kind: PathKind, title: &str) -> Option<PathBuf> {
+        match pick(kind, title, self.native_dialogs) {
+            Picked::Path(path) => {
+                self.no_dialog_for = None;
+                Some(path)
+            }
+            Picked::Cancelled => None,
+            Picked::Unavailable => {
+                self.no_dialog_for = Some(label);
+                None
+            }
+        }
+    }
+
+    /// Says under the field labelled `label` that its Browse found no dialog, if it did.
+    pub fn no_dialog_note(&self, ui: &mut egui::Ui, label: &str) {
+        if self.no_dialog_for == Some(label) {
+            ui.label(egui::RichText::new(NO_DIALOG).color(egui::Color32::from_rgb(255, 190, 80)));
+        }
+    }
 }
 
 impl WidgetState {
