@@ -121,7 +121,11 @@ fn open_window(cli: &Cli) -> anyhow::Result<()> {
         };
         ScreenshotPlan::new(path, tab)
     });
-    kpa::gui::run(cli.sequence.as_deref(), screenshot)
+    kpa::gui::run(
+        cli.sequence.as_deref(),
+        screenshot,
+        &cli.export_options.class_folders,
+    )
 }
 
 /// Built without the window: say so, and how to label headlessly.

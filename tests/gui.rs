@@ -1152,3 +1152,63 @@ fn without_a_file_dialog_the_window_says_so_and_opens_a_typed_path_with_completi
     harness.run_steps(2);
     harness.get_by_label(kpa::gui::dialogs::NO_DIALOG);
 }
+
+#[test]
+fn a_class_typed_in_one_sequence_is_saved_and_offered_in_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = copy_sample(dir.path());
+    let second = synth_into(dir.path(), "second", "gas_can", 2, false);
+    let settings = dir.path().join("settings");
+    let mut window = harness(&first, &settings, false);
+    window.get_by_label("New class").click();
+    window.run_steps(2);
+    type_into(&mut window, "class name", "mug");
+    type_into(
+        &mut window,
+        "keypoints, comma separated",
+        "rim_front, handle_top, base",
+    );
+    window.get_by_label("Add object of new class").click();
+    window.run_steps(3);
+    window
+        .get_by_label("Save class \"mug\" for other sequences")
+        .click();
+    window.run_steps(3);
+    let saved = settings.join("classes/mug.toml");
+    window.get_by_label_contains("offered in every sequence");
+    let schema = kpa::io::class_schema::parse_class_schema(
+        &saved,
+        &std::fs::read_to_string(&saved).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(schema.keypoints, ["rim_front", "handle_top", "base"]);
+    // Saved once; the button is gone since the class is now known.
+    assert!(
+        window
+            .query_by_label("Save class \"mug\" for other sequences")
+            .is_none()
+    );
+
+    // A new window on another sequence offers it, with its keypoints.
+    drop(window);
+    let mut window = harness(&second, &settings, false);
+    window.get_by_label("class").click();
+    window.run_steps(3);
+    window.get_by_label("mug").click();
+    window.run_steps(3);
+    window.get_by_label("Add object").click();
+    window.run_steps(3);
+    let annotation = annotation_of(&window);
+    let mug = annotation
+        .objects
+        .iter()
+        .find(|o| o.class == "mug")
+        .unwrap();
+    let library = &window.state().library;
+    assert_eq!(
+        kpa::model::keypoint_list::KeypointList::of(mug, library.get("mug")).names,
+        ["rim_front", "handle_top", "base"]
+    );
+    // The 3D view asks for its first keypoint.
+    window.get_by_label_contains("place “rim_front”");
+}

@@ -145,3 +145,94 @@ fn a_name_placed_twice_is_an_error_that_names_the_object_and_stops_the_export() 
     );
     assert!(!dir.path().join("out/crate-mesh").exists());
 }
+
+/// `kpa` with its settings folder (and so its user classes) in `config`.
+fn kpa_with_config(config: &Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_kpa"))
+        .args(args)
+        .env("KPA_CONFIG_DIR", config)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn the_users_classes_and_classes_folders_give_a_class_its_keypoint_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = common::sample(dir.path(), "gas-can-surfels");
+    let seq = sequence.to_str().unwrap();
+    // The object's class is one kpa does not ship: its list comes from a user's schema.
+    let path = sequence.join("annotation.json");
+    let mut annotation: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    annotation["objects"][0]["class"] = "jerrycan".into();
+    let mut names: Vec<String> = annotation["objects"][0]["keypoints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| k["name"].as_str().unwrap().to_owned())
+        .collect();
+    std::fs::write(&path, annotation.to_string()).unwrap();
+    names.reverse();
+    let schema = |names: &[String]| {
+        format!(
+            "name = \"jerrycan\"\nkeypoints = [{}]\n",
+            names
+                .iter()
+                .map(|n| format!("\"{n}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    let config = dir.path().join("config");
+    std::fs::create_dir_all(config.join("classes")).unwrap();
+    std::fs::write(config.join("classes/jerrycan.toml"), schema(&names)).unwrap();
+    std::fs::write(config.join("classes/broken.toml"), "name = [").unwrap();
+
+    // The user's folder is read by every command; its broken file is named, not fatal.
+    let info = kpa_with_config(&config, &["info", seq]);
+    let said = text(&info);
+    assert!(info.status.success(), "{said}");
+    assert!(said.contains("broken.toml"), "{said}");
+    let out = dir.path().join("out");
+    let export = |extra: &[&str]| {
+        let mut args = vec![
+            "--export",
+            seq,
+            "--out",
+            out.to_str().unwrap(),
+            "--refine",
+            "none",
+            "--formats",
+            "coco",
+            "--force",
+        ];
+        args.extend_from_slice(extra);
+        let run = kpa_with_config(&config, &args);
+        assert!(run.status.success(), "{}", text(&run));
+        let coco: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("gas-can-surfels/coco.json")).unwrap())
+                .unwrap();
+        coco["categories"][0]["keypoints"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| k.as_str().unwrap().to_owned())
+            .collect::<Vec<String>>()
+    };
+    assert_eq!(export(&[]), names);
+
+    // A --classes folder replaces the user's class of the same name.
+    let project = dir.path().join("project-classes");
+    std::fs::create_dir(&project).unwrap();
+    names.rotate_left(3);
+    std::fs::write(project.join("jerrycan.toml"), schema(&names)).unwrap();
+    assert_eq!(export(&["--classes", project.to_str().unwrap()]), names);
+
+    // A --classes folder that does not read is an error that names it.
+    let missing = dir.path().join("no-such-classes");
+    let run = kpa_with_config(
+        &config,
+        &["--export", seq, "--classes", missing.to_str().unwrap()],
+    );
+    common::fails_saying(&run, &["no-such-classes"]);
+}

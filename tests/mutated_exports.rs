@@ -95,6 +95,7 @@ fn info_and_export_survive_mutated_inputs_and_only_label_readable_frames() {
                     },
                     json: false,
                     verify: false,
+                    class_folders: Vec::new(),
                 };
                 kpa::cli::info::report(&args).map(|r| kpa::cli::info::format_text(&r))
             });

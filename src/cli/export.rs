@@ -19,6 +19,11 @@ pub struct ExportArgs {
     /// Trajectory to use instead of the discovered one.
     #[arg(long, value_name = "FILE")]
     pub trajectory: Option<PathBuf>,
+    /// A folder of class schemas (`*.toml`) beside the built-in ones and the user's
+    /// (`~/.config/kpa/classes`); repeat for more. Later ones replace classes of the
+    /// same name.
+    #[arg(long = "classes", value_name = "DIR")]
+    pub class_folders: Vec<PathBuf>,
     /// Drift refinement.
     #[arg(long, value_enum, default_value_t = RefineMethod::Icp)]
     pub refine: RefineMethod,
@@ -80,7 +85,15 @@ pub struct ExportCommand {
 /// succeeded.
 #[must_use]
 pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
+    let classes = match super::class_library(&args.class_folders) {
+        Ok(classes) => classes,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            return false;
+        }
+    };
     let options = ExportOptions {
+        classes,
         out: args.out.clone(),
         annotation: args.annotation.clone(),
         trajectory: args.trajectory.clone(),

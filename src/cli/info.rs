@@ -21,6 +21,9 @@ pub struct InfoArgs {
     /// Decode every frame (slow) instead of a sample, to find every corrupt image.
     #[arg(long)]
     pub verify: bool,
+    /// A folder of class schemas beside the built-in ones and the user's; repeatable.
+    #[arg(long = "classes", value_name = "DIR")]
+    pub class_folders: Vec<PathBuf>,
 }
 
 /// What `kpa info` reports; also its JSON form.
@@ -119,7 +122,16 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
         }
         report
     });
-    check_annotation(&mut sequence);
+    // A --classes folder that does not read is reported like any other problem; the
+    // annotation is then checked against the classes that did.
+    let library = super::class_library(&args.class_folders).unwrap_or_else(|error| {
+        sequence
+            .problems
+            .push(Problem::error(None, None, error.to_string()));
+        super::class_library(&[])
+            .unwrap_or_else(|_| crate::io::class_schema::ClassLibrary::built_in())
+    });
+    check_annotation(&mut sequence, &library);
     let k = sequence.intrinsics.value;
     Ok(InfoReport {
         sequence: sequence.root.clone(),
@@ -143,7 +155,7 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
 
 /// Checks the sequence's `annotation.json` (when there is one): that it reads, and that
 /// each object's keypoints match its class's list, as the export will ask.
-fn check_annotation(sequence: &mut Sequence) {
+fn check_annotation(sequence: &mut Sequence, library: &crate::io::class_schema::ClassLibrary) {
     let path = sequence.root.join(crate::io::annotation::ANNOTATION_FILE);
     if !path.exists() {
         sequence.problems.push(Problem::warning(
@@ -159,7 +171,6 @@ fn check_annotation(sequence: &mut Sequence) {
             .problems
             .push(Problem::error(None, None, e.to_string())),
         Ok(annotation) => {
-            let library = crate::io::class_schema::ClassLibrary::built_in();
             for (error, words) in library.keypoint_problems(&annotation) {
                 sequence.problems.push(if error {
                     Problem::error(Some(path.clone()), None, words)

@@ -89,6 +89,19 @@ pub enum Command {
     Dataset(dataset::DatasetArgs),
 }
 
+/// The classes a command knows: the built-in ones, the user's folder
+/// ([`crate::io::settings::user_classes_dir`]; a file there that is no schema is reported
+/// on stderr and left out) and `folders` (`--classes`, which must read).
+pub fn class_library(
+    folders: &[PathBuf],
+) -> Result<crate::io::class_schema::ClassLibrary, crate::io::class_schema::ClassSchemaError> {
+    let (library, skipped) = crate::io::class_schema::ClassLibrary::for_user(folders)?;
+    for problem in skipped {
+        eprintln!("warning: class schema left out: {problem}");
+    }
+    Ok(library)
+}
+
 /// Options shared by commands that open a sequence.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SequenceArgs {

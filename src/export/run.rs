@@ -62,6 +62,8 @@ pub struct ExportOptions {
     pub params: PipelineParams,
     /// Progress counters and a cancel switch shared with another thread (the GUI's).
     pub observer: Option<std::sync::Arc<ExportObserver>>,
+    /// The classes known (their keypoint lists, skeletons and flip pairs).
+    pub classes: ClassLibrary,
 }
 
 /// Watches a run from another thread: frames done and to do, and a switch that stops it
@@ -110,6 +112,7 @@ impl Default for ExportOptions {
             quiet: false,
             params: PipelineParams::default(),
             observer: None,
+            classes: ClassLibrary::built_in(),
         }
     }
 }
@@ -142,12 +145,12 @@ pub fn export_sequences(
     sequences: &[PathBuf],
     options: &ExportOptions,
 ) -> Vec<Result<SequenceSummary, ExportError>> {
-    let library = ClassLibrary::built_in();
+    let library = &options.classes;
     let annotations: Vec<Option<Annotation>> = sequences
         .iter()
         .map(|s| read_annotation(&annotation_path(s, options)).ok())
         .collect();
-    let layout = ClassLayout::of(&annotations.iter().flatten().collect::<Vec<_>>(), &library);
+    let layout = ClassLayout::of(&annotations.iter().flatten().collect::<Vec<_>>(), library);
     let destinations: Vec<PathBuf> = sequences
         .iter()
         .map(|s| resolved(&output_folder(s, options)))
@@ -167,7 +170,7 @@ pub fn export_sequences(
             }
             check_output_location(sequence, &destinations[i], sequences)?;
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                export_sequence(sequence, options, &library, &layout)
+                export_sequence(sequence, options, library, &layout)
             }))
             .unwrap_or_else(|panic| {
                 let message = panic

@@ -17,8 +17,9 @@ use crate::gui::open_prompt::OpenPrompt;
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::{Session, default_reference};
 use crate::gui::widgets::WidgetState;
-use crate::io::class_schema::ClassLibrary;
+use crate::io::class_schema::{ClassLibrary, ClassSchemaError};
 use crate::io::sequence::{OpenOptions, Sequence};
+use crate::model::class_schema::ClassSchema;
 
 /// Undo.
 pub const UNDO: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Z);
@@ -96,6 +97,11 @@ pub struct KpaApp {
     pub native_dialogs: bool,
     /// The typed-path prompt for opening a sequence, while shown.
     pub open_prompt: Option<OpenPrompt>,
+    /// The user's classes folder, where new classes are saved (`classes/` in the settings
+    /// folder).
+    pub user_classes_dir: Option<PathBuf>,
+    /// Class schema files of the user's folder that could not be read, in words.
+    pub class_problems: Vec<String>,
 }
 
 /// Take a screenshot of the window once the sequence is open and its views are ready,
@@ -131,8 +137,13 @@ impl KpaApp {
     /// `settings_dir`.
     #[must_use]
     pub fn new(ctx: &egui::Context, sequence: Option<&Path>, settings_dir: Option<&Path>) -> Self {
+        let user_classes_dir = settings_dir.map(|d| d.join("classes"));
+        let (library, skipped) = ClassLibrary::load(user_classes_dir.as_deref(), &[])
+            .unwrap_or_else(|error| (ClassLibrary::built_in(), vec![error]));
         let mut app = Self {
-            library: ClassLibrary::built_in(),
+            library,
+            user_classes_dir,
+            class_problems: skipped.iter().map(ToString::to_string).collect(),
             recent: RecentSequences::load(settings_dir),
             session: None,
             widgets: WidgetState::default(),
@@ -153,6 +164,49 @@ impl KpaApp {
             app.open(ctx, path);
         }
         app
+    }
+
+    /// Saves the class `class` typed in for an object of the open annotation (its keypoint
+    /// names) to the user's classes folder, so that every sequence offers it.
+    fn save_class(&mut self, class: &str) {
+        let Some(session) = self.session.as_mut() else {
+            return;
+        };
+        let Some(names) = session
+            .document
+            .annotation()
+            .objects
+            .iter()
+            .find(|o| o.class == class)
+            .map(|o| crate::model::keypoint_list::KeypointList::of(o, None).names)
+            .filter(|names| !names.is_empty())
+        else {
+            return;
+        };
+        let Some(dir) = self.user_classes_dir.as_deref() else {
+            session.class_message =
+                Some("no settings folder (set KPA_CONFIG_DIR or HOME) to save classes in".into());
+            return;
+        };
+        let schema = ClassSchema {
+            name: class.to_owned(),
+            description: String::new(),
+            keypoints: names,
+            skeleton: Vec::new(),
+            flip_pairs: Vec::new(),
+        };
+        session.class_message = Some(match self.library.save_user_class(dir, &schema) {
+            Ok(path) => format!("saved to {}: offered in every sequence", path.display()),
+            Err(error) => format!("not saved: {error}"),
+        });
+    }
+
+    /// Adds the classes of `folders` (`--classes`), replacing those of the same name.
+    pub fn add_class_folders(&mut self, folders: &[PathBuf]) -> Result<(), ClassSchemaError> {
+        for folder in folders {
+            self.library.add_folder(folder)?;
+        }
+        Ok(())
     }
 
     /// The typed-path prompt, starting from the folder of the last sequence opened.
@@ -295,6 +349,7 @@ impl KpaApp {
                 }
             }
             Command::ShowOpenPrompt => self.open_prompt = Some(self.new_open_prompt(None)),
+            Command::SaveClass(class) => self.save_class(&class),
             Command::CloseOpenPrompt => self.open_prompt = None,
             Command::DismissOpenError => {
                 self.open_error = None;
@@ -488,6 +543,7 @@ fn apply_to_session(
         | Command::PickAndOpen
         | Command::ShowOpenPrompt
         | Command::CloseOpenPrompt
+        | Command::SaveClass(_)
         | Command::DismissOpenError
         | Command::Reconstruct(_)
         | Command::CancelReconstruct
@@ -703,6 +759,7 @@ impl eframe::App for KpaApp {
             show_timings,
             native_dialogs,
             open_prompt,
+            class_problems,
             ..
         } = self;
         widgets.native_dialogs = *native_dialogs;
@@ -733,6 +790,12 @@ impl eframe::App for KpaApp {
                 });
         }
         egui::CentralPanel::default().show(ui, |ui| {
+            for problem in class_problems.iter() {
+                ui.label(
+                    RichText::new(format!("class schema left out: {problem}"))
+                        .color(Color32::from_rgb(255, 170, 60)),
+                );
+            }
             let Some(session) = session.as_mut() else {
                 welcome_ui(ui, recent, open_error.as_deref(), &reconstruction, commands);
                 return;

@@ -22,6 +22,8 @@ pub enum Command {
     ShowOpenPrompt,
     /// Close the typed-path prompt.
     CloseOpenPrompt,
+    /// Save a class typed in for this annotation to the user's classes folder.
+    SaveClass(String),
     /// Hide the message of a failed open.
     DismissOpenError,
     /// Make a reconstruction for the sequence in this folder (it has none), then open it.

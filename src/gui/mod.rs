@@ -27,7 +27,17 @@ use std::path::Path;
 
 /// Opens the window, with `sequence` open if given, and returns when it closes. With
 /// `screenshot`, shows that tab, saves a PNG of the window once it is ready and closes.
-pub fn run(sequence: Option<&Path>, screenshot: Option<app::ScreenshotPlan>) -> anyhow::Result<()> {
+/// `class_folders` (`--classes`) add class schemas to the built-in and the user's.
+pub fn run(
+    sequence: Option<&Path>,
+    screenshot: Option<app::ScreenshotPlan>,
+    class_folders: &[std::path::PathBuf],
+) -> anyhow::Result<()> {
+    // A folder given that does not read is refused before the window opens.
+    for folder in class_folders {
+        crate::io::class_schema::ClassLibrary::default().add_folder(folder)?;
+    }
+    let class_folders = class_folders.to_vec();
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("kpa")
@@ -43,9 +53,10 @@ pub fn run(sequence: Option<&Path>, screenshot: Option<app::ScreenshotPlan>) -> 
             let mut app = app::KpaApp::new(
                 &cc.egui_ctx,
                 sequence.as_deref(),
-                recent::config_dir().as_deref(),
+                crate::io::settings::config_dir().as_deref(),
             );
             app.screenshot = screenshot;
+            app.add_class_folders(&class_folders)?;
             Ok(Box::new(app))
         }),
     )

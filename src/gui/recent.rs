@@ -1,22 +1,10 @@
 //! The sequences opened lately, newest first, kept in `recent.json` in kpa's settings
-//! folder: `$KPA_CONFIG_DIR`, else `$XDG_CONFIG_HOME/kpa`, else `~/.config/kpa`.
+//! folder ([`crate::io::settings::config_dir`]).
 
 use std::path::{Path, PathBuf};
 
 /// Entries kept.
 const RECENT_LIMIT: usize = 10;
-
-/// The settings folder, if one can be named.
-#[must_use]
-pub fn config_dir() -> Option<PathBuf> {
-    if let Some(dir) = std::env::var_os("KPA_CONFIG_DIR") {
-        return Some(PathBuf::from(dir));
-    }
-    if let Some(dir) = std::env::var_os("XDG_CONFIG_HOME") {
-        return Some(PathBuf::from(dir).join("kpa"));
-    }
-    std::env::var_os("HOME").map(|home| PathBuf::from(home).join(".config").join("kpa"))
-}
 
 /// The recent-sequences list.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

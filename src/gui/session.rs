@@ -78,6 +78,8 @@ pub struct Session {
     /// What the last click in the 3D view did, in words: what a Shift+click snapped to, or
     /// that a click missed the surface.
     pub click_note: Option<String>,
+    /// What the last "Save class" did, in words.
+    pub class_message: Option<String>,
     /// The keypoint being dragged: (object, keypoint, where, the surface normal there).
     pub dragged: Option<(usize, usize, DVec3, DVec3)>,
     /// Export in progress.
@@ -198,6 +200,7 @@ impl Session {
             rename_problem: None,
             armed: None,
             click_note: None,
+            class_message: None,
             dragged: None,
             export: None,
             export_message: None,

@@ -271,6 +271,44 @@ fn objects_section(
         }
     });
     new_class_section(ui, widgets, commands);
+    save_classes_section(ui, session, library, commands);
+}
+
+/// For each class of this annotation without a schema (typed in here), a button that
+/// saves it to the user's classes, and what the last save did.
+fn save_classes_section(
+    ui: &mut egui::Ui,
+    session: &Session,
+    library: &ClassLibrary,
+    commands: &mut Commands,
+) {
+    let mut unsaved: Vec<&str> = session
+        .document
+        .annotation()
+        .objects
+        .iter()
+        .filter(|o| {
+            library.get(&o.class).is_none()
+                && !crate::model::keypoint_list::KeypointList::of(o, None)
+                    .names
+                    .is_empty()
+        })
+        .map(|o| o.class.as_str())
+        .collect();
+    unsaved.sort_unstable();
+    unsaved.dedup();
+    for class in unsaved {
+        if ui
+            .button(format!("Save class \"{class}\" for other sequences"))
+            .on_hover_text("Writes its keypoint names to your classes folder, offered everywhere")
+            .clicked()
+        {
+            commands.push(Command::SaveClass(class.to_owned()));
+        }
+    }
+    if let Some(message) = &session.class_message {
+        ui.label(message);
+    }
 }
 
 fn new_class_section(ui: &mut egui::Ui, widgets: &mut WidgetState, commands: &mut Commands) {

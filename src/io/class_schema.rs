@@ -53,6 +53,33 @@ pub enum ClassSchemaError {
         /// What is wrong (with the line for syntax errors).
         message: String,
     },
+    /// Saving would replace a schema file.
+    #[error("{} exists already: a class of that name is saved there", path.display())]
+    Exists {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A class name that cannot be a file name.
+    #[error("the class name \"{name}\" cannot be saved: use letters, digits, '_' and '-' only")]
+    BadName {
+        /// The name.
+        name: String,
+    },
+}
+
+/// The `*.toml` files in `folder`, sorted.
+fn schema_files(folder: &Path) -> Result<Vec<PathBuf>, ClassSchemaError> {
+    let entries = std::fs::read_dir(folder).map_err(|source| crate::io::FileError {
+        path: folder.to_owned(),
+        source,
+    })?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    paths.sort();
+    Ok(paths)
 }
 
 /// Parses one schema file's text.
@@ -96,25 +123,94 @@ impl ClassLibrary {
         library
     }
 
+    /// The built-in classes, then the user's (`user_dir`, when it exists: a file there
+    /// that is no schema is left out and its error returned, so that one bad file does
+    /// not stop the rest), then those of each of `folders` (each must be readable and
+    /// hold only schemas). Later ones replace classes of the same name.
+    pub fn load(
+        user_dir: Option<&Path>,
+        folders: &[PathBuf],
+    ) -> Result<(Self, Vec<ClassSchemaError>), ClassSchemaError> {
+        let mut library = Self::built_in();
+        let mut skipped = Vec::new();
+        if let Some(dir) = user_dir.filter(|d| d.is_dir()) {
+            for path in schema_files(dir)? {
+                if let Err(error) = library.add_file(&path) {
+                    skipped.push(error);
+                }
+            }
+        }
+        for folder in folders {
+            library.add_folder(folder)?;
+        }
+        Ok((library, skipped))
+    }
+
+    /// [`Self::load`] with the user's folder of [`crate::io::settings::user_classes_dir`].
+    pub fn for_user(
+        folders: &[PathBuf],
+    ) -> Result<(Self, Vec<ClassSchemaError>), ClassSchemaError> {
+        Self::load(crate::io::settings::user_classes_dir().as_deref(), folders)
+    }
+
     /// Adds every `*.toml` schema in `folder`, replacing classes of the same name.
     pub fn add_folder(&mut self, folder: &Path) -> Result<(), ClassSchemaError> {
-        let entries = std::fs::read_dir(folder).map_err(|source| crate::io::FileError {
-            path: folder.to_owned(),
-            source,
-        })?;
-        let mut paths: Vec<PathBuf> = entries
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-            .collect();
-        paths.sort();
-        for path in paths {
-            let text = crate::io::read_text(&path)?;
-            let schema = parse_class_schema(&path, &text)?;
-            self.sources.insert(schema.name.clone(), path.clone());
-            self.classes.insert(schema.name.clone(), schema);
+        for path in schema_files(folder)? {
+            self.add_file(&path)?;
         }
         Ok(())
+    }
+
+    /// Adds the schema in `path`, replacing a class of the same name.
+    fn add_file(&mut self, path: &Path) -> Result<(), ClassSchemaError> {
+        let text = crate::io::read_text(path)?;
+        let schema = parse_class_schema(path, &text)?;
+        self.sources.insert(schema.name.clone(), path.to_owned());
+        self.classes.insert(schema.name.clone(), schema);
+        Ok(())
+    }
+
+    /// Saves `schema` as `<dir>/<name>.toml` (atomically; `dir` is made if missing) and
+    /// adds it; an existing file of that name is never replaced.
+    pub fn save_user_class(
+        &mut self,
+        dir: &Path,
+        schema: &ClassSchema,
+    ) -> Result<PathBuf, ClassSchemaError> {
+        let name = &schema.name;
+        let safe = !name.is_empty()
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !safe {
+            return Err(ClassSchemaError::BadName { name: name.clone() });
+        }
+        let path = dir.join(format!("{name}.toml"));
+        if path.exists() {
+            return Err(ClassSchemaError::Exists { path });
+        }
+        let invalid = |message: String| ClassSchemaError::Invalid {
+            path: path.clone(),
+            message,
+        };
+        schema.validate().map_err(invalid)?;
+        let text = toml::to_string(schema).map_err(|e| invalid(e.to_string()))?;
+        let file_error = |source| crate::io::FileError {
+            path: dir.to_owned(),
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(file_error)?;
+        crate::io::write_atomically(&path, text.as_bytes())?;
+        self.sources.insert(name.clone(), path.clone());
+        self.classes.insert(name.clone(), schema.clone());
+        Ok(path)
+    }
+
+    /// Whether `name` is one of the classes compiled into kpa.
+    #[must_use]
+    pub fn is_built_in(&self, name: &str) -> bool {
+        self.source_of(name)
+            .is_some_and(|p| p.starts_with("assets/classes"))
     }
 
     /// The schema of a class.
@@ -194,6 +290,57 @@ mod tests {
             error.contains("\"b\", which is not one of its keypoints"),
             "{error}"
         );
+    }
+
+    #[test]
+    fn user_classes_are_saved_once_loaded_back_and_bad_files_named_not_fatal() {
+        let dir = tempfile::tempdir().unwrap();
+        let user = dir.path().join("classes");
+        let mut library = ClassLibrary::built_in();
+        let mug = ClassSchema {
+            name: "mug".to_owned(),
+            description: String::new(),
+            keypoints: vec!["rim".to_owned(), "handle".to_owned(), "base".to_owned()],
+            skeleton: vec![["rim".to_owned(), "base".to_owned()]],
+            flip_pairs: Vec::new(),
+        };
+        let path = library.save_user_class(&user, &mug).unwrap();
+        assert_eq!(path, user.join("mug.toml"));
+        assert!(matches!(
+            library.save_user_class(&user, &mug),
+            Err(ClassSchemaError::Exists { .. })
+        ));
+        let bad_name = ClassSchema {
+            name: "../mug".to_owned(),
+            ..mug.clone()
+        };
+        assert!(matches!(
+            library.save_user_class(&user, &bad_name),
+            Err(ClassSchemaError::BadName { .. })
+        ));
+        std::fs::write(
+            user.join("broken.toml"),
+            "name = \"broken\"\nkeypoints = [\n",
+        )
+        .unwrap();
+        let (loaded, skipped) = ClassLibrary::load(Some(&user), &[]).unwrap();
+        assert_eq!(loaded.get("mug"), Some(&mug));
+        assert_eq!(
+            loaded.source_of("mug"),
+            Some(user.join("mug.toml").as_path())
+        );
+        assert!(!loaded.is_built_in("mug") && loaded.is_built_in("crate"));
+        assert_eq!(skipped.len(), 1);
+        assert!(
+            skipped[0].to_string().contains("broken.toml"),
+            "{}",
+            skipped[0]
+        );
+        // A folder given explicitly must hold only schemas.
+        let error = ClassLibrary::load(None, std::slice::from_ref(&user)).unwrap_err();
+        assert!(error.to_string().contains("broken.toml"), "{error}");
+        // A missing user folder is no error.
+        assert!(ClassLibrary::load(Some(&dir.path().join("none")), &[]).is_ok());
     }
 
     #[test]

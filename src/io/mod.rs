@@ -12,6 +12,7 @@ pub mod pose_matrix;
 pub mod reconstruction;
 pub mod sequence;
 pub mod sequence_config;
+pub mod settings;
 pub mod text_table;
 pub mod trajectory;
 pub mod tum_camera;
