@@ -1212,3 +1212,33 @@ fn a_class_typed_in_one_sequence_is_saved_and_offered_in_the_next() {
     // The 3D view asks for its first keypoint.
     window.get_by_label_contains("place “rim_front”");
 }
+
+#[test]
+fn the_class_sketch_names_the_next_keypoint_and_the_skeleton_can_be_hidden() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, &dir.path().join("settings"), false);
+    add_crate(&mut harness);
+    // The new crate's first keypoint is next, and the sketch says which it is.
+    harness.get_by_label("sketch of crate: next is “bottom_front_left”");
+    // Picking another keypoint in the list moves the highlight to it.
+    harness.get_by_label("[ ] top_back_right").click();
+    harness.run_steps(3);
+    harness.get_by_label("sketch of crate: next is “top_back_right”");
+    assert!(
+        harness
+            .query_by_label("sketch of crate: next is “bottom_front_left”")
+            .is_none()
+    );
+
+    // Skeleton and names are on by default in both views, and one box turns them off.
+    assert!(harness.state().session.as_ref().unwrap().show_skeleton);
+    harness.get_by_label("skeleton").click();
+    harness.run_steps(2);
+    assert!(!harness.state().session.as_ref().unwrap().show_skeleton);
+    harness.key_press(Key::F2);
+    harness.run_steps(2);
+    harness.get_by_label("skeleton").click();
+    harness.run_steps(2);
+    assert!(harness.state().session.as_ref().unwrap().show_skeleton);
+}

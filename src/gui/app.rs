@@ -413,6 +413,7 @@ fn apply_to_session(
         Command::SetFrameMethod(method) => session.method = method,
         Command::ResetView => session.scene_view.reset(),
         Command::ViewFromFrameCamera => session.view_from_frame_camera(),
+        Command::ShowSkeleton(show) => session.show_skeleton = show,
         Command::ClickMissed => {
             session.click_note = Some(MISSED_CLICK.to_owned());
         }
@@ -819,7 +820,13 @@ impl eframe::App for KpaApp {
                     commands,
                 ),
                 Tab::Frame => {
-                    crate::gui::frame_tab::frame_tab_ui(ui, session, *show_timings, commands);
+                    crate::gui::frame_tab::frame_tab_ui(
+                        ui,
+                        session,
+                        library,
+                        *show_timings,
+                        commands,
+                    );
                 }
                 Tab::Review => {
                     crate::gui::review_tab::review_tab_ui(ui, session, widgets, commands);

@@ -52,6 +52,8 @@ pub enum Command {
     ResetView,
     /// Look at the scene from the camera of the frame shown in the frame view.
     ViewFromFrameCamera,
+    /// Draw the classes' skeletons and the keypoints' names in both views, or not.
+    ShowSkeleton(bool),
     /// A click in the 3D view met no surface: say so.
     ClickMissed,
     /// Make an object the one keypoints are placed on.

@@ -9,12 +9,14 @@ use crate::gui::frame_view::{ImageToScreen, OverlayCounts, paint_image, paint_ov
 use crate::gui::jobs::DriftSample;
 use crate::gui::session::Session;
 use crate::gui::side_panel::method_combo;
+use crate::io::class_schema::ClassLibrary;
 
 /// Draws the tab. The session is mutable for the frame shown and its textures; every
 /// action goes to `commands`.
 pub fn frame_tab_ui(
     ui: &mut egui::Ui,
     session: &mut Session,
+    library: &ClassLibrary,
     show_timings: bool,
     commands: &mut Commands,
 ) {
@@ -98,6 +100,7 @@ pub fn frame_tab_ui(
             },
             &prepared.objects,
             reference,
+            session.show_skeleton.then_some(library),
         );
     }
     for (texture, rect, caption) in [
@@ -166,6 +169,7 @@ fn frame_controls(ui: &mut egui::Ui, session: &Session, commands: &mut Commands)
         if ui.button(play).on_hover_text("Space").clicked() {
             commands.push(Command::TogglePlay);
         }
+        crate::gui::scene_tab::skeleton_toggle(ui, session, commands);
         let mut method = session.method;
         method_combo(ui, "frame-method", &mut method);
         if method != session.method {

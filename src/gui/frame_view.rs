@@ -17,7 +17,7 @@ use crate::geometry::shading::{depth_rgb, face_colors, flat_shaded_rgb};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::Sequence;
 use crate::model::annotation::Annotation;
-use crate::model::labels::Visibility;
+use crate::model::labels::{ObjectLabel, Visibility};
 use crate::pipeline::{LabellingScene, ObjectResult, label_frame};
 use crate::refine::RefineMethod;
 
@@ -346,16 +346,69 @@ impl ImageToScreen {
     }
 }
 
+/// The class's skeleton between an object's keypoints that are in the image.
+fn paint_skeleton(
+    painter: &egui::Painter,
+    map: ImageToScreen,
+    label: &ObjectLabel,
+    library: &ClassLibrary,
+) {
+    let Some(schema) = library.get(&label.class) else {
+        return;
+    };
+    let at = |name: &str| {
+        let i = label.keypoint_names.iter().position(|n| n == name)?;
+        let keypoint = label.keypoints.get(i)?.as_ref()?;
+        keypoint
+            .pixel
+            .filter(|_| keypoint.visibility.in_image())
+            .map(|p| map.point(p))
+    };
+    for [a, b] in &schema.skeleton {
+        if let (Some(a), Some(b)) = (at(a), at(b)) {
+            painter.line_segment([a, b], Stroke::new(1.5, Color32::from_white_alpha(150)));
+        }
+    }
+}
+
+/// Each keypoint's name beside it, for those in the image.
+fn paint_names(painter: &egui::Painter, map: ImageToScreen, label: &ObjectLabel) {
+    for (name, keypoint) in label.keypoint_names.iter().zip(&label.keypoints) {
+        let Some(keypoint) = keypoint else { continue };
+        let Some(pixel) = keypoint.pixel.filter(|_| keypoint.visibility.in_image()) else {
+            continue;
+        };
+        let p = map.point(pixel) + Vec2::new(6.0, -6.0);
+        let font = egui::FontId::proportional(11.0);
+        // A dark halo keeps the name legible on any image.
+        for offset in [Vec2::new(1.0, 1.0), Vec2::new(-1.0, -1.0)] {
+            painter.text(
+                p + offset,
+                egui::Align2::LEFT_BOTTOM,
+                name,
+                font.clone(),
+                Color32::BLACK,
+            );
+        }
+        painter.text(p, egui::Align2::LEFT_BOTTOM, name, font, Color32::WHITE);
+    }
+}
+
 /// Draws the labels of every object over the colour image: boxes, projected keypoints as
 /// rings, refined ones as dots coloured by visibility with an arrow from the projection,
-/// and reference keypoints (from a review) as crosses.
+/// and reference keypoints (from a review) as crosses. With `skeletons`, each class's
+/// skeleton joins its keypoints in the image and every keypoint is named.
 pub fn paint_overlay(
     painter: &egui::Painter,
     map: ImageToScreen,
     objects: &[ObjectResult],
     reference: &[Option<[f64; 2]>],
+    skeletons: Option<&ClassLibrary>,
 ) {
     for object in objects {
+        if let Some(library) = skeletons {
+            paint_skeleton(painter, map, &object.refined, library);
+        }
         if let Some([x_min, y_min, x_max, y_max]) = object.refined.bbox_px {
             let rect = Rect::from_min_max(map.point([x_min, y_min]), map.point([x_max, y_max]));
             painter.rect_stroke(
@@ -386,6 +439,11 @@ pub fn paint_overlay(
             }
             painter.circle_filled(to, 4.5, color);
             painter.circle_stroke(to, 4.5, Stroke::new(1.0, Color32::BLACK));
+        }
+    }
+    if skeletons.is_some() {
+        for object in objects {
+            paint_names(painter, map, &object.refined);
         }
     }
     for pixel in reference.iter().flatten() {

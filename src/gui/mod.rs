@@ -4,6 +4,7 @@
 //! headless run.
 
 pub mod app;
+pub mod class_sketch;
 pub mod command;
 pub mod dialogs;
 pub mod document;

@@ -5,7 +5,7 @@ use glam::DVec3;
 
 use crate::gui::app::OBJECT_COLORS;
 use crate::gui::command::{Command, Commands};
-use crate::gui::scene_view::{Marker, SceneGeometry};
+use crate::gui::scene_view::{Marker, Overlay, SceneGeometry};
 use crate::gui::session::Session;
 use crate::io::class_schema::ClassLibrary;
 
@@ -27,6 +27,7 @@ pub fn scene_tab_ui(
             (None, Some(_)) => ui.label("All keypoints of this object are placed"),
             _ => ui.label("Add an object to place keypoints"),
         };
+        skeleton_toggle(ui, session, commands);
         if ui.button("Reset view").on_hover_text("R").clicked() {
             commands.push(Command::ResetView);
         }
@@ -58,6 +59,11 @@ pub fn scene_tab_ui(
         }
     });
     let markers = markers(session);
+    let skeleton = if session.show_skeleton {
+        skeleton_segments(session, library)
+    } else {
+        Vec::new()
+    };
     let current_pose = session
         .sequence
         .frames
@@ -75,6 +81,10 @@ pub fn scene_tab_ui(
         geometry,
         session.picker.get(),
         &markers,
+        &Overlay {
+            skeleton: &skeleton,
+            names: session.show_skeleton,
+        },
         &session.trajectory,
     );
     if let Some((object, keypoint)) = response.clicked_marker {
@@ -102,6 +112,45 @@ pub fn scene_tab_ui(
     if response.drag_finished {
         commands.push(Command::EndDrag);
     }
+}
+
+/// The "skeleton" checkbox: the classes' skeletons and the keypoints' names in both views.
+pub fn skeleton_toggle(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
+    let mut show = session.show_skeleton;
+    if ui
+        .checkbox(&mut show, "skeleton")
+        .on_hover_text("Lines of the class's skeleton and the keypoints' names")
+        .changed()
+    {
+        commands.push(Command::ShowSkeleton(show));
+    }
+}
+
+/// The skeleton edges of every object between keypoints placed at both ends, world frame,
+/// in the object's colour.
+fn skeleton_segments(
+    session: &Session,
+    library: &ClassLibrary,
+) -> Vec<(DVec3, DVec3, egui::Color32)> {
+    let mut out = Vec::new();
+    for (o, object) in session.document.annotation().objects.iter().enumerate() {
+        let Some(schema) = library.get(&object.class) else {
+            continue;
+        };
+        let at = |name: &str| {
+            object
+                .keypoints
+                .iter()
+                .find(|k| k.name == name)
+                .map(|k| DVec3::from_array(k.position_m))
+        };
+        for [a, b] in &schema.skeleton {
+            if let (Some(a), Some(b)) = (at(a), at(b)) {
+                out.push((a, b, OBJECT_COLORS[o % OBJECT_COLORS.len()]));
+            }
+        }
+    }
+    out
 }
 
 /// Markers of every placed keypoint.

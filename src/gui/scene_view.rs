@@ -54,6 +54,16 @@ pub struct SceneGeometry<'a> {
     pub face_colors: Option<&'a [[u8; 3]]>,
 }
 
+/// What is drawn over the markers: skeleton lines (world frame, in their object's colour)
+/// and whether every marker is named (else only the selected and hovered ones).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Overlay<'a> {
+    /// Skeleton edges.
+    pub skeleton: &'a [(DVec3, DVec3, Color32)],
+    /// Name every marker.
+    pub names: bool,
+}
+
 /// What the user did in the view this frame.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SceneResponse {
@@ -196,6 +206,7 @@ impl SceneView {
         geometry: SceneGeometry<'_>,
         picker: Option<&SurfacePicker>,
         markers: &[Marker],
+        overlay: &Overlay<'_>,
         trajectory: &Trajectory,
     ) -> SceneResponse {
         let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
@@ -288,7 +299,12 @@ impl SceneView {
             );
         }
         self.paint_trajectory(&painter, trajectory);
-        self.paint_markers(&painter, markers, hovered_marker);
+        for (a, b, color) in overlay.skeleton {
+            if let (Some(a), Some(b)) = (self.screen_position(*a), self.screen_position(*b)) {
+                painter.line_segment([a, b], Stroke::new(2.0, color.gamma_multiply(0.8)));
+            }
+        }
+        self.paint_markers(&painter, markers, hovered_marker, overlay.names);
         result
     }
 
@@ -377,6 +393,7 @@ impl SceneView {
         painter: &egui::Painter,
         markers: &[Marker],
         hovered: Option<(usize, usize)>,
+        names: bool,
     ) {
         let camera_from_world = self.camera.world_from_camera().inverse();
         for marker in markers {
@@ -395,8 +412,12 @@ impl SceneView {
                 painter.circle_filled(p, radius, marker.color);
                 painter.circle_stroke(p, radius, Stroke::new(1.0, Color32::BLACK));
             }
-            if marker.selected || hovered == Some((marker.object, marker.keypoint)) {
+            let pointed = marker.selected || hovered == Some((marker.object, marker.keypoint));
+            if pointed {
                 painter.circle_stroke(p, radius + 3.0, Stroke::new(2.0, Color32::WHITE));
+            }
+            if !(names || pointed) {
+                continue;
             }
             painter.text(
                 p + Vec2::new(radius + 3.0, -radius - 3.0),

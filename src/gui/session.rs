@@ -80,6 +80,8 @@ pub struct Session {
     pub click_note: Option<String>,
     /// What the last "Save class" did, in words.
     pub class_message: Option<String>,
+    /// Draw the classes' skeletons and the keypoints' names in both views.
+    pub show_skeleton: bool,
     /// The keypoint being dragged: (object, keypoint, where, the surface normal there).
     pub dragged: Option<(usize, usize, DVec3, DVec3)>,
     /// Export in progress.
@@ -201,6 +203,7 @@ impl Session {
             armed: None,
             click_note: None,
             class_message: None,
+            show_skeleton: true,
             dragged: None,
             export: None,
             export_message: None,

@@ -4,6 +4,7 @@
 use egui::{Color32, RichText};
 
 use crate::gui::app::{EXPORT, OBJECT_COLORS};
+use crate::gui::class_sketch::{sketch_of, sketch_ui};
 use crate::gui::command::{Command, Commands};
 use crate::gui::dialogs::PathKind;
 use crate::gui::path_field::path_field;
@@ -206,6 +207,18 @@ fn objects_section(
                         None => commands.push(Command::ArmKeypoint(name.clone())),
                     }
                 }
+            }
+            if let Some(sketch) = sketch_of(&object.class, annotation, session.scene_view.camera.up)
+            {
+                let placed: Vec<&str> = object.keypoints.iter().map(|k| k.name.as_str()).collect();
+                sketch_ui(
+                    ui,
+                    &object.class,
+                    &sketch,
+                    library.get(&object.class),
+                    &placed,
+                    next.as_deref(),
+                );
             }
             if let Some((so, sk)) = session.selected
                 && so == o
