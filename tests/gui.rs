@@ -675,7 +675,17 @@ fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
     let session = app.session.as_ref().unwrap();
     assert_eq!(
         session.reference_overlay,
-        Some((worst.frame, worst.reference.clone()))
+        Some((worst.frame, kpa::gui::review_tab::named_reference(worst)))
+    );
+    // Each cross is named after its keypoint.
+    let named = kpa::gui::review_tab::named_reference(worst);
+    let schema = app.library.get("crate").unwrap();
+    assert!(!named.is_empty());
+    assert!(
+        named
+            .iter()
+            .all(|(name, _)| schema.keypoints.contains(name)),
+        "{named:?}"
     );
     harness.snapshot("frame_view_with_reference");
 }
@@ -1241,4 +1251,41 @@ fn the_class_sketch_names_the_next_keypoint_and_the_skeleton_can_be_hidden() {
     harness.get_by_label("skeleton").click();
     harness.run_steps(2);
     assert!(harness.state().session.as_ref().unwrap().show_skeleton);
+}
+
+#[test]
+fn frames_jump_by_ten_and_are_named_by_their_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, &dir.path().join("settings"), false);
+    harness.key_press(Key::F2);
+    harness.run_steps(2);
+    let frame = |h: &Harness<'static, KpaApp>| h.state().session.as_ref().unwrap().frame;
+    harness.key_press(Key::PageDown);
+    harness.run_steps(2);
+    assert_eq!(frame(&harness), 10);
+    harness.key_press_modifiers(Modifiers::SHIFT, Key::ArrowRight);
+    harness.run_steps(2);
+    assert_eq!(frame(&harness), 20);
+    harness.key_press_modifiers(Modifiers::SHIFT, Key::ArrowLeft);
+    harness.key_press(Key::ArrowLeft);
+    harness.run_steps(2);
+    assert_eq!(frame(&harness), 9);
+    for _ in 0..3 {
+        harness.key_press(Key::PageUp);
+    }
+    harness.run_steps(2);
+    assert_eq!(frame(&harness), 0);
+    wait_until(&mut harness, |app| {
+        app.session
+            .as_ref()
+            .and_then(|s| s.prepared.as_ref())
+            .is_some_and(|p| p.frame == 0)
+    });
+    let session = harness.state().session.as_ref().unwrap();
+    let Some(kpa::io::sequence::ImageSource::File(rgb)) = &session.sequence.frames[0].rgb else {
+        panic!("the sample's frames are files");
+    };
+    let name = rgb.file_name().unwrap().to_string_lossy().into_owned();
+    harness.get_by_label(&name);
 }

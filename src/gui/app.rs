@@ -297,6 +297,20 @@ impl KpaApp {
         if ctx.egui_wants_keyboard_input() {
             return;
         }
+        // Ten frames at a time: before the plain arrows, which would take Shift+arrow too.
+        let jumps = [
+            (Modifiers::SHIFT, Key::ArrowRight, 10),
+            (Modifiers::SHIFT, Key::ArrowLeft, -10),
+            (Modifiers::NONE, Key::PageDown, 10),
+            (Modifiers::NONE, Key::PageUp, -10),
+        ];
+        ctx.input_mut(|i| {
+            for (modifiers, key, step) in jumps {
+                if i.consume_key(modifiers, key) {
+                    commands.push(Command::StepFrames(step));
+                }
+            }
+        });
         let keys = [
             (Key::ArrowRight, Command::NextFrame),
             (Key::ArrowLeft, Command::PreviousFrame),
@@ -409,6 +423,12 @@ fn apply_to_session(
         Command::SetFrame(frame) => session.frame = frame.min(last_frame),
         Command::NextFrame => session.frame = (session.frame + 1).min(last_frame),
         Command::PreviousFrame => session.frame = session.frame.saturating_sub(1),
+        Command::StepFrames(step) => {
+            let moved = i64::try_from(session.frame)
+                .unwrap_or(i64::MAX)
+                .saturating_add(step);
+            session.frame = usize::try_from(moved.max(0)).unwrap_or(0).min(last_frame);
+        }
         Command::TogglePlay => session.playing = !session.playing,
         Command::SetFrameMethod(method) => session.method = method,
         Command::ResetView => session.scene_view.reset(),

@@ -44,6 +44,8 @@ pub enum Command {
     NextFrame,
     /// Show the previous frame.
     PreviousFrame,
+    /// Move this many frames on (negative: back), stopping at the first and last.
+    StepFrames(i64),
     /// Start or pause playback.
     TogglePlay,
     /// The refinement the frame view shows.
@@ -141,8 +143,8 @@ pub enum Command {
     OpenReviewFrame {
         /// The frame.
         frame: usize,
-        /// The reference's pixel of each keypoint.
-        reference: Vec<Option<[f64; 2]>>,
+        /// The reference's keypoints: name and pixel.
+        reference: Vec<(String, [f64; 2])>,
     },
 }
 

@@ -51,6 +51,10 @@ pub fn frame_tab_ui(
     let counts = OverlayCounts::of(&prepared.objects);
     ui.horizontal(|ui| {
         ui.label(format!("frame {}: {}", prepared.frame, counts.describe()));
+        // The recording's own name for the frame (7-Scenes and TUM frames are files).
+        if let Some(name) = frame_file_name(&session.sequence, prepared.frame) {
+            ui.weak(name);
+        }
         if show_timings {
             ui.label(format!("({:.0} ms)", prepared.prepare_ms));
         }
@@ -141,12 +145,26 @@ fn set_texture(
     }
 }
 
+/// The file name of frame `frame`'s colour image (else its depth image), if it is a file.
+fn frame_file_name(sequence: &crate::io::sequence::Sequence, frame: usize) -> Option<String> {
+    let frame = sequence.frames.get(frame)?;
+    [frame.rgb.as_ref(), Some(&frame.depth)]
+        .into_iter()
+        .flatten()
+        .find_map(|source| match source {
+            crate::io::sequence::ImageSource::File(path) => {
+                Some(path.file_name()?.to_string_lossy().into_owned())
+            }
+            crate::io::sequence::ImageSource::Klg(_) => None,
+        })
+}
+
 fn frame_controls(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
     let last = session.frame_count().saturating_sub(1);
     ui.horizontal(|ui| {
         if ui
             .button("Previous")
-            .on_hover_text("previous frame (Left arrow)")
+            .on_hover_text("previous frame (Left arrow; Shift+Left or Page Up: 10 back)")
             .clicked()
         {
             commands.push(Command::PreviousFrame);
@@ -160,7 +178,7 @@ fn frame_controls(ui: &mut egui::Ui, session: &Session, commands: &mut Commands)
         }
         if ui
             .button("Next")
-            .on_hover_text("next frame (Right arrow)")
+            .on_hover_text("next frame (Right arrow; Shift+Right or Page Down: 10 on)")
             .clicked()
         {
             commands.push(Command::NextFrame);

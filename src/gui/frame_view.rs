@@ -402,7 +402,7 @@ pub fn paint_overlay(
     painter: &egui::Painter,
     map: ImageToScreen,
     objects: &[ObjectResult],
-    reference: &[Option<[f64; 2]>],
+    reference: &[(String, [f64; 2])],
     skeletons: Option<&ClassLibrary>,
 ) {
     for object in objects {
@@ -446,11 +446,19 @@ pub fn paint_overlay(
             paint_names(painter, map, &object.refined);
         }
     }
-    for pixel in reference.iter().flatten() {
+    for (name, pixel) in reference {
         let p = map.point(*pixel);
         let s = 5.0;
         let stroke = Stroke::new(2.0, REFERENCE_COLOR);
         painter.line_segment([p - Vec2::splat(s), p + Vec2::splat(s)], stroke);
         painter.line_segment([p + Vec2::new(-s, s), p + Vec2::new(s, -s)], stroke);
+        // Which keypoint each cross is, below it (the labels' names sit above theirs).
+        painter.text(
+            p + Vec2::new(6.0, 6.0),
+            egui::Align2::LEFT_TOP,
+            name,
+            egui::FontId::proportional(11.0),
+            REFERENCE_COLOR,
+        );
     }
 }

@@ -139,11 +139,29 @@ pub fn review_tab_ui(
             {
                 commands.push(Command::OpenReviewFrame {
                     frame: frame.frame,
-                    reference: frame.reference.clone(),
+                    reference: named_reference(frame),
                 });
             }
         }
     });
+}
+
+/// The reference's labelled keypoints of a compared frame, with their names.
+#[must_use]
+pub fn named_reference(frame: &crate::review::FrameComparison) -> Vec<(String, [f64; 2])> {
+    frame
+        .reference
+        .iter()
+        .enumerate()
+        .filter_map(|(i, pixel)| {
+            let name = frame
+                .keypoint_names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("keypoint {}", i + 1));
+            Some((name, (*pixel)?))
+        })
+        .collect()
 }
 
 /// Bars of 1-pixel bins up to the 99th percentile.

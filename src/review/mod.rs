@@ -110,6 +110,8 @@ pub struct FrameComparison {
     pub rgb: String,
     /// Mean distance of ICP's labels to the reference, pixels.
     pub mean_distance_px: f64,
+    /// The object's keypoint names, in the order of the lists below.
+    pub keypoint_names: Vec<String>,
     /// Per keypoint the reference's pixel, when it labels it.
     pub reference: Vec<Option<[f64; 2]>>,
     /// Per keypoint the projected pixel (no refinement), when in the image.
@@ -351,6 +353,7 @@ pub fn review(
             frame: index,
             rgb: image.file_name.clone(),
             mean_distance_px: 0.0,
+            keypoint_names: Vec::new(),
             reference: Vec::new(),
             projected: Vec::new(),
             refined: Vec::new(),
@@ -384,6 +387,9 @@ pub fn review(
                         .collect()
                 };
                 if comparison.reference.is_empty() {
+                    comparison
+                        .keypoint_names
+                        .clone_from(&result.refined.keypoint_names);
                     comparison.reference = reference_object
                         .keypoints
                         .iter()
