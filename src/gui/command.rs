@@ -144,7 +144,7 @@ pub enum Command {
         /// The frame.
         frame: usize,
         /// The reference's keypoints: name and pixel.
-        reference: Vec<(String, [f64; 2])>,
+        reference: crate::gui::frame_view::NamedPixels,
     },
 }
 

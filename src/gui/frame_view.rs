@@ -346,6 +346,9 @@ impl ImageToScreen {
     }
 }
 
+/// Keypoints named and placed in an image: (name, pixel).
+pub type NamedPixels = Vec<(String, [f64; 2])>;
+
 /// The class's skeleton between an object's keypoints that are in the image.
 fn paint_skeleton(
     painter: &egui::Painter,

@@ -7,6 +7,7 @@ use egui::{Color32, RichText};
 
 use crate::gui::command::{Command, Commands};
 use crate::gui::dialogs::PathKind;
+use crate::gui::frame_view::NamedPixels;
 use crate::gui::path_field::path_field;
 use crate::gui::session::Session;
 use crate::gui::widgets::WidgetState;
@@ -148,7 +149,7 @@ pub fn review_tab_ui(
 
 /// The reference's labelled keypoints of a compared frame, with their names.
 #[must_use]
-pub fn named_reference(frame: &crate::review::FrameComparison) -> Vec<(String, [f64; 2])> {
+pub fn named_reference(frame: &crate::review::FrameComparison) -> NamedPixels {
     frame
         .reference
         .iter()

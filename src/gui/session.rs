@@ -107,7 +107,7 @@ pub struct Session {
     /// What the last transfer did or why it failed, in words.
     pub transfer_message: Option<String>,
     /// Reference keypoints to draw on a frame opened from the review: (frame, pixels).
-    pub reference_overlay: Option<(usize, Vec<(String, [f64; 2])>)>,
+    pub reference_overlay: Option<(usize, crate::gui::frame_view::NamedPixels)>,
     /// Problems found while opening, in words.
     pub problems: Vec<String>,
 }

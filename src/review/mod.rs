@@ -120,6 +120,15 @@ pub struct FrameComparison {
     pub refined: Vec<Option<[f64; 2]>>,
 }
 
+/// Each keypoint's pixel where it is in the image.
+fn in_image_pixels(labels: &crate::model::labels::ObjectLabel) -> Vec<Option<[f64; 2]>> {
+    labels
+        .keypoints
+        .iter()
+        .map(|k| k.and_then(|k| k.pixel.filter(|_| k.visibility.in_image())))
+        .collect()
+}
+
 /// Frames kept as the worst, for the report's tiles.
 pub const WORST_FRAMES: usize = 6;
 
@@ -379,13 +388,6 @@ pub fn review(
                 }) else {
                     continue;
                 };
-                let pixels = |labels: &crate::model::labels::ObjectLabel| -> Vec<Option<[f64; 2]>> {
-                    labels
-                        .keypoints
-                        .iter()
-                        .map(|k| k.and_then(|k| k.pixel.filter(|_| k.visibility.in_image())))
-                        .collect()
-                };
                 if comparison.reference.is_empty() {
                     comparison
                         .keypoint_names
@@ -398,10 +400,10 @@ pub fn review(
                 }
                 match method {
                     RefineMethod::None if comparison.projected.is_empty() => {
-                        comparison.projected = pixels(&result.refined);
+                        comparison.projected = in_image_pixels(&result.refined);
                     }
                     RefineMethod::Icp if comparison.refined.is_empty() => {
-                        comparison.refined = pixels(&result.refined);
+                        comparison.refined = in_image_pixels(&result.refined);
                     }
                     _ => {}
                 }
