@@ -53,11 +53,24 @@ fn built_in_sketches() -> &'static HashMap<String, Sketch> {
     })
 }
 
-/// The sketch of `class`: the built-in model, else the instance of the class in
-/// `annotation` with the most keypoints (at least three), turned so that `up` is up.
+/// The sketch of `class` (whose schema is `schema`): the built-in model where it has every
+/// keypoint of the schema (a user's schema of the same name may list others), else the
+/// instance of the class in `annotation` with the most keypoints (at least three), turned
+/// so that `up` is up.
 #[must_use]
-pub fn sketch_of(class: &str, annotation: &Annotation, up: DVec3) -> Option<Sketch> {
-    if let Some(sketch) = built_in_sketches().get(class) {
+pub fn sketch_of(
+    class: &str,
+    schema: Option<&ClassSchema>,
+    annotation: &Annotation,
+    up: DVec3,
+) -> Option<Sketch> {
+    if let Some(sketch) = built_in_sketches().get(class)
+        && schema.is_none_or(|s| {
+            s.keypoints
+                .iter()
+                .all(|k| sketch.keypoints.iter().any(|(n, _)| n == k))
+        })
+    {
         return Some(sketch.clone());
     }
     let instance = annotation
@@ -208,7 +221,14 @@ mod tests {
 
     #[test]
     fn built_in_classes_are_sketched_from_their_model_others_from_an_instance() {
-        let crate_sketch = sketch_of("crate", &Annotation::default(), DVec3::Z).unwrap();
+        let library = crate::io::class_schema::ClassLibrary::built_in();
+        let crate_sketch = sketch_of(
+            "crate",
+            library.get("crate"),
+            &Annotation::default(),
+            DVec3::Z,
+        )
+        .unwrap();
         assert!(crate_sketch.front_known);
         let at = |name: &str| {
             crate_sketch
@@ -234,7 +254,16 @@ mod tests {
             extra: serde_json::Map::new(),
         };
         let mut annotation = Annotation::default();
-        assert!(sketch_of("mug", &annotation, DVec3::NEG_Y).is_none());
+        assert!(sketch_of("mug", None, &annotation, DVec3::NEG_Y).is_none());
+        // A user's "crate" with other keypoints is not drawn with the built-in model.
+        let other_crate = ClassSchema {
+            name: "crate".to_owned(),
+            description: String::new(),
+            keypoints: vec!["lid".to_owned()],
+            skeleton: Vec::new(),
+            flip_pairs: Vec::new(),
+        };
+        assert!(sketch_of("crate", Some(&other_crate), &annotation, DVec3::Z).is_none());
         annotation.objects.push(AnnotatedObject {
             class: "mug".to_owned(),
             instance: "mug-1".to_owned(),
@@ -246,7 +275,7 @@ mod tests {
             extra: serde_json::Map::new(),
         });
         // A y-down world: the rim (smaller y) is up in the sketch.
-        let mug = sketch_of("mug", &annotation, DVec3::NEG_Y).unwrap();
+        let mug = sketch_of("mug", None, &annotation, DVec3::NEG_Y).unwrap();
         assert!(!mug.front_known);
         let z = |name: &str| mug.keypoints.iter().find(|(n, _)| n == name).unwrap().1.z;
         assert!(z("rim") > z("base"));

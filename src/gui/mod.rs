@@ -53,11 +53,15 @@ pub fn run(
         Box::new(move |cc| {
             let mut app = app::KpaApp::new(
                 &cc.egui_ctx,
-                sequence.as_deref(),
+                None,
                 crate::io::settings::config_dir().as_deref(),
             );
-            app.screenshot = screenshot;
+            // The classes first: the sequence's keypoint lists are made with them.
             app.add_class_folders(&class_folders)?;
+            if let Some(sequence) = &sequence {
+                app.open(&cc.egui_ctx, sequence);
+            }
+            app.screenshot = screenshot;
             Ok(Box::new(app))
         }),
     )

@@ -208,8 +208,12 @@ fn objects_section(
                     }
                 }
             }
-            if let Some(sketch) = sketch_of(&object.class, annotation, session.scene_view.camera.up)
-            {
+            if let Some(sketch) = sketch_of(
+                &object.class,
+                library.get(&object.class),
+                annotation,
+                session.scene_view.camera.up,
+            ) {
                 let placed: Vec<&str> = object.keypoints.iter().map(|k| k.name.as_str()).collect();
                 sketch_ui(
                     ui,
