@@ -189,7 +189,8 @@ pub enum OpenError {
 }
 
 /// Opens `root` with its annotation (`annotation.json` in it unless given) and prepares
-/// the scene with the built-in classes.
+/// the scene with the built-in classes and the user's
+/// ([`crate::io::settings::user_classes_dir`]).
 pub fn open_for_labelling(
     root: &std::path::Path,
     annotation: Option<&std::path::Path>,
@@ -201,7 +202,10 @@ pub fn open_for_labelling(
         std::path::Path::to_path_buf,
     );
     let annotation = crate::io::annotation::read_annotation(&annotation_path)?;
-    prepare_for_labelling(root, annotation, options, &ClassLibrary::built_in(), params)
+    // The built-in classes and the user's (a bad file of theirs is left out here; `kpa
+    // info` names it).
+    let library = ClassLibrary::for_user(&[]).map_or_else(|_| ClassLibrary::built_in(), |l| l.0);
+    prepare_for_labelling(root, annotation, options, &library, params)
 }
 
 /// Opens `root` for an annotation already read, with the classes of `library`.

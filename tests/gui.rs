@@ -1221,6 +1221,25 @@ fn a_class_typed_in_one_sequence_is_saved_and_offered_in_the_next() {
     );
     // The 3D view asks for its first keypoint.
     window.get_by_label_contains("place “rim_front”");
+    // The window's export lists the saved class's keypoints in its order.
+    window.get_by_label("Export labels").click();
+    window.run_steps(2);
+    let message = wait_for_export(&mut window);
+    let coco: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(second.join("labels/coco.json"))
+            .unwrap_or_else(|e| panic!("{message}: {e}")),
+    )
+    .unwrap();
+    let category = coco["categories"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "mug")
+        .unwrap_or_else(|| panic!("{coco}"));
+    assert_eq!(
+        category["keypoints"],
+        serde_json::json!(["rim_front", "handle_top", "base"])
+    );
 }
 
 #[test]

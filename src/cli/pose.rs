@@ -10,7 +10,6 @@ use serde::Serialize;
 
 use nalgebra::Vector2;
 
-use crate::io::class_schema::ClassLibrary;
 use crate::model::Intrinsics;
 use crate::pose::class_models::{ClassModels, ModelArgument};
 use crate::pose::detections::{
@@ -701,7 +700,7 @@ pub struct ShapeModelArgs {
 
 /// Builds and writes the model; returns it.
 pub fn run_shape_model(args: &ShapeModelArgs) -> anyhow::Result<ShapeModel> {
-    let library = ClassLibrary::built_in();
+    let library = super::class_library(&[])?;
     let mut names: Option<Vec<String>> = library.get(&args.class).map(|s| s.keypoints.clone());
     let mut instances = Vec::new();
     for path in &args.annotations {

@@ -531,6 +531,7 @@ fn apply_to_session(
                 let options = ExportOptions {
                     refine: method,
                     force,
+                    classes: library.clone(),
                     ..ExportOptions::default()
                 };
                 session.export_message = None;
