@@ -358,7 +358,12 @@ impl KpaApp {
                     Picked::Path(folder) => self.open(ctx, &folder),
                     Picked::Cancelled => {}
                     Picked::Unavailable => {
-                        self.open_prompt = Some(self.new_open_prompt(Some(NO_DIALOG.to_owned())));
+                        // From the prompt's own Browse, what was typed stays.
+                        let note = Some(NO_DIALOG.to_owned());
+                        match self.open_prompt.as_mut() {
+                            Some(prompt) => prompt.note = note,
+                            None => self.open_prompt = Some(self.new_open_prompt(note)),
+                        }
                     }
                 }
             }

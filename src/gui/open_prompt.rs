@@ -49,7 +49,7 @@ pub fn open_prompt_ui(ctx: &egui::Context, prompt: &mut OpenPrompt, commands: &m
             ui.horizontal(|ui| {
                 let open = ui.add_enabled(!typed.is_empty(), egui::Button::new("Open"));
                 if (open.clicked() || entered) && !typed.is_empty() {
-                    let path = PathBuf::from(typed);
+                    let path = PathBuf::from(crate::gui::path_field::expand_home(typed));
                     if path.is_dir() {
                         commands.push(Command::Open(path));
                     } else {

@@ -12,11 +12,24 @@ use crate::gui::dialogs::PathKind;
 /// Completions listed at most.
 const MAX_COMPLETIONS: usize = 8;
 
-/// The entries that complete `typed`: those of its folder part whose names start with its
-/// last part, folders ending in `/`, sorted; hidden ones only when the last part starts
-/// with a dot. Nothing when the folder cannot be read.
+/// `typed` with a leading `~` (alone or before `/`) replaced by the home folder, as a shell
+/// reads it.
+#[must_use]
+pub fn expand_home(typed: &str) -> String {
+    let home = std::env::var_os("HOME").map(|h| h.to_string_lossy().into_owned());
+    match (typed.strip_prefix('~'), home) {
+        (Some(rest), Some(home)) if rest.is_empty() || rest.starts_with('/') => home + rest,
+        _ => typed.to_owned(),
+    }
+}
+
+/// The entries that complete `typed` (`~` read as the home folder): those of its folder
+/// part whose names start with its last part, folders ending in `/`, sorted; hidden ones
+/// only when the last part starts with a dot. Nothing when the folder cannot be read.
 #[must_use]
 pub fn completions(typed: &str, kind: PathKind) -> Vec<String> {
+    let expanded = expand_home(typed);
+    let typed = expanded.as_str();
     let (folder, prefix) = match typed.rfind('/') {
         Some(i) => (&typed[..=i], &typed[i + 1..]),
         None => ("", typed),
@@ -176,6 +189,13 @@ mod tests {
             vec![format!("{root}.hidden/")]
         );
         assert!(completions("/no/such/folder/x", PathKind::Folder).is_empty());
+        if let Some(home) = std::env::var_os("HOME") {
+            let home = home.to_string_lossy().into_owned();
+            assert_eq!(expand_home("~/data"), format!("{home}/data"));
+            assert_eq!(expand_home("~"), home);
+        }
+        assert_eq!(expand_home("~user/data"), "~user/data");
+        assert_eq!(expand_home("/a/~/b"), "/a/~/b");
         assert_eq!(common_prefix(&[]), None);
     }
 }

@@ -8,7 +8,7 @@ use egui::{Color32, RichText};
 use crate::gui::command::{Command, Commands};
 use crate::gui::dialogs::PathKind;
 use crate::gui::frame_view::NamedPixels;
-use crate::gui::path_field::path_field;
+use crate::gui::path_field::{expand_home, path_field};
 use crate::gui::session::Session;
 use crate::gui::widgets::WidgetState;
 use crate::refine::RefineMethod;
@@ -49,9 +49,9 @@ pub fn review_tab_ui(
             .add_enabled(ready, egui::Button::new("Run review"))
             .clicked()
         {
-            commands.push(Command::StartReview(PathBuf::from(
+            commands.push(Command::StartReview(PathBuf::from(expand_home(
                 widgets.review_reference_text.trim(),
-            )));
+            ))));
         }
         if session.review.is_some() {
             ui.spinner();

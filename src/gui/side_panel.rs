@@ -7,7 +7,7 @@ use crate::gui::app::{EXPORT, OBJECT_COLORS};
 use crate::gui::class_sketch::{sketch_of, sketch_ui};
 use crate::gui::command::{Command, Commands};
 use crate::gui::dialogs::PathKind;
-use crate::gui::path_field::path_field;
+use crate::gui::path_field::{expand_home, path_field};
 use crate::gui::session::{Session, keypoint_names_of};
 use crate::gui::widgets::WidgetState;
 use crate::io::class_schema::ClassLibrary;
@@ -119,7 +119,7 @@ fn transfer_section(
                 .clicked()
             {
                 commands.push(Command::StartTransfer(std::path::PathBuf::from(
-                    widgets.transfer_source_text.trim(),
+                    expand_home(widgets.transfer_source_text.trim()),
                 )));
             }
             if session.transfer.is_some() {
