@@ -300,7 +300,19 @@ impl Renderer {
             .with_min_len(8192)
             .for_each(|p| p.store(EMPTY_PIXEL, Ordering::Relaxed));
         let nearest = NearestBuffer { packed };
-        if let Some(index) = index {
+        if let Some((index, cluster_vertices)) =
+            index.and_then(|i| Some((i, i.window_vertices.as_ref()?)))
+        {
+            draw_mesh_clusters(
+                reconstruction,
+                index,
+                cluster_vertices,
+                rotation,
+                translation,
+                &projection,
+                &nearest,
+            );
+        } else if let Some(index) = index {
             let to_camera = |p: Vec3| rotation * p + translation;
             let radii = reconstruction.radii_m.as_deref();
             index.window_clusters().par_iter().for_each(|cluster| {
@@ -375,6 +387,52 @@ impl Renderer {
             );
         }
     }
+}
+
+/// Draws the triangles of `index`'s window clusters that may be seen, each cluster's
+/// vertices moved into the camera frame and projected once ([`ClusterVertices`]).
+fn draw_mesh_clusters(
+    reconstruction: &Reconstruction,
+    index: &ClusterIndex,
+    cluster_vertices: &ClusterVertices,
+    rotation: glam::Mat3,
+    translation: Vec3,
+    projection: &Projection,
+    nearest: &NearestBuffer<'_>,
+) {
+    let positions = &reconstruction.positions_m;
+    index
+        .window_clusters()
+        .par_iter()
+        .enumerate()
+        .for_each_init(
+            || (Vec::new(), Vec::new()),
+            |(in_camera, screen), (k, cluster)| {
+                if !cluster.may_be_seen(rotation, translation, projection) {
+                    return;
+                }
+                in_camera.clear();
+                screen.clear();
+                for &v in cluster_vertices.of(k) {
+                    let p = rotation * positions[v as usize] + translation;
+                    in_camera.push(p);
+                    screen.push(screen_of(projection, p));
+                }
+                let range = cluster.start as usize..cluster.end as usize;
+                for (&face, corners) in index.order[range.clone()]
+                    .iter()
+                    .zip(&cluster_vertices.corners[range])
+                {
+                    let at = corners.map(|c| in_camera[c as usize]);
+                    if at.iter().all(|p| p.z >= NEAR_PLANE_M) {
+                        let pixels = corners.map(|c| screen[c as usize]);
+                        draw_clipped_triangle(projection, nearest, at, pixels, face);
+                    } else {
+                        draw_triangle(projection, nearest, at, face);
+                    }
+                }
+            },
+        );
 }
 
 /// Draws one triangle (meshes) or disc (surfels, points) of `reconstruction`.
@@ -610,6 +668,68 @@ pub struct ClusterIndex {
     /// `levels[0]` are the leaves; `levels[i + 1][j]` bounds `levels[i][2j]` and
     /// `levels[i][2j + 1]`; the last level has one cluster (none when empty).
     levels: Vec<Vec<Cluster>>,
+    /// Meshes: each window cluster's vertices (see [`ClusterVertices`]).
+    window_vertices: Option<ClusterVertices>,
+}
+
+/// The vertices of each window cluster's triangles, each listed once per cluster, and each
+/// triangle's corners as positions in its cluster's list: a window render moves and
+/// projects a vertex once per cluster instead of once per triangle that uses it (a mesh
+/// vertex is shared by about six).
+#[derive(Debug, Clone, PartialEq)]
+struct ClusterVertices {
+    /// Window cluster `k`'s vertices are `vertices[starts[k]..starts[k + 1]]`.
+    starts: Vec<u32>,
+    /// Vertex ids of the reconstruction.
+    vertices: Vec<u32>,
+    /// Per entry of `order`: its corners in its cluster's vertex list.
+    corners: Vec<[u16; 3]>,
+}
+
+impl ClusterVertices {
+    fn build(reconstruction: &Reconstruction, order: &[u32], clusters: &[Cluster]) -> Self {
+        let per_cluster: Vec<(Vec<u32>, Vec<[u16; 3]>)> = clusters
+            .par_iter()
+            .map(|cluster| {
+                let members = &order[cluster.start as usize..cluster.end as usize];
+                let mut vertices: Vec<u32> = members
+                    .iter()
+                    .flat_map(|&t| reconstruction.triangles[t as usize])
+                    .collect();
+                vertices.sort_unstable();
+                vertices.dedup();
+                let corners = members
+                    .iter()
+                    .map(|&t| {
+                        reconstruction.triangles[t as usize].map(|v| {
+                            // At most 3 × 256 vertices: a position fits 16 bits.
+                            vertices.binary_search(&v).unwrap_or_default() as u16
+                        })
+                    })
+                    .collect();
+                (vertices, corners)
+            })
+            .collect();
+        let mut starts = Vec::with_capacity(clusters.len() + 1);
+        let mut vertices = Vec::new();
+        let mut corners = Vec::with_capacity(order.len());
+        starts.push(0);
+        for (cluster_vertices, cluster_corners) in per_cluster {
+            vertices.extend(cluster_vertices);
+            corners.extend(cluster_corners);
+            starts.push(vertices.len() as u32);
+        }
+        Self {
+            starts,
+            vertices,
+            corners,
+        }
+    }
+
+    /// Window cluster `k`'s vertex ids.
+    fn of(&self, k: usize) -> &[u32] {
+        &self.vertices[self.starts[k] as usize..self.starts[k + 1] as usize]
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -727,7 +847,19 @@ impl ClusterIndex {
                 .collect();
             levels.push(above);
         }
-        Self { order, levels }
+        let mut index = Self {
+            order,
+            levels,
+            window_vertices: None,
+        };
+        if reconstruction.kind == ReconstructionKind::Mesh {
+            index.window_vertices = Some(ClusterVertices::build(
+                reconstruction,
+                &index.order,
+                index.window_clusters(),
+            ));
+        }
+        index
     }
 
     /// The clusters window renders test.
@@ -878,9 +1010,174 @@ fn screen_of(projection: &Projection, p: Vec3) -> [f32; 2] {
     [x, y]
 }
 
+/// Sub-pixel steps per pixel of the rasteriser's fixed-point window coordinates.
+const SUBPIXEL_STEPS: f32 = 65536.0;
+
+/// Rows of a triangle's box narrower than this many pixels are scanned pixel by pixel;
+/// wider ones find where each edge crosses them by division.
+const NARROW_ROW_PX: i64 = 8;
+
+/// Triangles with window coordinates beyond this many pixels from the origin are drawn
+/// in floating point instead (products of fixed-point coordinate differences must fit
+/// 63 bits).
+const FIXED_POINT_LIMIT_PX: f32 = 8192.0;
+
 /// Draws a triangle entirely in front of the near plane, given its camera-frame corners
-/// and their window coordinates.
+/// and their window coordinates: a pixel is covered when its centre lies inside or on the
+/// triangle, decided exactly on window coordinates in 1/65536 pixel (so triangles
+/// that share an edge leave no gap between them), and gets the depth of the triangle's
+/// plane along its ray.
 fn draw_clipped_triangle(
+    projection: &Projection,
+    buffers: &NearestBuffer<'_>,
+    [a, b, c]: [Vec3; 3],
+    screen: [[f32; 2]; 3],
+    face: u32,
+) {
+    let [[ax, ay], [bx, by], [cx, cy]] = screen;
+    let min_x = ceil(ax.min(bx).min(cx)).max(0.0);
+    let max_x = floor(ax.max(bx).max(cx)).min(projection.width as f32 - 1.0);
+    let min_y = ceil(ay.min(by).min(cy)).max(0.0);
+    let max_y = floor(ay.max(by).max(cy)).min(projection.height as f32 - 1.0);
+    if !(min_x <= max_x && min_y <= max_y) {
+        return;
+    }
+    if screen
+        .iter()
+        .flatten()
+        .any(|v| v.is_nan() || v.abs() >= FIXED_POINT_LIMIT_PX)
+    {
+        draw_float_triangle(projection, buffers, [a, b, c], screen, face);
+        return;
+    }
+    // The plane n·X = d in the camera frame gives 1/z affine in the pixel coordinates.
+    let normal = (b - a).cross(c - a);
+    let plane_offset = normal.dot(a);
+    if plane_offset.abs() < 1e-20 {
+        return; // Seen edge-on from the camera centre.
+    }
+    let inverse_offset = 1.0 / plane_offset;
+    let (nx, ny) = (normal.x / projection.fx, normal.y / projection.fy);
+    let inv_z_du = nx * inverse_offset;
+    let inv_z_dv = ny * inverse_offset;
+    let inv_z_0 = (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset;
+    let fixed = screen.map(|[x, y]| {
+        [
+            // Exact for |x| of 128 px or more (an f32's last bit there is 1/65536 px),
+            // truncated below; the same for every triangle that uses the vertex.
+            (x * SUBPIXEL_STEPS) as i64,
+            (y * SUBPIXEL_STEPS) as i64,
+        ]
+    });
+    let Some(edges) = EdgeFunctions::new(fixed) else {
+        return; // No area at this resolution.
+    };
+    let width = projection.width as usize;
+    let (x0, x1, y0, y1) = (min_x as i64, max_x as i64, min_y as i64, max_y as i64);
+    for y in y0..=y1 {
+        let Some((lo, hi)) = edges.row_span(y, x0, x1) else {
+            continue;
+        };
+        let yf = y as f32;
+        let row = y as usize * width;
+        for x in lo..=hi {
+            let xf = x as f32;
+            let inv_z = inv_z_du * xf + inv_z_dv * yf + inv_z_0;
+            if inv_z <= 0.0 {
+                continue;
+            }
+            let depth = 1.0 / inv_z;
+            if depth >= NEAR_PLANE_M {
+                buffers.offer(row + x as usize, depth, face);
+            }
+        }
+    }
+}
+
+/// The three edge functions of a triangle in fixed-point window coordinates, oriented to
+/// be non-negative inside: `E(P) = (q − p) × (P − p)` for each edge `p → q`, exact in
+/// integers.
+struct EdgeFunctions {
+    /// Per edge: its start `p` and `q − p`, signed so that the inside is non-negative.
+    edges: [([i64; 2], [i64; 2]); 3],
+}
+
+impl EdgeFunctions {
+    /// `None` when the triangle has no area.
+    fn new([a, b, c]: [[i64; 2]; 3]) -> Option<Self> {
+        let along = |p: [i64; 2], q: [i64; 2]| [q[0] - p[0], q[1] - p[1]];
+        let ab = along(a, b);
+        let ac = along(a, c);
+        let area = ab[0] * ac[1] - ab[1] * ac[0];
+        if area == 0 {
+            return None;
+        }
+        let sign = area.signum();
+        let edge = |p: [i64; 2], q: [i64; 2]| {
+            let d = along(p, q);
+            (p, [sign * d[0], sign * d[1]])
+        };
+        Some(Self {
+            edges: [edge(b, c), edge(c, a), edge(a, b)],
+        })
+    }
+
+    /// The pixels `lo..=hi` of row `y` between `x0` and `x1` whose centres lie inside or
+    /// on all three edges (an interval: each edge keeps a half-line of the row); `None`
+    /// when there are none.
+    fn row_span(&self, y: i64, x0: i64, x1: i64) -> Option<(i64, i64)> {
+        let step = SUBPIXEL_STEPS as i64;
+        let (big_y, big_x0) = (y * step, x0 * step);
+        // E at (x0, y), and its change per pixel along the row.
+        let at_x0 = self
+            .edges
+            .map(|(p, d)| (d[0] * (big_y - p[1]) - d[1] * (big_x0 - p[0]), -d[1] * step));
+        if x1 - x0 < NARROW_ROW_PX {
+            // A few pixels: step along the row rather than divide.
+            let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+            let mut e = at_x0.map(|(e, _)| e);
+            for x in x0..=x1 {
+                if (e[0] | e[1] | e[2]) >= 0 {
+                    lo = lo.min(x);
+                    hi = x;
+                }
+                for (value, (_, per_pixel)) in e.iter_mut().zip(&at_x0) {
+                    *value += per_pixel;
+                }
+            }
+            return (lo <= hi).then_some((lo, hi));
+        }
+        let (mut lo, mut hi) = (x0, x1);
+        for (at_x0, per_pixel) in at_x0 {
+            match per_pixel.cmp(&0) {
+                std::cmp::Ordering::Equal => {
+                    if at_x0 < 0 {
+                        return None;
+                    }
+                }
+                std::cmp::Ordering::Greater => {
+                    // The first pixel with E ≥ 0: x0 + ⌈−E / per_pixel⌉ when E < 0.
+                    if at_x0 < 0 {
+                        lo = lo.max(x0 + (-at_x0 + per_pixel - 1) / per_pixel);
+                    }
+                }
+                std::cmp::Ordering::Less => {
+                    // The last pixel with E ≥ 0: x0 + ⌊E / −per_pixel⌋.
+                    if at_x0 < 0 {
+                        return None;
+                    }
+                    hi = hi.min(x0 + at_x0 / -per_pixel);
+                }
+            }
+        }
+        (lo <= hi).then_some((lo, hi))
+    }
+}
+
+/// [`draw_clipped_triangle`] in floating point, for triangles whose window coordinates
+/// are beyond the fixed-point range: each pixel's centre is tested against the edges
+/// in `f32`.
+fn draw_float_triangle(
     projection: &Projection,
     buffers: &NearestBuffer<'_>,
     [a, b, c]: [Vec3; 3],
