@@ -144,34 +144,13 @@ fn main() {
         let scene = session.scene.clone();
         let annotation = std::sync::Arc::new(session.document.annotation().clone());
         let colors = kpa::geometry::shading::face_colors(&scene.reconstruction);
-        let mut rows = Vec::new();
-        for method in [RefineMethod::None, RefineMethod::Icp] {
-            let mut renderer = Renderer::new();
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(rayon::current_num_threads())
-                .build()
-                .unwrap();
-            let t = Instant::now();
-            pool.install(|| {
-                for frame in 0..FRAMES {
-                    let request = FrameRequest {
-                        frame,
-                        method,
-                        annotation: annotation.clone(),
-                        revision: 0,
-                    };
-                    let prepared = prepare(
-                        &sequence,
-                        &scene,
-                        colors.as_deref(),
-                        &mut renderer,
-                        &request,
-                    );
-                    assert!(prepared.problem.is_none(), "{:?}", prepared.problem);
-                }
-            });
-            rows.push((method, FRAMES as f64 / t.elapsed().as_secs_f64()));
-        }
+        let rows: Vec<(RefineMethod, f64)> = [RefineMethod::None, RefineMethod::Icp]
+            .into_iter()
+            .map(|method| {
+                let fps = scrub(&sequence, &scene, colors.as_deref(), &annotation, method);
+                (method, fps)
+            })
+            .collect();
         println!(
             "{triangles} triangles: BVH built in {bvh_s:.2} s; 3D view: UI pass alone {idle_ms:.1} ms, full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
             median(ui_ms),
@@ -186,5 +165,83 @@ fn main() {
             );
         }
     }
+    real_recording_scrubbing(&dir);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Frames per second of the frame worker's work (decode, label with `method`, render the
+/// side view) over every frame of `sequence`, on a pool of the machine's threads as in
+/// the window.
+fn scrub(
+    sequence: &kpa::io::sequence::Sequence,
+    scene: &kpa::pipeline::LabellingScene,
+    colors: Option<&[[u8; 3]]>,
+    annotation: &std::sync::Arc<kpa::model::annotation::Annotation>,
+    method: RefineMethod,
+) -> f64 {
+    let mut renderer = Renderer::new();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .build()
+        .unwrap();
+    let frames = sequence.frames.len();
+    let t = Instant::now();
+    pool.install(|| {
+        for frame in 0..frames {
+            let request = FrameRequest {
+                frame,
+                method,
+                annotation: annotation.clone(),
+                revision: 0,
+            };
+            let prepared = prepare(sequence, scene, colors, &mut renderer, &request);
+            assert!(prepared.problem.is_none(), "{:?}", prepared.problem);
+        }
+    });
+    frames as f64 / t.elapsed().as_secs_f64()
+}
+
+/// Scrubbing the real RealSense tabletop recording in ../shared/data (when present) with
+/// an object as big as the open box in it (the export bench's annotation).
+fn real_recording_scrubbing(dir: &std::path::Path) {
+    use kpa::io::sequence::{OpenOptions, Sequence};
+    use kpa::review::reference_check::{region_annotation, region_seen_m};
+    let tabletop = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/apc-tabletop-realsense");
+    if !tabletop.is_dir() {
+        return;
+    }
+    let sequence = Sequence::open(&tabletop, &OpenOptions::default()).unwrap();
+    // The open box's pixels in the first frame (tests/common/real_regions.rs).
+    let (lo, hi) = region_seen_m(&sequence, 0, [0, 500, 40, 470]).unwrap();
+    let annotation_path = dir.join("tabletop-open-box.json");
+    kpa::io::annotation::write_annotation(&annotation_path, &region_annotation("open_box", lo, hi))
+        .unwrap();
+    let opened = kpa::pipeline::open_for_labelling(
+        &tabletop,
+        Some(&annotation_path),
+        &OpenOptions::default(),
+        kpa::pipeline::PipelineParams::default(),
+    )
+    .unwrap();
+    let colors = kpa::geometry::shading::face_colors(&opened.scene.reconstruction);
+    let annotation = std::sync::Arc::new(opened.annotation.clone());
+    println!(
+        "real RealSense tabletop ({} frames, {} triangles, the open box annotated):",
+        opened.sequence.frames.len(),
+        opened.scene.reconstruction.triangles.len()
+    );
+    for method in [RefineMethod::None, RefineMethod::Icp] {
+        let fps = scrub(
+            &opened.sequence,
+            &opened.scene,
+            colors.as_deref(),
+            &annotation,
+            method,
+        );
+        println!(
+            "  scrubbing 640×480 frames, refinement {}: {fps:.1} frames/s",
+            method.name()
+        );
+    }
 }

@@ -276,22 +276,120 @@ pub fn label_frame(
     measured: Option<&DepthImage>,
     method: RefineMethod,
 ) -> Vec<ObjectResult> {
-    scene
-        .objects
-        .iter()
-        .zip(&scene.surroundings)
-        .map(|(object, surroundings)| {
+    label_frame_warm(scene, renderer, world_from_camera, measured, method, &[])
+}
+
+/// [`label_frame`] with each object's ICP started from the correction of `previous`
+/// (per object, as [`WarmStarts`] keeps them), where it has one.
+fn label_frame_warm(
+    scene: &LabellingScene,
+    renderer: &mut Renderer,
+    world_from_camera: &DAffine3,
+    measured: Option<&DepthImage>,
+    method: RefineMethod,
+    previous: &[Option<PreviousCorrection>],
+) -> Vec<ObjectResult> {
+    (0..scene.objects.len())
+        .map(|k| {
+            let warm_start = previous
+                .get(k)
+                .copied()
+                .flatten()
+                .map(|p| p.predicted_for(world_from_camera));
             label_one(
                 scene,
-                object,
-                surroundings,
+                k,
                 renderer,
                 world_from_camera,
                 measured,
                 method,
+                warm_start,
             )
         })
         .collect()
+}
+
+/// Frames labelled one after another in runs of this many: within a run, each frame's ICP
+/// starts from the frame before's correction ([`WarmStarts`]); each run's first frame
+/// searches from the trajectory's pose. The export's runs begin at fixed frames (every
+/// this many of the frames it labels), so its labels are the same whatever the number of
+/// threads.
+pub const WARM_RUN_FRAMES: usize = 8;
+
+/// A frame's ICP correction, kept to start the next frame's alignment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PreviousCorrection {
+    /// The frame's trajectory pose.
+    world_from_camera: DAffine3,
+    /// ICP's correction there (identity where it kept the trajectory's pose).
+    estimated_from_true: DAffine3,
+}
+
+impl PreviousCorrection {
+    /// The same world-frame correction seen from the trajectory pose `world_from_camera`
+    /// of the next frame: drift changes little from one frame to the next in the world,
+    /// while a camera-frame correction turns with the camera.
+    fn predicted_for(&self, world_from_camera: &DAffine3) -> DAffine3 {
+        if self.estimated_from_true == DAffine3::IDENTITY {
+            return DAffine3::IDENTITY; // The trajectory's pose was kept: exactly so again.
+        }
+        let world_correction =
+            self.world_from_camera * self.estimated_from_true * self.world_from_camera.inverse();
+        world_from_camera.inverse() * world_correction * *world_from_camera
+    }
+}
+
+/// The last correction of a run, per object: frames labelled through
+/// [`WarmStarts::label_frame`] start each object's ICP from the latest correction of the
+/// frames before them in the run (the frame before's, unless its alignment failed).
+#[derive(Debug, Clone, Default)]
+pub struct WarmStarts {
+    previous: Vec<Option<PreviousCorrection>>,
+}
+
+impl WarmStarts {
+    /// A run with no frame labelled yet.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Labels a frame as [`label_frame`] does, starting from the previous frame's
+    /// corrections, and keeps this frame's for the next.
+    pub fn label_frame(
+        &mut self,
+        scene: &LabellingScene,
+        renderer: &mut Renderer,
+        world_from_camera: &DAffine3,
+        measured: Option<&DepthImage>,
+        method: RefineMethod,
+    ) -> Vec<ObjectResult> {
+        let results = label_frame_warm(
+            scene,
+            renderer,
+            world_from_camera,
+            measured,
+            method,
+            &self.previous,
+        );
+        self.previous.resize(results.len(), None);
+        for (kept, result) in self.previous.iter_mut().zip(&results) {
+            // A frame whose alignment failed keeps the last correction of the run.
+            if let Some(icp) = result.icp {
+                *kept = Some(PreviousCorrection {
+                    world_from_camera: *world_from_camera,
+                    estimated_from_true: icp.estimated_from_true,
+                });
+            }
+        }
+        results
+    }
+
+    /// Forgets the previous frame (one was skipped): the next frame searches from its
+    /// trajectory pose.
+    pub fn clear(&mut self) {
+        self.previous.clear();
+    }
 }
 
 /// The object's labels at `camera_from_world`, rendering only the pixels the visibility
@@ -321,15 +419,17 @@ fn label_at(
     )
 }
 
+/// Labels object `k` of the scene (see [`label_frame_warm`]).
 fn label_one(
     scene: &LabellingScene,
-    object: &PreparedObject,
-    surroundings: &ClusterIndex,
+    k: usize,
     renderer: &mut Renderer,
     world_from_camera: &DAffine3,
     measured: Option<&DepthImage>,
     method: RefineMethod,
+    warm_start: Option<DAffine3>,
 ) -> ObjectResult {
+    let (object, surroundings) = (&scene.objects[k], &scene.surroundings[k]);
     let camera_from_world = world_from_camera.inverse();
     let projected = label_at(scene, renderer, object, &camera_from_world, measured);
     let unchanged = vec![KeypointRefinement::Unchanged; projected.keypoints.len()];
@@ -367,7 +467,7 @@ fn label_one(
     };
     match method.level() {
         RefineLevel::Projection => {}
-        RefineLevel::Object => match refine_object(&context, renderer) {
+        RefineLevel::Object => match refine_object(&context, renderer, warm_start) {
             Ok(correction) => {
                 let corrected = correction.world_from_camera;
                 result.refined = label_at(

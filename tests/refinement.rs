@@ -356,3 +356,113 @@ fn icp_brings_drifted_real_poses_back_to_the_recorded_ones() {
         assert!(t < 3e-3 && r < max_rotation_deg, "{t} m, {r}°");
     }
 }
+
+#[test]
+fn icp_started_from_the_frame_before_lands_where_the_search_from_the_trajectory_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    let options = SynthOptions {
+        class: "crate".to_owned(),
+        frames: 16,
+        seed: 23,
+        width_px: 320,
+        height_px: 240,
+        ..SynthOptions::default()
+    };
+    write_synthetic_sequence(&folder, &options, false).unwrap();
+    let opened = kpa::pipeline::open_for_labelling(
+        &folder,
+        None,
+        &OpenOptions::default(),
+        PipelineParams::default(),
+    )
+    .unwrap();
+    let (sequence, scene) = (&opened.sequence, &opened.scene);
+    let mut renderer = Renderer::new();
+    let mut warm = kpa::pipeline::WarmStarts::new();
+    let truth = kpa::io::coco::read_coco(&folder.join("synthetic/true_labels.coco.json")).unwrap();
+    let (mut warm_started, mut corrected, mut moves_px) = (0, 0, Vec::new());
+    // Per frame, the mean distance of each answer's keypoints to the true ones.
+    let (mut warm_errors, mut searched_errors) = (Vec::new(), Vec::new());
+    for (index, frame) in sequence.frames.iter().enumerate() {
+        if index % kpa::pipeline::WARM_RUN_FRAMES == 0 {
+            warm.clear();
+        }
+        let pose = frame.world_from_camera.unwrap();
+        let measured = sequence.load_depth(index).unwrap();
+        let from_before = warm.label_frame(
+            scene,
+            &mut renderer,
+            &pose,
+            Some(&measured),
+            RefineMethod::Icp,
+        );
+        let searched = label_frame(
+            scene,
+            &mut renderer,
+            &pose,
+            Some(&measured),
+            RefineMethod::Icp,
+        );
+        let (a, b) = (&from_before[0], &searched[0]);
+        if let Some(icp) = a.icp {
+            warm_started += usize::from(icp.warm_started);
+            corrected += 1;
+            assert!(
+                index % kpa::pipeline::WARM_RUN_FRAMES != 0 || !icp.warm_started,
+                "a run's first frame searches from the trajectory"
+            );
+        }
+        let expected = truth
+            .annotations
+            .iter()
+            .find(|t| t.image_id == index as u64 + 1)
+            .unwrap();
+        let (mut warm_sum, mut searched_sum, mut n) = (0.0, 0.0, 0.0);
+        for ((p, q), t) in a
+            .refined
+            .keypoints
+            .iter()
+            .zip(&b.refined.keypoints)
+            .zip(&expected.keypoints)
+        {
+            if let (Some(p), Some(q)) = (p.and_then(|k| k.pixel), q.and_then(|k| k.pixel)) {
+                moves_px.push((p[0] - q[0]).hypot(p[1] - q[1]));
+                if t.visibility.flag() > 0 {
+                    warm_sum += (p[0] - t.x_px).hypot(p[1] - t.y_px);
+                    searched_sum += (q[0] - t.x_px).hypot(q[1] - t.y_px);
+                    n += 1.0;
+                }
+            }
+        }
+        if n > 0.0 {
+            warm_errors.push(warm_sum / n);
+            searched_errors.push(searched_sum / n);
+        }
+    }
+    moves_px.sort_by(f64::total_cmp);
+    let median = moves_px[moves_px.len() / 2];
+    let worst = moves_px[moves_px.len() - 1];
+    println!(
+        "{warm_started} of {corrected} corrected frames warm-started; keypoints {median:.3} px \
+         (median), {worst:.3} px (worst) from the search's"
+    );
+    // Every corrected frame but each run's first starts from the frame before.
+    assert!(
+        warm_started * 2 >= corrected,
+        "{warm_started} of {corrected}"
+    );
+    assert!(median < 0.05, "{median}");
+    // Where they differ, the warm start is no farther from the truth by more than half a
+    // pixel in any frame, and by a twentieth of a pixel on average.
+    // (It can settle in another minimum than the wide search from the trajectory: on
+    // this sequence two frames end 0.2 and 0.35 px farther.)
+    for (frame, (w, s)) in warm_errors.iter().zip(&searched_errors).enumerate() {
+        println!("frame {frame}: {w:.3} px from the truth warm-started, {s:.3} px searched");
+        assert!(*w <= s + 0.5, "frame {frame}: {w} against {s}");
+    }
+    let mean = |e: &[f64]| e.iter().sum::<f64>() / e.len() as f64;
+    let (w, s) = (mean(&warm_errors), mean(&searched_errors));
+    println!("mean over frames: {w:.3} px warm-started, {s:.3} px searched");
+    assert!(w <= s + 0.05, "{w} against {s}");
+}

@@ -30,7 +30,8 @@ use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::{FrameUnusable, ImageSource, OpenOptions, Sequence};
 use crate::model::annotation::Annotation;
 use crate::pipeline::{
-    LabellingScene, OpenError, OpenedSequence, PipelineParams, label_frame, prepare_for_labelling,
+    LabellingScene, OpenError, OpenedSequence, PipelineParams, WARM_RUN_FRAMES, WarmStarts,
+    prepare_for_labelling,
 };
 use crate::refine::RefineMethod;
 
@@ -122,7 +123,7 @@ impl Default for ExportOptions {
 pub const PANIC_HOOK_VARIABLE: &str = "KPA_TEST_PANIC_IN_SEQUENCE";
 
 /// Frames decoded and labelled together before their results are written.
-const CHUNK_FRAMES: usize = 32;
+const CHUNK_FRAMES: usize = 4 * WARM_RUN_FRAMES;
 
 fn output_folder(sequence: &Path, options: &ExportOptions) -> PathBuf {
     match &options.out {
@@ -249,21 +250,8 @@ fn export_sequence(
     let observer = options.observer.as_deref();
     observer.inspect(|o| o.add_total(selected.len()));
     let (mut fitness_sum, mut fitness_count) = (0.0, 0usize);
-    let label_chunk = |chunk: &[usize]| -> Vec<Result<LabelledFrame, FrameSkip>> {
-        chunk
-            .par_iter()
-            .map_init(Renderer::new, |renderer, &index| {
-                label_sequence_frame(
-                    &sequence,
-                    &scene,
-                    renderer,
-                    index,
-                    options.refine,
-                    &extracted_prefix,
-                )
-            })
-            .collect()
-    };
+    let label_chunk =
+        |chunk: &[usize]| label_chunk(&sequence, &scene, chunk, options.refine, &extracted_prefix);
     let mut record = |results: Vec<Result<LabelledFrame, FrameSkip>>| -> Result<(), ExportError> {
         let frames = results.len();
         for result in results {
@@ -420,10 +408,47 @@ fn extracted_prefix(root: &Path, absolute_destination: &Path) -> String {
 
 /// Decodes and labels frame `index`; frames of a `.klg` log have no image file, so their
 /// colour image comes along to be written as `images/<frame>.png` in the output.
+/// Labels the frames `chunk` of `sequence`: runs of [`WARM_RUN_FRAMES`] frames in order
+/// (each starting ICP from the frame before), the runs in parallel. Chunks are a whole
+/// number of runs, so a run begins at the same frames whatever the number of threads.
+fn label_chunk(
+    sequence: &Sequence,
+    scene: &LabellingScene,
+    chunk: &[usize],
+    refine: RefineMethod,
+    extracted_prefix: &str,
+) -> Vec<Result<LabelledFrame, FrameSkip>> {
+    let runs: Vec<Vec<Result<LabelledFrame, FrameSkip>>> = chunk
+        .par_chunks(WARM_RUN_FRAMES)
+        .map_init(Renderer::new, |renderer, run| {
+            let mut warm = WarmStarts::new();
+            run.iter()
+                .map(|&index| {
+                    let labelled = label_sequence_frame(
+                        sequence,
+                        scene,
+                        renderer,
+                        &mut warm,
+                        index,
+                        refine,
+                        extracted_prefix,
+                    );
+                    if labelled.is_err() {
+                        warm.clear();
+                    }
+                    labelled
+                })
+                .collect()
+        })
+        .collect();
+    runs.into_iter().flatten().collect()
+}
+
 fn label_sequence_frame(
     sequence: &Sequence,
     scene: &LabellingScene,
     renderer: &mut Renderer,
+    warm: &mut WarmStarts,
     index: usize,
     refine: RefineMethod,
     extracted_prefix: &str,
@@ -436,7 +461,7 @@ fn label_sequence_frame(
     let world_from_camera = frame
         .world_from_camera
         .ok_or_else(|| skip(SkipReason::NoPose, format!("frame {index}: no pose")))?;
-    let objects = label_frame(scene, renderer, &world_from_camera, Some(&measured), refine);
+    let objects = warm.label_frame(scene, renderer, &world_from_camera, Some(&measured), refine);
     // Frames of a .klg log have no image file: the export writes one, as
     // `images/<frame>.png` in the output folder.
     let (rgb, extracted) = match &frame.rgb {

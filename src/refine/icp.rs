@@ -137,6 +137,11 @@ pub struct IcpResult {
     pub corrected_directions: usize,
     /// The six directions of the update, strongest first, and which were corrected.
     pub directions: [DirectionStatus; 6],
+    /// Whether the alignment started from the previous frame's correction (see
+    /// [`crate::refine::object_level::refine_object`]) instead of searching from the
+    /// trajectory's pose.
+    #[serde(default)]
+    pub warm_started: bool,
 }
 
 /// Why ICP gave up; the frame keeps its estimated pose.
@@ -315,6 +320,21 @@ fn update_of(transform: &DAffine3, pivot: DVec3, lever_arm_m: f64) -> nalgebra::
     nalgebra::Vector6::new(omega.x, omega.y, omega.z, t.x, t.y, t.z)
 }
 
+/// `x.round()` (half away from zero) without a call into libm (x86-64's baseline has no
+/// rounding instruction, and ICP rounds twice per point and iteration). Exact for
+/// |x| < 2⁵²; beyond, it saturates, which the window's bounds reject anyway.
+fn round(x: f64) -> f64 {
+    let whole = x as i64 as f64;
+    let rest = x - whole;
+    if rest >= 0.5 {
+        whole + 1.0
+    } else if rest <= -0.5 {
+        whole - 1.0
+    } else {
+        whole
+    }
+}
+
 /// The surface seen in the rendered view where point `q` (estimated camera frame)
 /// projects: its normal and the point-to-plane residual, when it lies within
 /// `max_distance_m` of `q` and inside the object's region.
@@ -327,7 +347,7 @@ fn partner(
     let view = target.view;
     let window = view.window;
     let pixel = intrinsics.project(q)?;
-    let (u, v) = (pixel.x.round(), pixel.y.round());
+    let (u, v) = (round(pixel.x), round(pixel.y));
     if u < f64::from(window.u0) || v < f64::from(window.v0) {
         return None;
     }
@@ -575,5 +595,32 @@ pub fn align_from(
         iterations,
         correspondences: count,
         source_points: source.len(),
+        warm_started: false,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn rounding_matches_the_standard_library() {
+        for x in [
+            0.0,
+            0.49,
+            0.5,
+            0.51,
+            1.5,
+            2.5,
+            -0.3,
+            -0.5,
+            -0.7,
+            -1.5,
+            639.5,
+            1e15 + 0.5,
+            -2.0,
+            0.499_999_999_999_999_94,
+        ] {
+            // The same whole number (−0 and 0 alike: they index the same pixel).
+            assert_eq!(super::round(x) as i64, f64::round(x) as i64, "{x}");
+        }
+    }
 }

@@ -18,6 +18,9 @@ use crate::refine::icp::{
     truncated_cost,
 };
 
+/// A warm-started alignment's first association limit, as a multiple of the smallest.
+const WARM_ASSOCIATION: f64 = 2.0;
+
 /// A frame's pose corrected by ICP for one object.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObjectCorrection {
@@ -29,9 +32,16 @@ pub struct ObjectCorrection {
 
 /// Aligns the object's region of the measured depth with its rendered surroundings;
 /// a flag says why the frame keeps its pose.
+///
+/// `warm_start` is the correction (`estimated_from_true`) predicted from the frame before,
+/// when that frame's alignment succeeded: drift is smooth, so the tightly associated
+/// alignment started there replaces the two searches from the trajectory's pose (a wide
+/// search alone runs at least 20 iterations). Its answer passes the same checks as
+/// theirs; when it fails one, the frame is aligned as without a warm start.
 pub fn refine_object(
     context: &RefineContext<'_>,
     renderer: &mut Renderer,
+    warm_start: Option<DAffine3>,
 ) -> Result<ObjectCorrection, RefineFlag> {
     let params = context.params.icp;
     let window = context
@@ -56,7 +66,6 @@ pub fn refine_object(
         window.image_window,
         params.max_source_points,
     );
-    let global = align(&source, &window.intrinsics, &target, params);
     let cost = |t: &DAffine3| {
         truncated_cost(
             &source,
@@ -72,9 +81,55 @@ pub fn refine_object(
     // drift is small more often than not.
     let mut local_params = *params;
     local_params.max_correspondence_m = params.min_correspondence_m;
-    let local = align(&source, &window.intrinsics, &target, &local_params);
+    let trajectory = cost(&DAffine3::IDENTITY);
+    // ICP's answer against the trajectory's pose and the halves of the region.
+    let judge = |icp: IcpResult| -> Result<ObjectCorrection, RefineFlag> {
+        if cost(&icp.estimated_from_true) >= trajectory {
+            // The trajectory's pose fits the measured surface at least as well as
+            // anything ICP found: keep it, unflagged (a pose that is already right stays
+            // put).
+            let kept = IcpResult {
+                estimated_from_true: DAffine3::IDENTITY,
+                kept_trajectory_pose: true,
+                ..icp
+            };
+            return Ok(ObjectCorrection {
+                world_from_camera: *context.world_from_camera,
+                icp: kept,
+            });
+        }
+        check_halves(context, &source, &window.intrinsics, &target, &icp)
+            .map_err(RefineFlag::IcpFailed)?;
+        Ok(ObjectCorrection {
+            world_from_camera: *context.world_from_camera * icp.estimated_from_true,
+            icp,
+        })
+    };
+    let mut local = None;
+    if let Some(start) = warm_start {
+        let mut warm_params = *params;
+        warm_params.max_correspondence_m = WARM_ASSOCIATION * params.min_correspondence_m;
+        let aligned = align_from(&source, &window.intrinsics, &target, &warm_params, start);
+        let warm = aligned.map_err(RefineFlag::IcpFailed).and_then(|r| {
+            judge(IcpResult {
+                warm_started: true,
+                ..r
+            })
+        });
+        if warm.is_ok() {
+            return warm;
+        }
+        // Failed or flagged from there: search from the trajectory's pose as without a
+        // warm start. Started at the trajectory's pose (the frame before kept it), the
+        // tight alignment was just that search's second half.
+        if start == DAffine3::IDENTITY {
+            local = Some(aligned);
+        }
+    }
+    let global = align(&source, &window.intrinsics, &target, params);
+    let local = local.unwrap_or_else(|| align(&source, &window.intrinsics, &target, &local_params));
     let with_cost = |r: IcpResult| (cost(&r.estimated_from_true), r);
-    let (corrected, icp) = match (global.map(with_cost), local.map(with_cost)) {
+    let (_, icp) = match (global.map(with_cost), local.map(with_cost)) {
         (Ok(g), Ok(l)) => {
             if g.0 < l.0 {
                 g
@@ -85,26 +140,7 @@ pub fn refine_object(
         (Ok(one), Err(_)) | (Err(_), Ok(one)) => one,
         (Err(failure), Err(_)) => return Err(RefineFlag::IcpFailed(failure)),
     };
-    let trajectory = cost(&DAffine3::IDENTITY);
-    if corrected >= trajectory {
-        // The trajectory's pose fits the measured surface at least as well as anything
-        // ICP found: keep it, unflagged (a pose that is already right stays put).
-        let kept = IcpResult {
-            estimated_from_true: DAffine3::IDENTITY,
-            kept_trajectory_pose: true,
-            ..icp
-        };
-        return Ok(ObjectCorrection {
-            world_from_camera: *context.world_from_camera,
-            icp: kept,
-        });
-    }
-    check_halves(context, &source, &window.intrinsics, &target, &icp)
-        .map_err(RefineFlag::IcpFailed)?;
-    Ok(ObjectCorrection {
-        world_from_camera: *context.world_from_camera * icp.estimated_from_true,
-        icp,
-    })
+    judge(icp)
 }
 
 /// Each keypoint's pixel at the estimated pose moved by `estimated_from_true` (the

@@ -11,7 +11,10 @@ use crate::geometry::render::Renderer;
 use crate::io::coco::read_coco;
 use crate::io::sequence::OpenOptions;
 use crate::model::labels::Visibility;
-use crate::pipeline::{OpenedSequence, PipelineParams, label_frame, open_for_labelling};
+use crate::pipeline::{
+    ObjectResult, OpenedSequence, PipelineParams, WARM_RUN_FRAMES, WarmStarts, label_frame,
+    open_for_labelling,
+};
 use crate::refine::RefineMethod;
 use crate::review::DistanceStats;
 
@@ -72,12 +75,33 @@ pub fn evaluate_synthetic(
     let mut baseline_frame_error: Vec<Option<f64>> = Vec::new();
     let mut frame_errors: Vec<Vec<Option<f64>>> = vec![Vec::new(); methods.len()];
     let mut frame_flagged: Vec<Vec<bool>> = vec![Vec::new(); methods.len()];
+    // Frames are labelled in the export's runs (each frame's ICP starting from the one
+    // before, from the trajectory at every WARM_RUN_FRAMES-th frame): what is measured
+    // is what `kpa --export` writes.
+    let mut warm = vec![WarmStarts::new(); methods.len()];
     for (index, frame) in sequence.frames.iter().enumerate() {
+        if index % WARM_RUN_FRAMES == 0 {
+            warm.iter_mut().for_each(WarmStarts::clear);
+        }
         let (Some(world_from_camera), Ok(measured)) =
             (frame.world_from_camera, sequence.load_depth(index))
         else {
+            warm.iter_mut().for_each(WarmStarts::clear);
             continue;
         };
+        let per_method_results: Vec<Vec<ObjectResult>> = methods
+            .iter()
+            .zip(&mut warm)
+            .map(|(method, warm)| {
+                warm.label_frame(
+                    &scene,
+                    &mut renderer,
+                    &world_from_camera,
+                    Some(&measured),
+                    *method,
+                )
+            })
+            .collect();
         let Some(expected) = truth
             .annotations
             .iter()
@@ -87,14 +111,7 @@ pub fn evaluate_synthetic(
         };
         let mut baseline = None;
         for (m, method) in methods.iter().enumerate() {
-            let results = label_frame(
-                &scene,
-                &mut renderer,
-                &world_from_camera,
-                Some(&measured),
-                *method,
-            );
-            let Some(result) = results.first() else {
+            let Some(result) = per_method_results[m].first() else {
                 continue;
             };
             let Tally {
