@@ -668,7 +668,7 @@ pub struct ClusterIndex {
     /// `levels[0]` are the leaves; `levels[i + 1][j]` bounds `levels[i][2j]` and
     /// `levels[i][2j + 1]`; the last level has one cluster (none when empty).
     levels: Vec<Vec<Cluster>>,
-    /// Meshes: each window cluster's vertices (see [`ClusterVertices`]).
+    /// Meshes, surroundings only: each window cluster's vertices (see [`ClusterVertices`]).
     window_vertices: Option<ClusterVertices>,
 }
 
@@ -753,16 +753,18 @@ impl ClusterIndex {
     /// Builds the index of a reconstruction.
     #[must_use]
     pub fn new(reconstruction: &Reconstruction) -> Self {
-        Self::build(reconstruction, |_, _| true)
+        Self::build(reconstruction, |_, _| true, false)
     }
 
     /// The index of the primitives whose bounding boxes meet the world box `min..max`:
     /// renders with it show only what lies in (or reaches into) the box.
     #[must_use]
     pub fn within(reconstruction: &Reconstruction, min: Vec3, max: Vec3) -> Self {
-        Self::build(reconstruction, |lo, hi| {
-            lo.cmple(max).all() && hi.cmpge(min).all()
-        })
+        Self::build(
+            reconstruction,
+            |lo, hi| lo.cmple(max).all() && hi.cmpge(min).all(),
+            true,
+        )
     }
 
     /// Primitives the index covers.
@@ -777,7 +779,14 @@ impl ClusterIndex {
         self.order.is_empty()
     }
 
-    fn build(reconstruction: &Reconstruction, keep: impl Fn(Vec3, Vec3) -> bool + Sync) -> Self {
+    /// The index of the primitives `keep` accepts by their bounding boxes; with
+    /// `window_vertices` (meshes), each window cluster's vertices are listed for window
+    /// renders (the surroundings of an object, which ICP renders every frame).
+    fn build(
+        reconstruction: &Reconstruction,
+        keep: impl Fn(Vec3, Vec3) -> bool + Sync,
+        window_vertices: bool,
+    ) -> Self {
         let radii = reconstruction.radii_m.as_deref();
         let bounds = |i: usize| -> (Vec3, Vec3) {
             if reconstruction.kind == ReconstructionKind::Mesh {
@@ -852,7 +861,7 @@ impl ClusterIndex {
             levels,
             window_vertices: None,
         };
-        if reconstruction.kind == ReconstructionKind::Mesh {
+        if window_vertices && reconstruction.kind == ReconstructionKind::Mesh {
             index.window_vertices = Some(ClusterVertices::build(
                 reconstruction,
                 &index.order,
