@@ -12,7 +12,7 @@ use kpa::geometry::render::Renderer;
 use kpa::io::annotation::read_annotation;
 use kpa::io::class_schema::ClassLibrary;
 use kpa::io::sequence::{OpenOptions, Sequence};
-use kpa::pipeline::{LabellingScene, PipelineParams, label_frame};
+use kpa::pipeline::{LabellingScene, PipelineParams, WARM_RUN_FRAMES, WarmStarts, label_frame};
 use kpa::refine::RefineMethod;
 use kpa::review::accuracy::evaluate_synthetic;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
@@ -198,5 +198,34 @@ fn main() {
         };
         println!("| {what} | {ms:.2} | {parallel_ms:.2} |");
     }
+    // The export's way: runs of WARM_RUN_FRAMES frames in order, each frame's ICP started
+    // from the frame before, the runs in parallel.
+    let runs: Vec<Vec<usize>> = (0..3)
+        .flat_map(|_| {
+            (0..frames)
+                .collect::<Vec<_>>()
+                .chunks(WARM_RUN_FRAMES)
+                .map(<[usize]>::to_vec)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let start = Instant::now();
+    runs.par_iter()
+        .for_each_init(Renderer::new, |renderer, run| {
+            let mut warm = WarmStarts::new();
+            for &i in run {
+                let _ = warm.label_frame(
+                    &scene,
+                    renderer,
+                    &sequence.frames[i].world_from_camera.expect("pose"),
+                    Some(&depths[i]),
+                    RefineMethod::Icp,
+                );
+            }
+        });
+    let warm_ms = start.elapsed().as_secs_f64() * 1e3 / (3 * frames) as f64;
+    println!(
+        "| projection + ICP + re-projection, in the export's runs of {WARM_RUN_FRAMES} (warm starts) | | {warm_ms:.2} |"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
