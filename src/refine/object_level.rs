@@ -18,7 +18,8 @@ use crate::refine::icp::{
     truncated_cost,
 };
 
-/// A warm-started alignment's first association limit, as a multiple of the smallest.
+/// A warm-started alignment's first association limit, as a multiple of the smallest
+/// (started away from the trajectory's pose).
 const WARM_ASSOCIATION: f64 = 2.0;
 
 /// A frame's pose corrected by ICP for one object.
@@ -105,10 +106,18 @@ pub fn refine_object(
             icp,
         })
     };
-    let mut local = None;
+    // From the trajectory's pose (the frame before kept it), the warm start is exactly
+    // the search's tightly associated half, and is kept for it with its judgement.
+    let mut reused: Option<(
+        Result<IcpResult, IcpFailure>,
+        Result<ObjectCorrection, RefineFlag>,
+    )> = None;
     if let Some(start) = warm_start {
-        let mut warm_params = *params;
-        warm_params.max_correspondence_m = WARM_ASSOCIATION * params.min_correspondence_m;
+        let from_trajectory = start == DAffine3::IDENTITY;
+        let mut warm_params = local_params;
+        if !from_trajectory {
+            warm_params.max_correspondence_m = WARM_ASSOCIATION * params.min_correspondence_m;
+        }
         let aligned = align_from(&source, &window.intrinsics, &target, &warm_params, start);
         let warm = aligned.map_err(RefineFlag::IcpFailed).and_then(|r| {
             judge(IcpResult {
@@ -120,24 +129,27 @@ pub fn refine_object(
             return warm;
         }
         // Failed or flagged from there: search from the trajectory's pose as without a
-        // warm start. Started at the trajectory's pose (the frame before kept it), the
-        // tight alignment was just that search's second half.
-        if start == DAffine3::IDENTITY {
-            local = Some(aligned);
+        // warm start.
+        if from_trajectory {
+            reused = Some((aligned, warm));
         }
     }
     let global = align(&source, &window.intrinsics, &target, params);
-    let local = local.unwrap_or_else(|| align(&source, &window.intrinsics, &target, &local_params));
+    let (local, local_judged) = match reused {
+        Some((aligned, judged)) => (aligned, Some(judged)),
+        None => (
+            align(&source, &window.intrinsics, &target, &local_params),
+            None,
+        ),
+    };
     let with_cost = |r: IcpResult| (cost(&r.estimated_from_true), r);
     let (_, icp) = match (global.map(with_cost), local.map(with_cost)) {
-        (Ok(g), Ok(l)) => {
-            if g.0 < l.0 {
-                g
-            } else {
-                l
-            }
-        }
-        (Ok(one), Err(_)) | (Err(_), Ok(one)) => one,
+        (Ok(g), Ok(l)) if g.0 < l.0 => g,
+        (_, Ok(l)) => match local_judged {
+            Some(judged) => return judged, // The same answer, already judged (and failed).
+            None => l,
+        },
+        (Ok(g), Err(_)) => g,
         (Err(failure), Err(_)) => return Err(RefineFlag::IcpFailed(failure)),
     };
     judge(icp)
