@@ -629,6 +629,41 @@ fn export_runs_in_the_background_never_overwrites_and_cancel_leaves_the_old_labe
 }
 
 #[test]
+fn the_export_writes_into_the_folder_typed_or_browsed_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    let out = dir.path().join("all-labels");
+    harness
+        .get_by_role_and_label(egui::accesskit::Role::TextInput, "labels to")
+        .focus();
+    harness.run_steps(1);
+    harness
+        .get_by_role_and_label(egui::accesskit::Role::TextInput, "labels to")
+        .type_text(&out.display().to_string());
+    harness.run_steps(1);
+    // Browse has no dialog here: it says so under the field and keeps what was typed.
+    harness.get_by_label("Browse...").click();
+    harness.run_steps(2);
+    assert!(harness.query_by_label_contains("No file dialog").is_some());
+    assert_eq!(
+        harness.state().widgets.export_out_text,
+        out.display().to_string()
+    );
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(2);
+    let message = wait_for_export(&mut harness);
+    assert!(message.starts_with("labelled 50 of 50 frames"), "{message}");
+    assert!(message.contains("all-labels"), "{message}");
+    assert!(out.join("crate-mesh/summary.json").is_file());
+    assert!(out.join("crate-mesh/coco.json").is_file());
+    assert!(
+        !sequence.join("labels").exists(),
+        "nothing in <sequence>/labels"
+    );
+}
+
+#[test]
 fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
     let dir = tempfile::tempdir().unwrap();
     let sequence = copy_sample(dir.path());
@@ -1158,7 +1193,12 @@ fn without_a_file_dialog_the_window_says_so_and_opens_a_typed_path_with_completi
         .get_by_label("Bring keypoints from another recording")
         .click();
     harness.run_steps(2);
-    harness.get_by_label("Browse...").click();
+    // The section's Browse comes before the export's.
+    harness
+        .get_all_by_label("Browse...")
+        .next()
+        .unwrap()
+        .click();
     harness.run_steps(2);
     harness.get_by_label(kpa::gui::dialogs::NO_DIALOG);
 }

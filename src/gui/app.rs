@@ -292,6 +292,7 @@ impl KpaApp {
             commands.push(Command::StartExport {
                 method: self.widgets.export_method,
                 force: self.widgets.export_force,
+                out: self.widgets.export_out(),
             });
         }
         if ctx.egui_wants_keyboard_input() {
@@ -530,12 +531,13 @@ fn apply_to_session(
             a.skip_reason = reason;
         }),
         Command::SetSkipReason(reason) => session.document.edit(|a| a.skip_reason = reason),
-        Command::StartExport { method, force } => {
+        Command::StartExport { method, force, out } => {
             if session.export.is_none() {
                 session.document.save();
                 let options = ExportOptions {
                     refine: method,
                     force,
+                    out,
                     classes: library.clone(),
                     ..ExportOptions::default()
                 };

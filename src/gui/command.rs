@@ -126,6 +126,9 @@ pub enum Command {
         method: RefineMethod,
         /// Replace existing labels.
         force: bool,
+        /// The folder the sequence's labels go into (as `<out>/<sequence folder name>`);
+        /// `None`: `<sequence>/labels`.
+        out: Option<std::path::PathBuf>,
     },
     /// Cancel the export running.
     CancelExport,

@@ -423,6 +423,26 @@ fn export_section(
         method_combo(ui, "export-method", &mut widgets.export_method);
         ui.checkbox(&mut widgets.export_force, "replace");
     });
+    ui.horizontal(|ui| {
+        path_field(
+            ui,
+            "labels to",
+            &mut widgets.export_out_text,
+            PathKind::Folder,
+            160.0,
+        )
+        .on_hover_text("The folder to write into (empty: <sequence>/labels)");
+        if ui.button("Browse...").clicked()
+            && let Some(folder) = widgets.browse(
+                "labels to",
+                PathKind::Folder,
+                "Folder to write the labels into",
+            )
+        {
+            widgets.export_out_text = folder.display().to_string();
+        }
+    });
+    widgets.no_dialog_note(ui, "labels to");
     if let Some(job) = &session.export {
         ui.add(egui::ProgressBar::new(job.fraction()).show_percentage());
         if ui.button("Cancel export").clicked() {
@@ -431,14 +451,19 @@ fn export_section(
     } else if ui
         .button("Export labels")
         .on_hover_text(format!(
-            "{} · writes to <sequence>/labels",
-            ui.ctx().format_shortcut(&EXPORT)
+            "{} · writes to {}",
+            ui.ctx().format_shortcut(&EXPORT),
+            widgets.export_out().map_or_else(
+                || "<sequence>/labels".to_owned(),
+                |out| format!("{}/<sequence folder name>", out.display())
+            )
         ))
         .clicked()
     {
         commands.push(Command::StartExport {
             method: widgets.export_method,
             force: widgets.export_force,
+            out: widgets.export_out(),
         });
     }
     if let Some(message) = &session.export_message {

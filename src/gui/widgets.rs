@@ -28,6 +28,8 @@ pub struct WidgetState {
     pub export_force: bool,
     /// Refinement of the export.
     pub export_method: RefineMethod,
+    /// The export's output folder, as typed (empty: `<sequence>/labels`).
+    pub export_out_text: String,
     /// Reference file text field.
     pub review_reference_text: String,
     /// Class whose histogram is shown.
@@ -41,6 +43,14 @@ pub struct WidgetState {
 }
 
 impl WidgetState {
+    /// The export's output folder: the typed one (a leading `~` is the home folder), or
+    /// `None` for `<sequence>/labels`.
+    #[must_use]
+    pub fn export_out(&self) -> Option<PathBuf> {
+        let typed = self.export_out_text.trim();
+        (!typed.is_empty()).then(|| PathBuf::from(crate::gui::path_field::expand_home(typed)))
+    }
+
     /// Browse for the path field labelled `label` holding `text`: the system's dialog,
     /// or, where none can be shown, a note under the field (see [`Self::no_dialog_for`]).
     pub fn browse(&mut self, label: &'static str, kind: PathKind, title: &str) -> Option<PathBuf> {
