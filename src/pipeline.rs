@@ -385,8 +385,8 @@ impl WarmStarts {
         results
     }
 
-    /// Forgets the previous frame (one was skipped): the next frame searches from its
-    /// trajectory pose.
+    /// Forgets the frames before (a run begins, or a frame was skipped): the next frame
+    /// searches from its trajectory pose.
     pub fn clear(&mut self) {
         self.previous.clear();
     }

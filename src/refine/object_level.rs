@@ -5,7 +5,8 @@
 //! ICP's answer is then checked: the tightly associated run wins over the wide search
 //! unless the wide one fits strictly better; a correction that fits no better than the
 //! trajectory's pose is not applied; and one the two halves of the region disagree about
-//! is flagged ([`crate::refine::icp::IcpFailure::Inconsistent`]).
+//! is flagged ([`crate::refine::icp::IcpFailure::Inconsistent`]). Frames labelled in
+//! order start from the frame before's correction (see [`refine_object`]'s warm start).
 
 use glam::{DAffine3, DVec3};
 
@@ -35,10 +36,13 @@ pub struct ObjectCorrection {
 /// a flag says why the frame keeps its pose.
 ///
 /// `warm_start` is the correction (`estimated_from_true`) predicted from the frame before,
-/// when that frame's alignment succeeded: drift is smooth, so the tightly associated
-/// alignment started there replaces the two searches from the trajectory's pose (a wide
-/// search alone runs at least 20 iterations). Its answer passes the same checks as
-/// theirs; when it fails one, the frame is aligned as without a warm start.
+/// when that frame's alignment succeeded: drift is smooth, so one alignment started there
+/// with a short association schedule (2 cm to 1 cm; 1 cm from the trajectory's pose
+/// itself) replaces the two searches from the trajectory's pose (a wide search alone
+/// runs at least 20 iterations). Along directions this frame's geometry leaves
+/// unconstrained, the answer keeps the frame before's correction rather than the
+/// trajectory's pose. It passes the same checks as theirs; when it fails one, the frame
+/// is aligned as without a warm start.
 pub fn refine_object(
     context: &RefineContext<'_>,
     renderer: &mut Renderer,
