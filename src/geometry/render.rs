@@ -1043,33 +1043,17 @@ fn draw_clipped_triangle(
     screen: [[f32; 2]; 3],
     face: u32,
 ) {
-    let [[ax, ay], [bx, by], [cx, cy]] = screen;
-    let min_x = ceil(ax.min(bx).min(cx)).max(0.0);
-    let max_x = floor(ax.max(bx).max(cx)).min(projection.width as f32 - 1.0);
-    let min_y = ceil(ay.min(by).min(cy)).max(0.0);
-    let max_y = floor(ay.max(by).max(cy)).min(projection.height as f32 - 1.0);
-    if !(min_x <= max_x && min_y <= max_y) {
+    let Some(setup) = TriangleSetup::new(projection, [a, b, c], screen) else {
         return;
-    }
+    };
     if screen
         .iter()
         .flatten()
         .any(|v| v.is_nan() || v.abs() >= FIXED_POINT_LIMIT_PX)
     {
-        draw_float_triangle(projection, buffers, [a, b, c], screen, face);
+        draw_float_triangle(projection, buffers, &setup, screen, face);
         return;
     }
-    // The plane n·X = d in the camera frame gives 1/z affine in the pixel coordinates.
-    let normal = (b - a).cross(c - a);
-    let plane_offset = normal.dot(a);
-    if plane_offset.abs() < 1e-20 {
-        return; // Seen edge-on from the camera centre.
-    }
-    let inverse_offset = 1.0 / plane_offset;
-    let (nx, ny) = (normal.x / projection.fx, normal.y / projection.fy);
-    let inv_z_du = nx * inverse_offset;
-    let inv_z_dv = ny * inverse_offset;
-    let inv_z_0 = (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset;
     let fixed = screen.map(|[x, y]| {
         [
             // Exact for |x| of 128 px or more (an f32's last bit there is 1/65536 px),
@@ -1082,23 +1066,71 @@ fn draw_clipped_triangle(
         return; // No area at this resolution.
     };
     let width = projection.width as usize;
-    let (x0, x1, y0, y1) = (min_x as i64, max_x as i64, min_y as i64, max_y as i64);
+    let [x0, x1, y0, y1] = setup.box_px;
     for y in y0..=y1 {
         let Some((lo, hi)) = edges.row_span(y, x0, x1) else {
             continue;
         };
-        let yf = y as f32;
         let row = y as usize * width;
         for x in lo..=hi {
-            let xf = x as f32;
-            let inv_z = inv_z_du * xf + inv_z_dv * yf + inv_z_0;
-            if inv_z <= 0.0 {
-                continue;
-            }
-            let depth = 1.0 / inv_z;
-            if depth >= NEAR_PLANE_M {
-                buffers.offer(row + x as usize, depth, face);
-            }
+            setup.offer(buffers, row, x, y, face);
+        }
+    }
+}
+
+/// What both rasterisers need of a triangle in front of the near plane: the pixels of
+/// the window its box covers, and 1/z over them.
+struct TriangleSetup {
+    /// First and last pixel columns and rows, `[x0, x1, y0, y1]`.
+    box_px: [i64; 4],
+    /// 1/z = `p·x + q·y + r` at pixel (x, y): `[p, q, r]`.
+    inverse_depth: [f32; 3],
+}
+
+impl TriangleSetup {
+    /// `None` when the triangle's box misses the window or the triangle is seen edge-on.
+    fn new(
+        projection: &Projection,
+        [a, b, c]: [Vec3; 3],
+        [[ax, ay], [bx, by], [cx, cy]]: [[f32; 2]; 3],
+    ) -> Option<Self> {
+        let min_x = ceil(ax.min(bx).min(cx)).max(0.0);
+        let max_x = floor(ax.max(bx).max(cx)).min(projection.width as f32 - 1.0);
+        let min_y = ceil(ay.min(by).min(cy)).max(0.0);
+        let max_y = floor(ay.max(by).max(cy)).min(projection.height as f32 - 1.0);
+        if !(min_x <= max_x && min_y <= max_y) {
+            return None;
+        }
+        // The plane n·X = d in the camera frame gives 1/z affine in the pixel coordinates.
+        let normal = (b - a).cross(c - a);
+        let plane_offset = normal.dot(a);
+        if plane_offset.abs() < 1e-20 {
+            return None; // Seen edge-on from the camera centre.
+        }
+        let inverse_offset = 1.0 / plane_offset;
+        let (nx, ny) = (normal.x / projection.fx, normal.y / projection.fy);
+        Some(Self {
+            box_px: [min_x as i64, max_x as i64, min_y as i64, max_y as i64],
+            inverse_depth: [
+                nx * inverse_offset,
+                ny * inverse_offset,
+                (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset,
+            ],
+        })
+    }
+
+    /// Offers pixel (x, y), the `row`-th pixel of the window being the row's first, at
+    /// the triangle's depth there (when in front of the near plane).
+    #[inline]
+    fn offer(&self, buffers: &NearestBuffer<'_>, row: usize, x: i64, y: i64, face: u32) {
+        let [inv_z_du, inv_z_dv, inv_z_0] = self.inverse_depth;
+        let inv_z = inv_z_du * x as f32 + inv_z_dv * y as f32 + inv_z_0;
+        if inv_z <= 0.0 {
+            return;
+        }
+        let depth = 1.0 / inv_z;
+        if depth >= NEAR_PLANE_M {
+            buffers.offer(row + x as usize, depth, face);
         }
     }
 }
@@ -1189,34 +1221,16 @@ impl EdgeFunctions {
 fn draw_float_triangle(
     projection: &Projection,
     buffers: &NearestBuffer<'_>,
-    [a, b, c]: [Vec3; 3],
+    setup: &TriangleSetup,
     [[ax, ay], [bx, by], [cx, cy]]: [[f32; 2]; 3],
     face: u32,
 ) {
-    let min_x = ceil(ax.min(bx).min(cx)).max(0.0);
-    let max_x = floor(ax.max(bx).max(cx)).min(projection.width as f32 - 1.0);
-    let min_y = ceil(ay.min(by).min(cy)).max(0.0);
-    let max_y = floor(ay.max(by).max(cy)).min(projection.height as f32 - 1.0);
-    if !(min_x <= max_x && min_y <= max_y) {
-        return;
-    }
     let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
     if area.abs() < 1e-12 {
         return;
     }
     // Orient so that inside points have non-negative edge functions whatever the winding.
     let sign = area.signum();
-    // The plane n·X = d in the camera frame gives 1/z affine in the pixel coordinates.
-    let normal = (b - a).cross(c - a);
-    let plane_offset = normal.dot(a);
-    if plane_offset.abs() < 1e-20 {
-        return; // Seen edge-on from the camera centre.
-    }
-    let inverse_offset = 1.0 / plane_offset;
-    let (nx, ny) = (normal.x / projection.fx, normal.y / projection.fy);
-    let inv_z_du = nx * inverse_offset;
-    let inv_z_dv = ny * inverse_offset;
-    let inv_z_0 = (normal.z - nx * projection.cx - ny * projection.cy) * inverse_offset;
     // Edge functions E(x, y) = a·x + b·y + c, non-negative inside (after orienting).
     let edge_coefficients = |px: f32, py: f32, qx: f32, qy: f32| {
         let (a, b) = (-sign * (qy - py), sign * (qx - px));
@@ -1228,7 +1242,7 @@ fn draw_float_triangle(
         edge_coefficients(ax, ay, bx, by),
     ];
     let width = projection.width as usize;
-    let (x0, x1, y0, y1) = (min_x as i64, max_x as i64, min_y as usize, max_y as usize);
+    let [x0, x1, y0, y1] = setup.box_px;
     for y in y0..=y1 {
         let yf = y as f32;
         // The span of this row inside all three edges, widened by a pixel against
@@ -1246,20 +1260,13 @@ fn draw_float_triangle(
                 hi = lo - 1;
             }
         }
-        let row = y * width;
+        let row = y as usize * width;
         for x in lo.max(x0)..=hi.min(x1) {
             let xf = x as f32;
             if edges.iter().any(|&(a, b, c)| a * xf + b * yf + c < 0.0) {
                 continue;
             }
-            let inv_z = inv_z_du * xf + inv_z_dv * yf + inv_z_0;
-            if inv_z <= 0.0 {
-                continue;
-            }
-            let depth = 1.0 / inv_z;
-            if depth >= NEAR_PLANE_M {
-                buffers.offer(row + x as usize, depth, face);
-            }
+            setup.offer(buffers, row, x, y, face);
         }
     }
 }
