@@ -4,6 +4,7 @@
 //! - [`cli`]: one file per subcommand of the `kpa` binary;
 //! - `gui` (feature `gui`, on by default): the annotator window;
 //! - [`review`]: comparison with reference labels;
+//! - [`project`]: a folder of sequences and where each one stands;
 //! - [`export`]: label writers, one file per format;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
 //! - [`geometry`]: normals, and later projection, rendering and visibility;
@@ -25,6 +26,7 @@ pub mod io;
 pub mod model;
 pub mod pipeline;
 pub mod pose;
+pub mod project;
 pub mod reconstruct;
 pub mod refine;
 pub mod review;

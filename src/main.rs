@@ -70,6 +70,10 @@ fn main() -> anyhow::Result<()> {
             );
         }
         Command::Reconstruct(args) => println!("{}", reconstruct::run(&args)?),
+        Command::Project(args) => {
+            let (project, statuses) = kpa::cli::project::run(&args)?;
+            print!("{}", kpa::cli::project::format_text(&project, &statuses));
+        }
         Command::Transfer(args) => {
             let outcomes = kpa::cli::transfer::run(&args)?;
             if args.json {

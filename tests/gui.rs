@@ -30,6 +30,11 @@ fn sample() -> PathBuf {
 
 /// A copy of the crate sample (without exported labels) in `dir`.
 fn copy_sample(dir: &Path) -> PathBuf {
+    copy_sample_as(dir, "crate-mesh")
+}
+
+/// A copy of the crate sample (without exported labels) in `dir/name`.
+fn copy_sample_as(dir: &Path, name: &str) -> PathBuf {
     fn copy(from: &Path, to: &Path) {
         std::fs::create_dir_all(to).unwrap();
         for entry in std::fs::read_dir(from).unwrap() {
@@ -45,7 +50,7 @@ fn copy_sample(dir: &Path) -> PathBuf {
             }
         }
     }
-    let to = dir.join("crate-mesh");
+    let to = dir.join(name);
     copy(&sample(), &to);
     to
 }
@@ -1261,8 +1266,15 @@ fn a_class_typed_in_one_sequence_is_saved_and_offered_in_the_next() {
     );
     // The 3D view asks for its first keypoint.
     window.get_by_label_contains("place “rim_front”");
-    // The window's export lists the saved class's keypoints in its order.
+    // The window's export lists the saved class's keypoints in its order (after a
+    // warning that none is placed yet).
     window.get_by_label("Export labels").click();
+    window.run_steps(2);
+    window
+        .get_by_label_contains("lacks rim_front, handle_top, base")
+        .scroll_to_me();
+    window.run_steps(2);
+    window.get_by_label("Export anyway").click();
     window.run_steps(2);
     let message = wait_for_export(&mut window);
     let coco: serde_json::Value = serde_json::from_slice(
@@ -1347,4 +1359,166 @@ fn frames_jump_by_ten_and_are_named_by_their_file() {
     };
     let name = rgb.file_name().unwrap().to_string_lossy().into_owned();
     harness.get_by_label(&name);
+}
+
+/// The words the project list shows for the sequence in folder `name`.
+fn project_words(harness: &Harness<'static, KpaApp>, name: &str) -> String {
+    let project = harness.state().project.as_ref().unwrap();
+    let i = project
+        .project
+        .sequences
+        .iter()
+        .position(|s| s.file_name().unwrap() == name)
+        .unwrap();
+    project.statuses[i].words()
+}
+
+fn open_sequence_name(harness: &Harness<'static, KpaApp>) -> String {
+    let session = harness.state().session.as_ref().unwrap();
+    session
+        .root
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned()
+}
+
+#[test]
+fn a_folder_of_sequences_opens_as_a_project_with_states_next_unfinished_and_export_all() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("project");
+    let settings = dir.path().join("settings");
+    // a: complete; b: not started; c: skipped; d: 4 of its 12 keypoints missing.
+    copy_sample_as(&root, "a");
+    let b = copy_sample_as(&root, "b");
+    std::fs::remove_file(b.join("annotation.json")).unwrap();
+    let c = copy_sample_as(&root, "c");
+    let mut skipped = read_annotation(&c.join("annotation.json")).unwrap();
+    skipped.skip = true;
+    skipped.skip_reason = Some("motion blur".into());
+    kpa::io::annotation::write_annotation(&c.join("annotation.json"), &skipped).unwrap();
+    let d = copy_sample_as(&root, "d");
+    let mut partial = read_annotation(&d.join("annotation.json")).unwrap();
+    partial.objects[0].keypoints.truncate(8);
+    kpa::io::annotation::write_annotation(&d.join("annotation.json"), &partial).unwrap();
+
+    let mut harness = harness(&root, &settings, false);
+    assert_eq!(project_words(&harness, "a"), "12 keypoints placed");
+    assert_eq!(project_words(&harness, "b"), "not started");
+    assert_eq!(project_words(&harness, "c"), "skipped: motion blur");
+    assert_eq!(
+        project_words(&harness, "d"),
+        "in progress, 8 of 12 keypoints"
+    );
+    harness.get_by_label("in progress, 8 of 12 keypoints");
+    // The project opens at its first unfinished sequence.
+    assert_eq!(open_sequence_name(&harness), "b");
+
+    // An object added here shows in the list at once.
+    add_crate(&mut harness);
+    assert_eq!(
+        project_words(&harness, "b"),
+        "in progress, 0 of 12 keypoints"
+    );
+
+    harness.get_by_label("Next unfinished >").click();
+    wait_until(&mut harness, KpaApp::picker_ready);
+    assert_eq!(open_sequence_name(&harness), "d");
+    harness.get_by_label("Next unfinished >").click();
+    wait_until(&mut harness, KpaApp::picker_ready);
+    assert_eq!(
+        open_sequence_name(&harness),
+        "b",
+        "wraps around, past a and c"
+    );
+    harness.get_by_label("< Previous unfinished").click();
+    wait_until(&mut harness, KpaApp::picker_ready);
+    assert_eq!(open_sequence_name(&harness), "d");
+
+    // Exporting an object with keypoints missing asks first.
+    harness.get_by_label("Export labels").click();
+    harness.run_steps(3);
+    let warning = harness
+        .state()
+        .session
+        .as_ref()
+        .unwrap()
+        .export_warning
+        .clone()
+        .unwrap();
+    assert!(warning.contains("lacks"), "{warning}");
+    assert!(harness.state().session.as_ref().unwrap().export.is_none());
+    // The side panel scrolls, as a user would, to the answer.
+    harness.get_by_label("Place them first").scroll_to_me();
+    harness.run_steps(3);
+    harness.get_by_label("Place them first").click();
+    harness.run_steps(3);
+    assert!(
+        harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .export_warning
+            .is_none()
+    );
+    assert!(!d.join("labels").exists());
+
+    // Export all labels the complete sequence only, after saying what it will do.
+    harness.get_by_label("Export all (1)...").click();
+    harness.run_steps(3);
+    harness.get_by_label(
+        "Export 1 complete sequences; 2 with keypoints missing are left out (finish or skip them)",
+    );
+    harness.get_by_label("Export these").click();
+    harness.run_steps(3);
+    let start = Instant::now();
+    while harness.state().project.as_ref().unwrap().export.is_some() {
+        assert!(start.elapsed() < Duration::from_mins(3), "timed out");
+        harness.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    harness.run_steps(3);
+    let message = harness
+        .state()
+        .project
+        .as_ref()
+        .unwrap()
+        .message
+        .clone()
+        .unwrap();
+    assert_eq!(message, "exported 1 of 1 sequences");
+    assert!(root.join("a/labels/summary.json").is_file());
+    assert!(!root.join("c/labels").exists() && !root.join("d/labels").exists());
+    assert_eq!(
+        project_words(&harness, "a"),
+        "12 keypoints placed, exported"
+    );
+
+    // Remembered: a new window without a sequence goes on at d, and sees a's labels as
+    // older than an annotation edited since.
+    drop(harness);
+    std::thread::sleep(Duration::from_millis(20));
+    let annotation = read_annotation(&root.join("a/annotation.json")).unwrap();
+    kpa::io::annotation::write_annotation(&root.join("a/annotation.json"), &annotation).unwrap();
+    let settings_again = settings.clone();
+    let mut again = Harness::builder()
+        .with_size(WINDOW)
+        .with_max_steps(1000)
+        .build_eframe(move |cc| {
+            let mut app = KpaApp::new(&cc.egui_ctx, None, Some(&settings_again));
+            app.restore_project(&cc.egui_ctx);
+            app
+        });
+    wait_until(&mut again, KpaApp::picker_ready);
+    assert_eq!(open_sequence_name(&again), "d");
+    assert_eq!(
+        project_words(&again, "a"),
+        "12 keypoints placed, labels older than the annotation"
+    );
+    again.get_by_label("Export all (1)...").click();
+    again.run_steps(3);
+    again.get_by_label(
+        "Export 1 complete sequences, replacing the labels of 1 that are older than their annotation; 2 with keypoints missing are left out (finish or skip them)",
+    );
 }

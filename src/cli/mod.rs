@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod export;
 pub mod info;
 pub mod pose;
+pub mod project;
 pub mod reconstruct;
 pub mod review;
 pub mod synth;
@@ -84,6 +85,10 @@ pub enum Command {
     /// surface is found in each one's reconstruction (FPFH, RANSAC, ICP) and the keypoints
     /// follow; each target says whether the placement is trusted, and why not.
     Transfer(transfer::TransferArgs),
+    /// Show where each sequence of a folder of sequences stands: not started, keypoints
+    /// placed of those its classes list, skipped with why, exported, or labels older than
+    /// the annotation; and the next one to annotate.
+    Project(project::ProjectArgs),
     /// Merge sequences' exports into one training dataset (COCO, YOLO-pose, hourglass,
     /// BOP scenes, per-class shape models), split by sequence without leakage.
     Dataset(dataset::DatasetArgs),

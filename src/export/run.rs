@@ -125,8 +125,11 @@ pub const PANIC_HOOK_VARIABLE: &str = "KPA_TEST_PANIC_IN_SEQUENCE";
 /// Frames decoded and labelled together before their results are written.
 const CHUNK_FRAMES: usize = 4 * WARM_RUN_FRAMES;
 
-fn output_folder(sequence: &Path, options: &ExportOptions) -> PathBuf {
-    match &options.out {
+/// Where a sequence's labels go: `<out>/<sequence folder name>`, or `<sequence>/labels`
+/// without `out`.
+#[must_use]
+pub fn output_folder(sequence: &Path, out: Option<&Path>) -> PathBuf {
+    match out {
         Some(root) => root.join(sequence.file_name().unwrap_or(sequence.as_os_str())),
         None => sequence.join("labels"),
     }
@@ -154,7 +157,7 @@ pub fn export_sequences(
     let layout = ClassLayout::of(&annotations.iter().flatten().collect::<Vec<_>>(), library);
     let destinations: Vec<PathBuf> = sequences
         .iter()
-        .map(|s| resolved(&output_folder(s, options)))
+        .map(|s| resolved(&output_folder(s, options.out.as_deref())))
         .collect();
     sequences
         .iter()
@@ -209,7 +212,7 @@ fn export_sequence(
     }
     let allow_unknown = options.allow_unknown_keypoints;
     let annotation = check_keypoint_lists(root, annotation, library, allow_unknown, &mut summary)?;
-    let destination = output_folder(root, options);
+    let destination = output_folder(root, options.out.as_deref());
     // Fail before any work when the output exists.
     let staging = Staging::new(&destination, options.force)?;
     let open_options = OpenOptions {

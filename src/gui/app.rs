@@ -3,17 +3,20 @@
 //! live in files of their own: [`crate::gui::menu_bar`], [`crate::gui::side_panel`],
 //! [`crate::gui::scene_tab`], [`crate::gui::frame_tab`] and [`crate::gui::review_tab`].
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use egui::{Color32, Key, KeyboardShortcut, Modifiers, RichText};
 
-use crate::export::run::ExportOptions;
+use crate::export::run::{ExportOptions, SequenceSummary};
 use crate::gui::command::{Command, Commands};
 use crate::gui::dialogs::{NO_DIALOG, PathKind, Picked, pick};
 use crate::gui::jobs::{DriftJob, ExportJob, ReconstructJob, ReviewJob, TransferJob};
 use crate::gui::open_prompt::OpenPrompt;
+use crate::gui::project_memory::RememberedProject;
+use crate::gui::project_panel::ProjectState;
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::{Session, default_reference};
 use crate::gui::widgets::WidgetState;
@@ -32,6 +35,12 @@ pub const REDO_SHIFT: KeyboardShortcut =
 pub const OPEN: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::O);
 /// Start the export.
 pub const EXPORT: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::E);
+/// Open the project's next unfinished sequence.
+pub const NEXT_UNFINISHED: KeyboardShortcut =
+    KeyboardShortcut::new(Modifiers::COMMAND, Key::PageDown);
+/// Open the project's previous unfinished sequence.
+pub const PREVIOUS_UNFINISHED: KeyboardShortcut =
+    KeyboardShortcut::new(Modifiers::COMMAND, Key::PageUp);
 
 /// Frames per second of playback.
 const PLAYBACK_FPS: f64 = 30.0;
@@ -102,6 +111,13 @@ pub struct KpaApp {
     pub user_classes_dir: Option<PathBuf>,
     /// Class schema files of the user's folder that could not be read, in words.
     pub class_problems: Vec<String>,
+    /// The folder of sequences open as a project, if any.
+    pub project: Option<ProjectState>,
+    /// kpa's settings folder (the recent list, the project to open again, classes).
+    settings_dir: Option<PathBuf>,
+    /// The open document's revision and whether its export ran, when the project's state
+    /// of it was last read.
+    project_seen: Option<(u64, bool)>,
 }
 
 /// Take a screenshot of the window once the sequence is open and its views are ready,
@@ -159,6 +175,9 @@ impl KpaApp {
             show_timings: true,
             native_dialogs: true,
             open_prompt: None,
+            project: None,
+            settings_dir: settings_dir.map(Path::to_path_buf),
+            project_seen: None,
         };
         if let Some(path) = sequence {
             app.open(ctx, path);
@@ -221,8 +240,13 @@ impl KpaApp {
 
     /// Opens a sequence folder, replacing the open one; problems go to `open_error`.
     pub fn open(&mut self, ctx: &egui::Context, path: &Path) {
+        if crate::project::Project::is_project_folder(path) {
+            self.open_project(ctx, path, None, None);
+            return;
+        }
         match Session::open(path, &self.library, ctx) {
             Ok(session) => {
+                self.close_session();
                 self.recent.add(path);
                 self.open_prompt = None;
                 self.widgets = WidgetState::for_sequence(
@@ -234,11 +258,192 @@ impl KpaApp {
                 self.open_error = None;
                 self.reconstruct_offer = None;
                 self.synced_revision = 0;
+                if let Some(project) = self.project.as_mut() {
+                    project.current = project.index_of(path);
+                    // The sequences of a project share its labels folder.
+                    if let Some(root) = &project.project.labels_root {
+                        self.widgets.export_out_text = root.display().to_string();
+                    }
+                }
+                self.remember_project();
             }
             Err(error) => {
                 self.open_error = Some(format!("{error:#}"));
                 self.reconstruct_offer = lacks_reconstruction(path).then(|| path.to_owned());
             }
+        }
+    }
+
+    /// Opens the folder of sequences `root` as a project with labels in `labels_root`,
+    /// and in it the sequence `current` if given and still there, else the first one
+    /// with keypoints to place (else the first).
+    pub fn open_project(
+        &mut self,
+        ctx: &egui::Context,
+        root: &Path,
+        labels_root: Option<PathBuf>,
+        current: Option<&Path>,
+    ) {
+        match ProjectState::open(root, labels_root, &self.library) {
+            Ok(project) => {
+                let wanted = current
+                    .and_then(|c| project.index_of(c))
+                    .or_else(|| crate::project::next_unfinished(&project.statuses, None, true))
+                    .unwrap_or(0);
+                let sequence = project.project.sequences[wanted].clone();
+                self.project = Some(project);
+                self.open_error = None;
+                self.open_prompt = None;
+                self.open(ctx, &sequence);
+                self.remember_project();
+            }
+            Err(error) => self.open_error = Some(error.to_string()),
+        }
+    }
+
+    /// Opens the project that was open when the window last closed, at the sequence
+    /// that was open in it (nothing when none was, or its folder is gone).
+    pub fn restore_project(&mut self, ctx: &egui::Context) {
+        let Some(memory) = self
+            .settings_dir
+            .as_deref()
+            .and_then(RememberedProject::load)
+        else {
+            return;
+        };
+        if memory.root.is_dir() {
+            self.open_project(
+                ctx,
+                &memory.root,
+                memory.labels_root.clone(),
+                memory.current.as_deref(),
+            );
+        }
+    }
+
+    /// Keeps the open project (and its open sequence) for the next start.
+    fn remember_project(&self) {
+        let (Some(project), Some(dir)) = (self.project.as_ref(), self.settings_dir.as_deref())
+        else {
+            return;
+        };
+        RememberedProject {
+            root: std::path::absolute(&project.project.root)
+                .unwrap_or_else(|_| project.project.root.clone()),
+            labels_root: project.project.labels_root.clone(),
+            current: project
+                .current
+                .map(|i| project.project.sequences[i].clone())
+                .map(|p| std::path::absolute(&p).unwrap_or(p)),
+        }
+        .save(dir);
+    }
+
+    /// Ends the open sequence's gesture and saves it with its active time, before another
+    /// one replaces it or the window closes (a sequence only looked at writes nothing).
+    fn close_session(&mut self) {
+        if let Some(session) = self.session.as_mut() {
+            session.document.end_gesture();
+            if session.document.can_undo() || session.document.can_redo() {
+                session.document.save();
+            }
+        }
+    }
+
+    /// Reads the open sequence's state in the project again when its annotation changed
+    /// or its export ended; takes the result of the export of all.
+    fn poll_project(&mut self) {
+        let Some(project) = self.project.as_mut() else {
+            return;
+        };
+        if let Some(job) = project.export.take_if(|job| job.finished_all().is_some()) {
+            let results = job.finished_all().unwrap_or_default();
+            project.message = Some(export_all_words(&job.sequences, &results));
+            project.refresh(&self.library);
+        }
+        let seen = self
+            .session
+            .as_ref()
+            .map(|s| (s.document.revision(), s.export.is_some()));
+        if seen != self.project_seen {
+            self.project_seen = seen;
+            project.refresh_current(&self.library);
+        }
+    }
+
+    /// Applies a command on the project.
+    fn apply_to_project(&mut self, ctx: &egui::Context, command: &Command) {
+        let export_out = self.widgets.export_out();
+        let method = self.widgets.export_method;
+        let Some(project) = self.project.as_mut() else {
+            return;
+        };
+        match *command {
+            Command::OpenProjectSequence(i) => {
+                if let Some(sequence) = project.project.sequences.get(i).cloned() {
+                    self.open(ctx, &sequence);
+                }
+            }
+            Command::NextUnfinished { forward } => {
+                match crate::project::next_unfinished(&project.statuses, project.current, forward) {
+                    Some(i) => {
+                        let sequence = project.project.sequences[i].clone();
+                        project.message = None;
+                        self.open(ctx, &sequence);
+                    }
+                    None => {
+                        project.message =
+                            Some("every other sequence is finished (complete or skipped)".into());
+                    }
+                }
+            }
+            Command::ExportAll { confirmed } => {
+                if project.export.is_some() {
+                    return;
+                }
+                // The labels folder typed in the export section is the project's.
+                if project.project.labels_root != export_out {
+                    project.project.labels_root = export_out;
+                    project.refresh(&self.library);
+                }
+                if !confirmed {
+                    project.confirming_export = true;
+                    project.message = None;
+                    return;
+                }
+                project.confirming_export = false;
+                let sequences = project.to_export();
+                // Replacing was agreed to when the confirmation said which labels are old.
+                let force = project
+                    .statuses
+                    .iter()
+                    .any(|s| s.wants_export() && s.labels != crate::project::status::Labels::None);
+                if let Some(session) = self.session.as_mut() {
+                    session.document.save();
+                }
+                let options = ExportOptions {
+                    refine: method,
+                    force,
+                    out: project.project.labels_root.clone(),
+                    classes: self.library.clone(),
+                    ..ExportOptions::default()
+                };
+                project.export = Some(ExportJob::start_many(sequences, options, ctx.clone()));
+            }
+            Command::DismissExportAll => project.confirming_export = false,
+            Command::CancelProjectExport => {
+                if let Some(job) = &project.export {
+                    job.cancel();
+                }
+            }
+            // Not while its export runs: the job lives in the project.
+            Command::CloseProject if project.export.is_none() => {
+                self.project = None;
+                if let Some(dir) = self.settings_dir.as_deref() {
+                    let _ = std::fs::remove_file(dir.join("project.json"));
+                }
+            }
+            _ => {}
         }
     }
 
@@ -279,6 +484,14 @@ impl KpaApp {
         if ctx.input_mut(|i| i.consume_shortcut(&OPEN)) {
             commands.push(Command::PickAndOpen);
         }
+        if self.project.is_some() {
+            if ctx.input_mut(|i| i.consume_shortcut(&NEXT_UNFINISHED)) {
+                commands.push(Command::NextUnfinished { forward: true });
+            }
+            if ctx.input_mut(|i| i.consume_shortcut(&PREVIOUS_UNFINISHED)) {
+                commands.push(Command::NextUnfinished { forward: false });
+            }
+        }
         if self.session.is_none() {
             return;
         }
@@ -293,6 +506,7 @@ impl KpaApp {
                 method: self.widgets.export_method,
                 force: self.widgets.export_force,
                 out: self.widgets.export_out(),
+                anyway: false,
             });
         }
         if ctx.egui_wants_keyboard_input() {
@@ -394,8 +608,27 @@ impl KpaApp {
                 }
             }
             Command::Quit => ctx.send_viewport_cmd(egui::ViewportCommand::Close),
+            command @ (Command::OpenProjectSequence(_)
+            | Command::NextUnfinished { .. }
+            | Command::ExportAll { .. }
+            | Command::DismissExportAll
+            | Command::CancelProjectExport
+            | Command::CloseProject) => {
+                self.apply_to_project(ctx, &command);
+                self.remember_project();
+            }
             Command::ShowTab(tab) => self.tab = tab,
             command => {
+                // The labels folder an export of a project's sequence writes into is the
+                // project's.
+                if let (Command::StartExport { out, .. }, Some(project)) =
+                    (&command, self.project.as_mut())
+                    && project.current.is_some()
+                    && &project.project.labels_root != out
+                {
+                    project.project.labels_root.clone_from(out);
+                    project.refresh(&self.library);
+                }
                 let Some(session) = self.session.as_mut() else {
                     return;
                 };
@@ -531,8 +764,16 @@ fn apply_to_session(
             a.skip_reason = reason;
         }),
         Command::SetSkipReason(reason) => session.document.edit(|a| a.skip_reason = reason),
-        Command::StartExport { method, force, out } => {
-            if session.export.is_none() {
+        Command::StartExport {
+            method,
+            force,
+            out,
+            anyway,
+        } => {
+            session.export_warning = None;
+            if !anyway && let Some(missing) = missing_keypoints(session, library) {
+                session.export_warning = Some(missing);
+            } else if session.export.is_none() {
                 session.document.save();
                 let options = ExportOptions {
                     refine: method,
@@ -545,6 +786,7 @@ fn apply_to_session(
                 session.export = Some(ExportJob::start(session.root.clone(), options, ctx.clone()));
             }
         }
+        Command::DismissExportWarning => session.export_warning = None,
         Command::CancelExport => {
             if let Some(job) = &session.export {
                 job.cancel();
@@ -569,6 +811,12 @@ fn apply_to_session(
             return Some(Tab::Frame);
         }
         Command::Open(_)
+        | Command::OpenProjectSequence(_)
+        | Command::NextUnfinished { .. }
+        | Command::ExportAll { .. }
+        | Command::DismissExportAll
+        | Command::CancelProjectExport
+        | Command::CloseProject
         | Command::PickAndOpen
         | Command::ShowOpenPrompt
         | Command::CloseOpenPrompt
@@ -580,6 +828,25 @@ fn apply_to_session(
         | Command::ShowTab(_) => {}
     }
     None
+}
+
+/// The objects of a sequence to be labelled that lack keypoints of their class, in words
+/// ("crate_1 lacks corner_3, corner_4"), if any.
+fn missing_keypoints(session: &Session, library: &ClassLibrary) -> Option<String> {
+    let annotation = session.document.annotation();
+    if annotation.skip {
+        return None;
+    }
+    let lacking: Vec<String> = annotation
+        .objects
+        .iter()
+        .filter_map(|o| {
+            let list = crate::model::keypoint_list::KeypointList::of(o, library.get(&o.class));
+            (!list.unplaced.is_empty())
+                .then(|| format!("{} lacks {}", o.instance, list.unplaced.join(", ")))
+        })
+        .collect();
+    (!lacking.is_empty()).then(|| lacking.join("; "))
 }
 
 /// Puts the transfer's object into the annotation at placement `index` (one undo step),
@@ -740,6 +1007,10 @@ impl eframe::App for KpaApp {
         // Opening and shortcuts act before this frame's UI is drawn.
         self.apply_commands(ctx);
         self.poll_reconstruction(ctx);
+        self.poll_project();
+        if self.project.as_ref().is_some_and(|p| p.export.is_some()) {
+            ctx.request_repaint_after(Duration::from_millis(100));
+        }
         let now = Instant::now();
         let dt = self
             .last_frame
@@ -789,6 +1060,7 @@ impl eframe::App for KpaApp {
             native_dialogs,
             open_prompt,
             class_problems,
+            project,
             ..
         } = self;
         widgets.native_dialogs = *native_dialogs;
@@ -803,6 +1075,14 @@ impl eframe::App for KpaApp {
         egui::Panel::top("menu").show(ui, |ui| {
             crate::gui::menu_bar::menu_bar_ui(ui, recent, session.as_ref(), *tab, commands);
         });
+        if let Some(project) = project.as_ref() {
+            egui::Panel::left("project")
+                .default_size(220.0)
+                .resizable(true)
+                .show(ui, |ui| {
+                    crate::gui::project_panel::project_panel_ui(ui, project, commands);
+                });
+        }
         if let Some(session) = session.as_ref() {
             egui::Panel::left("side")
                 .default_size(300.0)
@@ -865,13 +1145,8 @@ impl eframe::App for KpaApp {
     }
 
     fn on_exit(&mut self) {
-        if let Some(session) = self.session.as_mut() {
-            session.document.end_gesture();
-            // With the active time of this session; a window only looked at writes nothing.
-            if session.document.can_undo() || session.document.can_redo() {
-                session.document.save();
-            }
-        }
+        self.close_session();
+        self.remember_project();
     }
 }
 
@@ -887,7 +1162,9 @@ fn welcome_ui(
     ui.vertical_centered(|ui| {
         ui.add_space(40.0);
         ui.heading("kpa: keypoint annotation of RGB-D sequences");
-        ui.label("Open a sequence folder (File > Open, or drop it on the window).");
+        ui.label(
+            "Open a sequence folder, or a folder of sequences as a project (File > Open, or drop it on the window).",
+        );
         if let Some(error) = open_error {
             ui.label(RichText::new(error).color(Color32::RED));
         }
@@ -901,6 +1178,32 @@ fn welcome_ui(
             }
         }
     });
+}
+
+/// What an export of all did, in words: how many were labelled, and each failure.
+fn export_all_words(sequences: &[PathBuf], results: &[Result<SequenceSummary, String>]) -> String {
+    let labelled = results
+        .iter()
+        .filter(|r| matches!(r, Ok(s) if s.output.is_some()))
+        .count();
+    let mut words = format!("exported {labelled} of {} sequences", results.len());
+    for (sequence, result) in sequences.iter().zip(results) {
+        let name = sequence
+            .file_name()
+            .unwrap_or(sequence.as_os_str())
+            .to_string_lossy();
+        match result {
+            Ok(summary) => {
+                if let Some(why) = &summary.skipped_because {
+                    let _ = write!(words, "; {name}: not exported: {why}");
+                }
+            }
+            Err(error) => {
+                let _ = write!(words, "; {name}: {error}");
+            }
+        }
+    }
+    words
 }
 
 /// The reconstruction's offer, progress and outcome, for the panels.

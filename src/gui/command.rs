@@ -129,9 +129,33 @@ pub enum Command {
         /// The folder the sequence's labels go into (as `<out>/<sequence folder name>`);
         /// `None`: `<sequence>/labels`.
         out: Option<std::path::PathBuf>,
+        /// Export even though objects lack keypoints (the user was told which).
+        anyway: bool,
     },
     /// Cancel the export running.
     CancelExport,
+    /// Forget the warning about keypoints missing, without exporting.
+    DismissExportWarning,
+    /// Open the project's sequence of this index.
+    OpenProjectSequence(usize),
+    /// Open the project's next (or previous) sequence with keypoints still to place.
+    NextUnfinished {
+        /// Next, not previous.
+        forward: bool,
+    },
+    /// Label every complete sequence of the project that needs labels, in one run: once
+    /// asked, the panel says what will be labelled, replaced and left out, and waits for
+    /// the confirmed command.
+    ExportAll {
+        /// The user agreed to what the panel said.
+        confirmed: bool,
+    },
+    /// Do not export all after all.
+    DismissExportAll,
+    /// Stop the export of all.
+    CancelProjectExport,
+    /// Hide the project list and forget the project (the open sequence stays).
+    CloseProject,
     /// Run ICP over all frames in the background.
     StartDrift,
     /// Review the sequence against a reference file.

@@ -90,31 +90,47 @@ type Outcome<T> = Arc<Mutex<Option<T>>>;
 pub struct ExportJob {
     /// Progress counters and the cancel switch.
     pub observer: Arc<ExportObserver>,
-    outcome: Outcome<Result<SequenceSummary, String>>,
+    /// The sequences, in the order of the results.
+    pub sequences: Vec<PathBuf>,
+    outcome: Outcome<Vec<Result<SequenceSummary, String>>>,
 }
 
 impl ExportJob {
     /// Starts exporting `sequence` with `options`.
     #[must_use]
-    pub fn start(sequence: PathBuf, mut options: ExportOptions, ctx: egui::Context) -> Self {
+    pub fn start(sequence: PathBuf, options: ExportOptions, ctx: egui::Context) -> Self {
+        Self::start_many(vec![sequence], options, ctx)
+    }
+
+    /// Starts exporting `sequences` in one run (classes laid out over all of them), each
+    /// with its own result.
+    #[must_use]
+    pub fn start_many(
+        sequences: Vec<PathBuf>,
+        mut options: ExportOptions,
+        ctx: egui::Context,
+    ) -> Self {
         let observer = Arc::new(ExportObserver::default());
         options.observer = Some(Arc::clone(&observer));
         options.quiet = true;
         let outcome = Arc::new(Mutex::new(None));
         let slot = Arc::clone(&outcome);
+        let exported = sequences.clone();
         std::thread::spawn(move || {
-            let result = export_sequences(std::slice::from_ref(&sequence), &options)
-                .pop()
-                .map_or_else(
-                    || Err("nothing exported".to_owned()),
-                    |r| r.map_err(|e: ExportError| in_window_words(&e)),
-                );
+            let results = export_sequences(&exported, &options)
+                .into_iter()
+                .map(|r| r.map_err(|e: ExportError| in_window_words(&e)))
+                .collect();
             if let Ok(mut s) = slot.lock() {
-                *s = Some(result);
+                *s = Some(results);
             }
             ctx.request_repaint();
         });
-        Self { observer, outcome }
+        Self {
+            observer,
+            sequences,
+            outcome,
+        }
     }
 
     /// Fraction done, 0..1.
@@ -134,9 +150,22 @@ impl ExportJob {
         self.observer.cancel.store(true, Ordering::Relaxed);
     }
 
-    /// The result, once the export has ended.
+    /// The result of its first (for [`ExportJob::start`], only) sequence, once the
+    /// export has ended.
     #[must_use]
     pub fn finished(&self) -> Option<Result<SequenceSummary, String>> {
+        let results = self.finished_all()?;
+        Some(
+            results
+                .into_iter()
+                .next()
+                .unwrap_or_else(|| Err("nothing exported".to_owned())),
+        )
+    }
+
+    /// Every sequence's result, in the order given, once the export has ended.
+    #[must_use]
+    pub fn finished_all(&self) -> Option<Vec<Result<SequenceSummary, String>>> {
         self.outcome.lock().ok()?.clone()
     }
 }

@@ -16,6 +16,8 @@ pub mod open_prompt;
 pub mod orbit;
 pub mod path_field;
 pub mod picking;
+pub mod project_memory;
+pub mod project_panel;
 pub mod recent;
 pub mod review_tab;
 pub mod scene_tab;
@@ -58,8 +60,10 @@ pub fn run(
             );
             // The classes first: the sequence's keypoint lists are made with them.
             app.add_class_folders(&class_folders)?;
-            if let Some(sequence) = &sequence {
-                app.open(&cc.egui_ctx, sequence);
+            match &sequence {
+                Some(sequence) => app.open(&cc.egui_ctx, sequence),
+                // `kpa` alone goes on with the project it closed with.
+                None => app.restore_project(&cc.egui_ctx),
             }
             app.screenshot = screenshot;
             Ok(Box::new(app))

@@ -88,6 +88,9 @@ pub struct Session {
     pub export: Option<ExportJob>,
     /// What the last export did, in words.
     pub export_message: Option<String>,
+    /// Objects that lack keypoints, in words, when an export was asked for: the panel
+    /// asks whether to export anyway.
+    pub export_warning: Option<String>,
     /// Drift analysis in progress or done.
     pub drift: Option<DriftJob>,
     /// Its result.
@@ -207,6 +210,7 @@ impl Session {
             dragged: None,
             export: None,
             export_message: None,
+            export_warning: None,
             drift: None,
             drift_samples: None,
             review: None,

@@ -464,6 +464,26 @@ fn export_section(
             method: widgets.export_method,
             force: widgets.export_force,
             out: widgets.export_out(),
+            anyway: false,
+        });
+    }
+    if let Some(missing) = &session.export_warning {
+        ui.label(
+            RichText::new(format!("Keypoints missing: {missing}"))
+                .color(Color32::from_rgb(255, 170, 60)),
+        );
+        ui.horizontal(|ui| {
+            if ui.button("Export anyway").clicked() {
+                commands.push(Command::StartExport {
+                    method: widgets.export_method,
+                    force: widgets.export_force,
+                    out: widgets.export_out(),
+                    anyway: true,
+                });
+            }
+            if ui.button("Place them first").clicked() {
+                commands.push(Command::DismissExportWarning);
+            }
         });
     }
     if let Some(message) = &session.export_message {

@@ -501,6 +501,13 @@ impl Sequence {
     }
 }
 
+/// Whether `folder` looks like a recording kpa reads (a layout it recognises, or a
+/// `sequence.toml`), without reading it.
+#[must_use]
+pub fn looks_like_sequence(folder: &Path) -> bool {
+    folder.join("sequence.toml").is_file() || detect_layout(folder).is_some()
+}
+
 fn detect_layout(root: &Path) -> Option<Layout> {
     if root.join("depth.txt").is_file() || root.join("rgb.txt").is_file() {
         return Some(Layout::Tum);
