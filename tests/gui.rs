@@ -697,6 +697,28 @@ fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
     )
     .unwrap();
     assert_eq!(*review, expected);
+    // In a short window the table's rows scroll; its header stays in place above them.
+    harness.set_size(egui::vec2(WINDOW[0], 560.0));
+    harness.run_steps(3);
+    let header_before = harness.get_by_label("visibility agreement").rect();
+    let first_row_before = harness.get_all_by_label("visible").next().unwrap().rect();
+    harness
+        .get_all_by_label("visible")
+        .next()
+        .unwrap()
+        .scroll_down();
+    harness.run_steps(3);
+    let first_row_after = harness.get_all_by_label("visible").next().unwrap().rect();
+    assert!(
+        first_row_after.top() < first_row_before.top() - 50.0,
+        "the rows scrolled: {first_row_before:?} -> {first_row_after:?}"
+    );
+    assert_eq!(
+        harness.get_by_label("visibility agreement").rect(),
+        header_before
+    );
+    harness.set_size(egui::vec2(WINDOW[0], WINDOW[1]));
+    harness.run_steps(3);
     let worst = &review.worst_frames[0];
     harness
         .get_by_label(&format!(
@@ -1520,5 +1542,72 @@ fn a_folder_of_sequences_opens_as_a_project_with_states_next_unfinished_and_expo
     again.run_steps(3);
     again.get_by_label(
         "Export 1 complete sequences, replacing the labels of 1 that are older than their annotation; 2 with keypoints missing are left out (finish or skip them)",
+    );
+}
+
+/// Hovers `label` until its hint `hint` shows; returns the widget's and the hint's rects.
+fn hover_for_hint(
+    harness: &mut Harness<'static, KpaApp>,
+    label: &str,
+    hint: &str,
+) -> (egui::Rect, egui::Rect) {
+    let widget = harness.get_by_label(label).rect();
+    harness.hover_at(widget.center());
+    for _ in 0..200 {
+        harness.step();
+        if let Some(node) = harness.query_by_label(hint) {
+            return (widget, node.rect());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("no hint {hint:?} over {label:?}");
+}
+
+#[test]
+fn hints_show_above_the_frame_toolbar_and_beside_the_drift_button_hiding_neither_status_nor_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let sequence = copy_sample(dir.path());
+    let mut harness = harness(&sequence, dir.path(), false);
+    harness.get_by_label("Frame view").click();
+    wait_until(&mut harness, |app| {
+        app.session
+            .as_ref()
+            .and_then(|s| s.prepared.as_ref())
+            .is_some_and(|p| p.frame == 0)
+    });
+    let status = harness.get_by_label_contains("frame 0: visible").rect();
+    for (label, hint) in [
+        (
+            "Previous",
+            "previous frame (Left arrow; Shift+Left or Page Up: 10 back)",
+        ),
+        (
+            "Next",
+            "next frame (Right arrow; Shift+Right or Page Down: 10 on)",
+        ),
+        ("Play", "Space"),
+    ] {
+        let (widget, shown) = hover_for_hint(&mut harness, label, hint);
+        assert!(
+            shown.bottom() <= widget.top() + 1.0,
+            "{label}: {shown:?} over {widget:?}"
+        );
+        assert!(
+            !shown.intersects(status),
+            "{label}: {shown:?} hides the status line {status:?}"
+        );
+    }
+    let (button, shown) = hover_for_hint(
+        &mut harness,
+        "Analyse drift",
+        "runs ICP on every frame: fitness and correction size per frame",
+    );
+    assert!(
+        shown.left() >= button.right() - 1.0,
+        "{shown:?} beside {button:?}"
+    );
+    assert!(
+        shown.top() >= button.top() - 1.0 && shown.top() < button.bottom(),
+        "{shown:?}"
     );
 }

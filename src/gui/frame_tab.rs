@@ -6,6 +6,7 @@ use egui::{Color32, RichText};
 
 use crate::gui::command::{Command, Commands};
 use crate::gui::frame_view::{ImageToScreen, OverlayCounts, paint_image, paint_overlay};
+use crate::gui::hint::{hint_above, hint_right};
 use crate::gui::jobs::DriftSample;
 use crate::gui::session::Session;
 use crate::gui::side_panel::method_combo;
@@ -162,10 +163,11 @@ fn frame_file_name(sequence: &crate::io::sequence::Sequence, frame: usize) -> Op
 fn frame_controls(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
     let last = session.frame_count().saturating_sub(1);
     ui.horizontal(|ui| {
-        if ui
-            .button("Previous")
-            .on_hover_text("previous frame (Left arrow; Shift+Left or Page Up: 10 back)")
-            .clicked()
+        if hint_above(
+            ui.button("Previous"),
+            "previous frame (Left arrow; Shift+Left or Page Up: 10 back)",
+        )
+        .clicked()
         {
             commands.push(Command::PreviousFrame);
         }
@@ -176,15 +178,16 @@ fn frame_controls(ui: &mut egui::Ui, session: &Session, commands: &mut Commands)
         {
             commands.push(Command::SetFrame(frame));
         }
-        if ui
-            .button("Next")
-            .on_hover_text("next frame (Right arrow; Shift+Right or Page Down: 10 on)")
-            .clicked()
+        if hint_above(
+            ui.button("Next"),
+            "next frame (Right arrow; Shift+Right or Page Down: 10 on)",
+        )
+        .clicked()
         {
             commands.push(Command::NextFrame);
         }
         let play = if session.playing { "Pause" } else { "Play" };
-        if ui.button(play).on_hover_text("Space").clicked() {
+        if hint_above(ui.button(play), "Space").clicked() {
             commands.push(Command::TogglePlay);
         }
         crate::gui::scene_tab::skeleton_toggle(ui, session, commands);
@@ -210,10 +213,11 @@ fn drift_plot(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
             } else {
                 "Analyse drift"
             };
-            if ui
-                .button(label)
-                .on_hover_text("runs ICP on every frame: fitness and correction size per frame")
-                .clicked()
+            if hint_right(
+                ui.button(label),
+                "runs ICP on every frame: fitness and correction size per frame",
+            )
+            .clicked()
             {
                 commands.push(Command::StartDrift);
             }

@@ -18,6 +18,68 @@ const REFERENCE_LABEL: &str = "reference (COCO keypoints)";
 /// What the reference file is.
 const REFERENCE_KIND: PathKind = PathKind::File("COCO JSON", &["json"]);
 
+/// The table of statistics: its header stays in place while the rows scroll under it.
+fn review_table(ui: &mut egui::Ui, review: &crate::review::Review) {
+    let headers = crate::review::TABLE_HEADERS.map(str::to_owned);
+    let rows: Vec<[String; 8]> = crate::review::table_rows(review)
+        .iter()
+        .map(crate::review::TableRow::cells)
+        .collect();
+    // One width per column, the widest of its header and cells, for both parts.
+    let font = egui::TextStyle::Body.resolve(ui.style());
+    let gap = 2.0 * ui.spacing().item_spacing.x;
+    let widths: Vec<f32> = (0..headers.len())
+        .map(|column| {
+            std::iter::once(&headers[column])
+                .chain(rows.iter().map(|row| &row[column]))
+                .map(|text| {
+                    ui.painter()
+                        .layout_no_wrap(text.clone(), font.clone(), Color32::WHITE)
+                        .size()
+                        .x
+                })
+                .fold(0.0, f32::max)
+                + gap
+        })
+        .collect();
+    let row_ui = |ui: &mut egui::Ui, cells: &[String], header: bool| {
+        ui.horizontal(|ui| {
+            for (cell, &width) in cells.iter().zip(&widths) {
+                let size = egui::vec2(width, ui.spacing().interact_size.y);
+                ui.allocate_ui_with_layout(
+                    size,
+                    egui::Layout::left_to_right(egui::Align::Center),
+                    |ui| {
+                        ui.set_min_width(width);
+                        if header {
+                            ui.strong(cell);
+                        } else {
+                            ui.label(cell);
+                        }
+                    },
+                );
+            }
+        })
+        .response
+    };
+    row_ui(ui, &headers, true);
+    egui::ScrollArea::vertical()
+        .max_height(ui.available_height() * 0.45)
+        .id_salt("review-table")
+        .show(ui, |ui| {
+            for (i, row) in rows.iter().enumerate() {
+                let stripe = ui.painter().add(egui::Shape::Noop);
+                let response = row_ui(ui, row, false);
+                if i % 2 == 1 {
+                    ui.painter().set(
+                        stripe,
+                        egui::Shape::rect_filled(response.rect, 0.0, ui.visuals().faint_bg_color),
+                    );
+                }
+            }
+        });
+}
+
 /// Draws the review tab: the reference file, the tables, the histogram and the worst
 /// frames (a click opens one in the frame view).
 pub fn review_tab_ui(
@@ -72,23 +134,7 @@ pub fn review_tab_ui(
             .map(|m| format!(" · {m:.1} active minutes of annotation"))
             .unwrap_or_default()
     ));
-    egui::ScrollArea::vertical()
-        .max_height(ui.available_height() * 0.45)
-        .id_salt("review-table")
-        .show(ui, |ui| {
-            egui::Grid::new("review-grid").striped(true).show(ui, |ui| {
-                for h in crate::review::TABLE_HEADERS {
-                    ui.strong(h);
-                }
-                ui.end_row();
-                for row in crate::review::table_rows(&review) {
-                    for cell in row.cells() {
-                        ui.label(cell);
-                    }
-                    ui.end_row();
-                }
-            });
-        });
+    review_table(ui, &review);
     ui.columns(2, |columns| {
         let ui = &mut columns[0];
         ui.horizontal(|ui| {

@@ -5,6 +5,7 @@ use glam::DVec3;
 
 use crate::gui::app::OBJECT_COLORS;
 use crate::gui::command::{Command, Commands};
+use crate::gui::hint::hint_above;
 use crate::gui::scene_view::{Marker, Overlay, SceneGeometry};
 use crate::gui::session::Session;
 use crate::io::class_schema::ClassLibrary;
@@ -21,14 +22,15 @@ pub fn scene_tab_ui(
     let next = session.next_keypoint(library);
     ui.horizontal(|ui| {
         match (&next, session.active_object) {
-            (Some(name), Some(_)) => ui
-                .label(format!("Click the surface to place “{name}”"))
-                .on_hover_text("Shift+click snaps to the nearest corner, edge or vertex"),
+            (Some(name), Some(_)) => hint_above(
+                ui.label(format!("Click the surface to place “{name}”")),
+                "Shift+click snaps to the nearest corner, edge or vertex",
+            ),
             (None, Some(_)) => ui.label("All keypoints of this object are placed"),
             _ => ui.label("Add an object to place keypoints"),
         };
         skeleton_toggle(ui, session, commands);
-        if ui.button("Reset view").on_hover_text("R").clicked() {
+        if hint_above(ui.button("Reset view"), "R").clicked() {
             commands.push(Command::ResetView);
         }
         let has_pose = session
@@ -36,11 +38,12 @@ pub fn scene_tab_ui(
             .frames
             .get(session.frame)
             .is_some_and(|f| f.world_from_camera.is_some());
-        if ui
-            .add_enabled(has_pose, egui::Button::new("View from frame camera"))
-            .on_hover_text("C: look from the camera of the frame shown in the frame view")
-            .on_disabled_hover_text("This frame has no pose")
-            .clicked()
+        if hint_above(
+            ui.add_enabled(has_pose, egui::Button::new("View from frame camera")),
+            "C: look from the camera of the frame shown in the frame view",
+        )
+        .on_disabled_hover_text("This frame has no pose")
+        .clicked()
         {
             commands.push(Command::ViewFromFrameCamera);
         }
@@ -117,10 +120,11 @@ pub fn scene_tab_ui(
 /// The "skeleton" checkbox: the classes' skeletons and the keypoints' names in both views.
 pub fn skeleton_toggle(ui: &mut egui::Ui, session: &Session, commands: &mut Commands) {
     let mut show = session.show_skeleton;
-    if ui
-        .checkbox(&mut show, "skeleton")
-        .on_hover_text("Lines of the class's skeleton and the keypoints' names")
-        .changed()
+    if hint_above(
+        ui.checkbox(&mut show, "skeleton"),
+        "Lines of the class's skeleton and the keypoints' names",
+    )
+    .changed()
     {
         commands.push(Command::ShowSkeleton(show));
     }
