@@ -35,23 +35,8 @@ fn copy_sample(dir: &Path) -> PathBuf {
 
 /// A copy of the crate sample (without exported labels) in `dir/name`.
 fn copy_sample_as(dir: &Path, name: &str) -> PathBuf {
-    fn copy(from: &Path, to: &Path) {
-        std::fs::create_dir_all(to).unwrap();
-        for entry in std::fs::read_dir(from).unwrap() {
-            let entry = entry.unwrap();
-            let name = entry.file_name();
-            if name == "labels" {
-                continue;
-            }
-            if entry.file_type().unwrap().is_dir() {
-                copy(&entry.path(), &to.join(&name));
-            } else {
-                std::fs::copy(entry.path(), to.join(&name)).unwrap();
-            }
-        }
-    }
     let to = dir.join(name);
-    copy(&sample(), &to);
+    copy_tree(&sample(), &to);
     to
 }
 
@@ -340,6 +325,98 @@ fn snapshots_of_the_3d_view_and_the_frame_view() {
         app.session.as_ref().is_some_and(|s| s.prepared.is_some())
     });
     harness.snapshot("frame_view");
+}
+
+/// The 3D view's pixels (RGB) as the wgpu harness renders the window.
+fn scene_view_pixels(harness: &mut Harness<'static, KpaApp>) -> Vec<[u8; 3]> {
+    let rect = harness.state().session.as_ref().unwrap().scene_view.rect();
+    let image = harness.render().unwrap();
+    let mut pixels = Vec::new();
+    // One pixel in from the rectangle's edges, which blend with the panel's.
+    for y in (rect.top() as u32 + 1)..(rect.bottom() as u32 - 1) {
+        for x in (rect.left() as u32 + 1)..(rect.right() as u32 - 1) {
+            let p = image.get_pixel(x, y).0;
+            pixels.push([p[0], p[1], p[2]]);
+        }
+    }
+    pixels
+}
+
+#[test]
+fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
+    for (name, sample_name) in [("crate", "crate-mesh"), ("gas can", "gas-can-surfels")] {
+        let dir = tempfile::tempdir().unwrap();
+        let sequence = dir.path().join(sample_name);
+        copy_tree(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("sample_sequences")
+                .join(sample_name),
+            &sequence,
+        );
+        let mut harness = harness(&sequence, dir.path(), true);
+        harness.state_mut().show_timings = false;
+        // Markers and frusta are drawn by egui over either; only the surface differs.
+        harness.get_by_label("skeleton").click();
+        harness.run_steps(3);
+        let gpu = scene_view_pixels(&mut harness);
+        let render_ms = |h: &Harness<'static, KpaApp>| {
+            h.state()
+                .session
+                .as_ref()
+                .unwrap()
+                .scene_view
+                .last_render_ms
+        };
+        assert!(render_ms(&harness) == 0.0, "the CPU renderer drew the view");
+        harness.state_mut().draw_with_gpu = false;
+        harness.run_steps(3);
+        assert!(
+            render_ms(&harness) > 0.0,
+            "the CPU renderer did not draw the view"
+        );
+        let cpu = scene_view_pixels(&mut harness);
+        let background = kpa::geometry::shading::BACKGROUND_RGB;
+        let drawn = gpu.iter().filter(|p| **p != background).count();
+        let differing = gpu
+            .iter()
+            .zip(&cpu)
+            .filter(|(g, c)| g.iter().zip(c.iter()).any(|(a, b)| a.abs_diff(*b) > 24))
+            .count();
+        let share = |n: usize| n as f64 / gpu.len() as f64;
+        println!(
+            "{name}: {:.1}% of the view drawn, {:.2}% differing by more than 24 levels",
+            100.0 * share(drawn),
+            100.0 * share(differing)
+        );
+        assert!(share(drawn) > 0.3, "{name}: the GPU drew {drawn} pixels");
+        // Triangle and disc edges may fall on the other side of a pixel centre.
+        assert!(
+            share(differing) < 0.02,
+            "{name}: {differing} of {} pixels differ",
+            gpu.len()
+        );
+        if sample_name == "gas-can-surfels" {
+            harness.state_mut().draw_with_gpu = true;
+            harness.get_by_label("skeleton").click();
+            harness.run_steps(3);
+            harness.snapshot("scene_view_surfels_gpu");
+        }
+    }
+}
+
+/// Copies a folder with everything in it but exported labels.
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_dir() {
+            if entry.file_name() != "labels" {
+                copy_tree(&entry.path(), &to.join(entry.file_name()));
+            }
+        } else {
+            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
+        }
+    }
 }
 
 fn zoom_onto_object(harness: &mut Harness<'static, KpaApp>) {

@@ -113,6 +113,9 @@ pub struct KpaApp {
     pub class_problems: Vec<String>,
     /// The folder of sequences open as a project, if any.
     pub project: Option<ProjectState>,
+    /// Draw the 3D view with the GPU where the window has a wgpu device (else, and when
+    /// off, the CPU renderer draws it).
+    pub draw_with_gpu: bool,
     /// kpa's settings folder (the recent list, the project to open again, classes).
     settings_dir: Option<PathBuf>,
     /// The open document's revision and whether its export ran, when the project's state
@@ -176,6 +179,7 @@ impl KpaApp {
             native_dialogs: true,
             open_prompt: None,
             project: None,
+            draw_with_gpu: true,
             settings_dir: settings_dir.map(Path::to_path_buf),
             project_seen: None,
         };
@@ -1044,7 +1048,7 @@ impl eframe::App for KpaApp {
         }
     }
 
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         let Self {
             library,
             recent,
@@ -1061,6 +1065,7 @@ impl eframe::App for KpaApp {
             open_prompt,
             class_problems,
             project,
+            draw_with_gpu,
             ..
         } = self;
         widgets.native_dialogs = *native_dialogs;
@@ -1125,6 +1130,7 @@ impl eframe::App for KpaApp {
                     session,
                     library,
                     *show_timings,
+                    frame.wgpu_render_state().filter(|_| *draw_with_gpu),
                     commands,
                 ),
                 Tab::Frame => {

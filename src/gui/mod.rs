@@ -10,6 +10,7 @@ pub mod dialogs;
 pub mod document;
 pub mod frame_tab;
 pub mod frame_view;
+pub mod gpu_scene;
 pub mod hint;
 pub mod jobs;
 pub mod menu_bar;

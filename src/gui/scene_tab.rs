@@ -17,6 +17,7 @@ pub fn scene_tab_ui(
     session: &mut Session,
     library: &ClassLibrary,
     show_timings: bool,
+    gpu: Option<&eframe::egui_wgpu::RenderState>,
     commands: &mut Commands,
 ) {
     let next = session.next_keypoint(library);
@@ -76,6 +77,7 @@ pub fn scene_tab_ui(
         current_pose.and_then(|p| session.trajectory.poses.iter().position(|q| *q == p));
     let geometry = SceneGeometry {
         reconstruction: &session.scene.reconstruction,
+        gpu,
         face_normals: &session.scene.face_normals,
         face_colors: session.face_colors.as_deref(),
     };

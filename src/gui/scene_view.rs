@@ -1,6 +1,7 @@
-//! The 3D view: the reconstruction drawn by the pipeline's own renderer (what you see is
-//! what the labels are computed against), lit from the camera, with keypoint markers and
-//! the recording's trajectory as small frusta. Left-drag orbits, right- or middle-drag
+//! The 3D view: the reconstruction drawn by the GPU through wgpu
+//! ([`crate::gui::gpu_scene`]) where the window has a wgpu device, else by the pipeline's
+//! own CPU renderer, lit from the camera, with keypoint markers and the recording's
+//! trajectory as small frusta. Left-drag orbits, right- or middle-drag
 //! pans, the wheel zooms; a click on the surface is reported with the point the cursor's
 //! ray meets.
 
@@ -43,11 +44,15 @@ pub struct Marker {
 }
 
 /// What the view draws: the reconstruction with, for fast flat shading while the camera
-/// moves, its face normals (world frame) and face colours.
-#[derive(Debug, Clone, Copy)]
+/// moves, its face normals (world frame) and face colours; and the window's wgpu state,
+/// with which the GPU draws it.
+#[derive(Clone, Copy)]
 pub struct SceneGeometry<'a> {
     /// The reconstruction.
-    pub reconstruction: &'a Reconstruction,
+    pub reconstruction: &'a std::sync::Arc<Reconstruction>,
+    /// The window's wgpu device and egui renderer: the GPU draws the view when given,
+    /// else the CPU renderer does.
+    pub gpu: Option<&'a eframe::egui_wgpu::RenderState>,
     /// Unit normal of each face or surfel, world frame.
     pub face_normals: &'a [glam::Vec3],
     /// Colour of each face or surfel, if the reconstruction has colours.
@@ -279,17 +284,38 @@ impl SceneView {
             .rendered_for
             .is_some_and(|(camera, ..)| camera != self.camera);
         let in_motion = moving || camera_moved;
-        let scale = if in_motion && self.last_render_ms > INTERACTIVE_BUDGET_MS {
-            0.5
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_rgb(32, 34, 38));
+        if let Some(gpu) = geometry.gpu {
+            crate::gui::gpu_scene::install(gpu);
+            let ppp = ui.ctx().pixels_per_point();
+            let k = OrbitCamera::intrinsics(
+                ((rect.width() * ppp).round() as u32).max(1),
+                ((rect.height() * ppp).round() as u32).max(1),
+            );
+            painter.add(eframe::egui_wgpu::Callback::new_paint_callback(
+                rect,
+                crate::gui::gpu_scene::GpuFrame::new(
+                    geometry.reconstruction,
+                    &k,
+                    &self.camera.world_from_camera(),
+                ),
+            ));
+            // The CPU's image and depth are not kept: markers are tested by ray casts.
+            self.view = None;
+            self.texture = None;
+            self.rendered_for = None;
         } else {
-            ui.ctx().pixels_per_point()
-        };
-        self.render_if_needed(ui.ctx(), geometry, rect, scale, !in_motion);
+            let scale = if in_motion && self.last_render_ms > INTERACTIVE_BUDGET_MS {
+                0.5
+            } else {
+                ui.ctx().pixels_per_point()
+            };
+            self.render_if_needed(ui.ctx(), geometry, rect, scale, !in_motion);
+        }
         if in_motion {
             ui.ctx().request_repaint();
         }
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_rgb(32, 34, 38));
         if let Some(texture) = &self.texture {
             painter.image(
                 texture.id(),
@@ -304,7 +330,7 @@ impl SceneView {
                 painter.line_segment([a, b], Stroke::new(2.0, color.gamma_multiply(0.8)));
             }
         }
-        self.paint_markers(&painter, markers, hovered_marker, overlay.names);
+        self.paint_markers(&painter, markers, hovered_marker, overlay.names, picker);
         result
     }
 
@@ -394,17 +420,27 @@ impl SceneView {
         markers: &[Marker],
         hovered: Option<(usize, usize)>,
         names: bool,
+        picker: Option<&SurfacePicker>,
     ) {
         let camera_from_world = self.camera.world_from_camera().inverse();
+        let eye = self.camera.eye_m();
         for marker in markers {
             let Some(p) = self.screen_position(marker.position_m) else {
                 continue;
             };
             let depth = camera_from_world.transform_point3(marker.position_m).z;
-            // Hidden behind other surfaces: drawn as a ring only.
-            let hidden = self
-                .surface_depth_at(p)
-                .is_some_and(|d| f64::from(d) < depth - 0.01 * depth.max(0.5));
+            let margin = |d: f64| d - 0.01 * d.max(0.5);
+            // Hidden behind other surfaces: drawn as a ring only. The CPU's depth image
+            // says so where the CPU drew the view; else a ray from the eye does.
+            let hidden = if self.view.is_some() {
+                self.surface_depth_at(p)
+                    .is_some_and(|d| f64::from(d) < margin(depth))
+            } else {
+                let to_marker = marker.position_m - eye;
+                picker
+                    .and_then(|picker| picker.cast(eye, to_marker.normalize_or_zero()))
+                    .is_some_and(|hit| hit.distance_m < margin(to_marker.length()))
+            };
             let radius = if marker.selected { 7.0 } else { 5.0 };
             if hidden {
                 painter.circle_stroke(p, radius, Stroke::new(2.0, marker.color));
