@@ -1,7 +1,10 @@
-//! The window's speed on this machine: frame time of the 3D view while orbiting (the
-//! pipeline's CPU renderer draws it; egui paints through wgpu, lavapipe without a GPU),
-//! picking latency on the BVH, and how fast the frame view prepares frames when
-//! scrubbing a 640×480 sequence. `cargo bench --bench gui`.
+//! The window's speed on this machine, end to end as the user sees it: the frame time of
+//! the 3D view while the pointer orbits it (UI pass, the view drawn by the GPU through
+//! wgpu, or by the CPU renderer for comparison, egui's paint, and the pixels read back
+//! from the wgpu adapter: lavapipe without a GPU), at 371k and 1M triangles and at a 1M
+//! surfel map; whether every drag event turned the camera; picking latency on the BVH;
+//! and scrubbing a 640×480 recording, both the frame worker alone and the window's
+//! frames one after another until each is on screen. `cargo bench --bench gui`.
 #![allow(clippy::unwrap_used)]
 
 use std::time::{Duration, Instant};
@@ -30,13 +33,17 @@ fn main() {
         "{} threads; window 1400×900; the 3D view fills about 1100×850 of it",
         rayon::current_num_threads()
     );
-    for subdivision in [6, 10] {
-        let folder = dir.join(format!("s{subdivision}"));
+    for (surfels, subdivision) in [(false, 6), (false, 10), (true, 3)] {
+        let folder = dir.join(format!(
+            "s{subdivision}{}",
+            if surfels { "-surfels" } else { "" }
+        ));
         let options = SynthOptions {
             class: "crate".to_owned(),
             frames: FRAMES,
             seed: 5,
             subdivision,
+            surfels,
             ..SynthOptions::default()
         };
         write_synthetic_sequence(&folder, &options, false).unwrap();
@@ -62,15 +69,28 @@ fn main() {
                 .reconstruction,
         );
         let bvh_s = start.elapsed().as_secs_f64();
-        let triangles = harness
+        let reconstruction = &harness
             .state()
             .session
             .as_ref()
             .unwrap()
             .scene
-            .reconstruction
-            .triangles
-            .len();
+            .reconstruction;
+        let primitives = if surfels {
+            format!("{} surfels", reconstruction.positions_m.len())
+        } else {
+            format!("{} triangles", reconstruction.triangles.len())
+        };
+        let (gpu_ms, gpu_applied) = orbit_frames(&mut harness, true);
+        let (cpu_ms, cpu_applied) = orbit_frames(&mut harness, false);
+        println!(
+            "{primitives}: 3D view frame while orbiting, end to end: drawn by the GPU {gpu_ms:.1} ms ({}), by the CPU renderer {cpu_ms:.1} ms ({})",
+            applied_words(gpu_applied),
+            applied_words(cpu_applied)
+        );
+        if surfels {
+            continue;
+        }
         harness.run_steps(3);
         let _ = harness.render().unwrap();
 
@@ -99,7 +119,7 @@ fn main() {
             idle_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         let idle_ms = median(idle_ms);
-        // Orbit: every frame the camera moves, so the view is rendered again.
+        // Orbit, the camera moved directly: every frame the view is rendered again.
         let (mut ui_ms, mut paint_ms) = (Vec::new(), Vec::new());
         for _ in 0..20 {
             harness
@@ -152,7 +172,7 @@ fn main() {
             })
             .collect();
         println!(
-            "{triangles} triangles: BVH built in {bvh_s:.2} s; 3D view: UI pass alone {idle_ms:.1} ms, full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
+            "  (CPU renderer) {primitives}: BVH built in {bvh_s:.2} s; 3D view: UI pass alone {idle_ms:.1} ms, full-resolution render {still_ms:.1} ms, frame while orbiting {:.1} ms (UI + CPU render + upload) + {:.1} ms paint and read-back on the wgpu adapter; picking median {:.0} µs, worst {:.0} µs ({hits} of 2000 rays hit)",
             median(ui_ms),
             median(paint_ms),
             median(pick_us),
@@ -167,6 +187,67 @@ fn main() {
     }
     real_recording_scrubbing(&dir);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Median end-to-end frame time, ms, while the pointer drags across the 3D view 3 px per
+/// frame (UI pass, the view drawn by the GPU or the CPU, egui's paint, read-back), and
+/// whether every move turned the camera.
+fn orbit_frames(harness: &mut Harness<'static, KpaApp>, gpu: bool) -> (f64, bool) {
+    use egui::{Event, Modifiers, PointerButton};
+    harness.state_mut().view_drawing = if gpu {
+        kpa::gui::app::ViewDrawing::Gpu
+    } else {
+        kpa::gui::app::ViewDrawing::Cpu
+    };
+    harness.run_steps(2);
+    let _ = harness.render().unwrap();
+    let camera = |h: &Harness<'static, KpaApp>| {
+        h.state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene_view
+            .camera
+            .world_from_camera()
+    };
+    let rect = harness.state().session.as_ref().unwrap().scene_view.rect();
+    let mut pos = rect.center() - egui::vec2(60.0, 0.0);
+    harness.event(Event::PointerMoved(pos));
+    harness.step();
+    let button = |pos, pressed| Event::PointerButton {
+        pos,
+        button: PointerButton::Primary,
+        pressed,
+        modifiers: Modifiers::NONE,
+    };
+    harness.event(button(pos, true));
+    harness.step();
+    let mut times = Vec::new();
+    let mut all_applied = true;
+    // The first moves pass egui's drag threshold; then each frame is measured.
+    for i in 0..25 {
+        let before = camera(harness);
+        pos.x += 3.0;
+        let t = Instant::now();
+        harness.event(Event::PointerMoved(pos));
+        harness.step();
+        let _ = harness.render().unwrap();
+        if i >= 5 {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            all_applied &= camera(harness) != before;
+        }
+    }
+    harness.event(button(pos, false));
+    harness.step();
+    (median(times), all_applied)
+}
+
+fn applied_words(all: bool) -> &'static str {
+    if all {
+        "every drag event applied"
+    } else {
+        "SOME DRAG EVENTS LOST"
+    }
 }
 
 /// Frames per second of the frame worker's work (decode, label with `method`, render the
@@ -240,8 +321,64 @@ fn real_recording_scrubbing(dir: &std::path::Path) {
             method,
         );
         println!(
-            "  scrubbing 640×480 frames, refinement {}: {fps:.1} frames/s",
+            "  scrubbing 640×480 frames, refinement {}: {fps:.1} frames/s (the frame worker)",
             method.name()
         );
+    }
+    // The window, end to end: the Right arrow pressed for each frame in turn, and the
+    // next press only once that frame is prepared, drawn and read back.
+    let copy = dir.join("tabletop");
+    copy_folder(&tabletop, &copy);
+    std::fs::copy(&annotation_path, copy.join("annotation.json")).unwrap();
+    let settings = dir.join("settings-tabletop");
+    let mut harness = Harness::builder()
+        .with_size([1400.0, 900.0])
+        .with_max_steps(100_000)
+        .wgpu()
+        .build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&copy), Some(&settings)));
+    harness.state_mut().tab = kpa::gui::app::Tab::Frame;
+    for method in [RefineMethod::None, RefineMethod::Icp] {
+        harness.state_mut().session.as_mut().unwrap().method = method;
+        harness.state_mut().session.as_mut().unwrap().frame = 0;
+        let frames = harness.state().session.as_ref().unwrap().frame_count();
+        let shown = |h: &Harness<'static, KpaApp>, frame: usize| {
+            h.state()
+                .session
+                .as_ref()
+                .unwrap()
+                .prepared
+                .as_ref()
+                .is_some_and(|p| p.frame == frame && p.method == method)
+        };
+        while !shown(&harness, 0) {
+            harness.step();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let t = Instant::now();
+        for frame in 1..frames {
+            harness.key_press(egui::Key::ArrowRight);
+            while !shown(&harness, frame) {
+                harness.step();
+            }
+            let _ = harness.render().unwrap();
+        }
+        println!(
+            "  scrubbing in the window with the Right arrow, end to end, refinement {}: {:.1} frames/s",
+            method.name(),
+            (frames - 1) as f64 / t.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Copies a folder's files and subfolders.
+fn copy_folder(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_dir() {
+            copy_folder(&entry.path(), &to.join(entry.file_name()));
+        } else {
+            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
+        }
     }
 }

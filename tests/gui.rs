@@ -45,8 +45,15 @@ fn harness(sequence: &Path, settings: &Path, wgpu: bool) -> Harness<'static, Kpa
     let settings = settings.to_owned();
     let builder = Harness::builder().with_size(WINDOW).with_max_steps(1000);
     let builder = if wgpu { builder.wgpu() } else { builder };
-    let mut harness =
-        builder.build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&sequence), Some(&settings)));
+    let mut harness = builder.build_eframe(move |cc| {
+        let mut app = KpaApp::new(&cc.egui_ctx, Some(&sequence), Some(&settings));
+        // lavapipe is a software adapter, where the window would draw with the CPU: the
+        // image tests pin down the GPU's drawing.
+        if wgpu {
+            app.view_drawing = kpa::gui::app::ViewDrawing::Gpu;
+        }
+        app
+    });
     let app = harness.state();
     assert!(app.open_error.is_none(), "{:?}", app.open_error);
     wait_until(&mut harness, KpaApp::picker_ready);
@@ -368,7 +375,7 @@ fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
                 .last_render_ms
         };
         assert!(render_ms(&harness) == 0.0, "the CPU renderer drew the view");
-        harness.state_mut().draw_with_gpu = false;
+        harness.state_mut().view_drawing = kpa::gui::app::ViewDrawing::Cpu;
         harness.run_steps(3);
         assert!(
             render_ms(&harness) > 0.0,
@@ -396,7 +403,7 @@ fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
             gpu.len()
         );
         if sample_name == "gas-can-surfels" {
-            harness.state_mut().draw_with_gpu = true;
+            harness.state_mut().view_drawing = kpa::gui::app::ViewDrawing::Gpu;
             harness.get_by_label("skeleton").click();
             harness.run_steps(3);
             harness.snapshot("scene_view_surfels_gpu");

@@ -59,6 +59,31 @@ pub const OBJECT_COLORS: [Color32; 6] = [
     Color32::from_rgb(255, 140, 80),
 ];
 
+/// What draws the 3D view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewDrawing {
+    /// The GPU through wgpu, unless the wgpu adapter is a software rasteriser (lavapipe,
+    /// llvmpipe), on which the CPU renderer was as fast at 371k triangles and faster at
+    /// 1M triangles and at a 1M-surfel map (`cargo bench --bench window`).
+    Auto,
+    /// The GPU through wgpu, wherever the window has a wgpu device.
+    Gpu,
+    /// The CPU renderer the labels are computed with.
+    Cpu,
+}
+
+impl ViewDrawing {
+    /// Whether the GPU draws the view in a window whose wgpu state is `state`.
+    #[must_use]
+    pub fn uses_gpu(self, state: &eframe::egui_wgpu::RenderState) -> bool {
+        match self {
+            Self::Gpu => true,
+            Self::Cpu => false,
+            Self::Auto => state.adapter.get_info().device_type != eframe::wgpu::DeviceType::Cpu,
+        }
+    }
+}
+
 /// The main tabs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tab {
@@ -113,9 +138,8 @@ pub struct KpaApp {
     pub class_problems: Vec<String>,
     /// The folder of sequences open as a project, if any.
     pub project: Option<ProjectState>,
-    /// Draw the 3D view with the GPU where the window has a wgpu device (else, and when
-    /// off, the CPU renderer draws it).
-    pub draw_with_gpu: bool,
+    /// What draws the 3D view.
+    pub view_drawing: ViewDrawing,
     /// kpa's settings folder (the recent list, the project to open again, classes).
     settings_dir: Option<PathBuf>,
     /// The open document's revision and whether its export ran, when the project's state
@@ -179,7 +203,7 @@ impl KpaApp {
             native_dialogs: true,
             open_prompt: None,
             project: None,
-            draw_with_gpu: true,
+            view_drawing: ViewDrawing::Auto,
             settings_dir: settings_dir.map(Path::to_path_buf),
             project_seen: None,
         };
@@ -1026,6 +1050,10 @@ impl eframe::App for KpaApp {
         if ctx.input(|i| !i.events.is_empty() || i.pointer.is_decidedly_dragging()) {
             session.document.note_input(now);
         }
+        // Frames further apart than a second were not drawn back to back (idle).
+        if dt > 0.0 && dt < 1.0 {
+            session.frame_interval_ms = Some(dt * 1e3);
+        }
         if session.playing {
             session.play_accumulator_s += dt;
             let step = (session.play_accumulator_s * PLAYBACK_FPS).floor();
@@ -1065,7 +1093,7 @@ impl eframe::App for KpaApp {
             open_prompt,
             class_problems,
             project,
-            draw_with_gpu,
+            view_drawing,
             ..
         } = self;
         widgets.native_dialogs = *native_dialogs;
@@ -1130,7 +1158,9 @@ impl eframe::App for KpaApp {
                     session,
                     library,
                     *show_timings,
-                    frame.wgpu_render_state().filter(|_| *draw_with_gpu),
+                    frame
+                        .wgpu_render_state()
+                        .filter(|state| view_drawing.uses_gpu(state)),
                     commands,
                 ),
                 Tab::Frame => {

@@ -57,7 +57,14 @@ pub fn frame_tab_ui(
             ui.weak(name);
         }
         if show_timings {
-            ui.label(format!("({:.0} ms)", prepared.prepare_ms));
+            ui.label(format!(
+                "(prepared in {:.0} ms{})",
+                prepared.prepare_ms,
+                session
+                    .frame_interval_ms
+                    .map(|ms| format!(", frame {ms:.0} ms"))
+                    .unwrap_or_default()
+            ));
         }
     });
     for object in &prepared.objects {

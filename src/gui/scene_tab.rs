@@ -52,16 +52,14 @@ pub fn scene_tab_ui(
             ui.spinner();
             ui.label("building the picking BVH...");
         }
-        if let Some(snap) = &session.click_note {
-            ui.label(snap);
-        }
         if show_timings {
-            ui.label(format!(
-                "render {:.1} ms",
-                session.scene_view.last_render_ms
-            ));
+            ui.label(timing_words(session, gpu.is_some()));
         }
     });
+    // On a line of its own, so that a long note is never pushed off the bar's end.
+    if let Some(note) = &session.click_note {
+        ui.label(note);
+    }
     let markers = markers(session);
     let skeleton = if session.show_skeleton {
         skeleton_segments(session, library)
@@ -116,6 +114,22 @@ pub fn scene_tab_ui(
     }
     if response.drag_finished {
         commands.push(Command::EndDrag);
+    }
+}
+
+/// The view's timing in words: the window's real frame time (input to pixels) and, where
+/// the CPU draws the view, its render.
+fn timing_words(session: &Session, gpu: bool) -> String {
+    let frame = session
+        .frame_interval_ms
+        .map_or_else(|| "frame -".to_owned(), |ms| format!("frame {ms:.0} ms"));
+    if gpu {
+        format!("{frame} · drawn by the GPU")
+    } else {
+        format!(
+            "{frame} · CPU render {:.1} ms",
+            session.scene_view.last_render_ms
+        )
     }
 }
 

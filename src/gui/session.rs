@@ -60,6 +60,10 @@ pub struct Session {
     pub playing: bool,
     /// Seconds of playback not yet turned into frames.
     pub play_accumulator_s: f64,
+    /// Time between the last two frames the window drew back to back, ms: how often the
+    /// picture really changes while the user drags, scrubs or plays (input to pixels,
+    /// whatever part is slow). `None` until two frames came within a second.
+    pub frame_interval_ms: Option<f64>,
     /// Refinement shown in the frame view.
     pub method: RefineMethod,
     /// The latest prepared frame.
@@ -211,6 +215,7 @@ impl Session {
             export: None,
             export_message: None,
             export_warning: None,
+            frame_interval_ms: None,
             drift: None,
             drift_samples: None,
             review: None,
