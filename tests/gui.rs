@@ -1071,6 +1071,54 @@ fn keypoints_from_another_recording_are_brought_in_when_trusted_and_offered_when
         assert!(error < 0.003, "{}: {error} m", k.name);
     }
     harness.get_by_label_contains("placement 1 of");
+    // The other recording's surface is drawn where the placement puts it: on this one's.
+    frame_keypoints(&mut harness, &truth);
+    harness.run_steps(2);
+    let drawn = harness
+        .state()
+        .session
+        .as_ref()
+        .unwrap()
+        .scene_view
+        .surface_points_drawn;
+    assert!(drawn > 100, "{drawn} surface points drawn");
+    {
+        let session = harness.state().session.as_ref().unwrap();
+        let offer = session.transfer_offer.as_ref().unwrap();
+        let placement = &offer.transfer.placements[0];
+        let here = &session.scene.reconstruction;
+        let surface =
+            parry3d::shape::TriMesh::new(here.positions_m.clone(), here.triangles.clone()).unwrap();
+        let mut distances: Vec<f64> = offer
+            .transfer
+            .object_surface_m
+            .iter()
+            .step_by(20)
+            .map(|p| {
+                use parry3d::query::PointQuery as _;
+                let q = placement.scene_from_object.transform_point3(*p).as_vec3();
+                f64::from((surface.project_local_point(q, false).point - q).length())
+            })
+            .collect();
+        distances.sort_by(f64::total_cmp);
+        let median = distances[distances.len() / 2];
+        assert!(
+            median < 0.003,
+            "the shown surface lies {median} m from this one"
+        );
+    }
+    harness.get_by_label("show its surface from there").click();
+    harness.run_steps(2);
+    assert_eq!(
+        harness
+            .state()
+            .session
+            .as_ref()
+            .unwrap()
+            .scene_view
+            .surface_points_drawn,
+        0
+    );
     harness.key_press_modifiers(Modifiers::COMMAND, Key::Z);
     harness.run_steps(2);
     assert!(annotation_of(&harness).objects.is_empty());

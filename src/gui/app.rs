@@ -833,6 +833,7 @@ fn apply_to_session(
             }
         }
         Command::UsePlacement(index) => use_placement(session, index),
+        Command::ShowTransferSurface(show) => session.show_transfer_surface = show,
         Command::OpenReviewFrame { frame, reference } => {
             session.reference_overlay = Some((frame, reference));
             session.frame = frame.min(last_frame);
@@ -1047,11 +1048,14 @@ impl eframe::App for KpaApp {
         let Some(session) = self.session.as_mut() else {
             return;
         };
-        if ctx.input(|i| !i.events.is_empty() || i.pointer.is_decidedly_dragging()) {
+        let input = ctx.input(|i| !i.events.is_empty() || i.pointer.is_decidedly_dragging());
+        if input {
             session.document.note_input(now);
         }
-        // Frames further apart than a second were not drawn back to back (idle).
-        if dt > 0.0 && dt < 1.0 {
+        // Only frames that answer the user (input, playback) say how fast the window
+        // follows; idle repaints (a background job polling) come at their own pace, and
+        // frames further apart than a second were not drawn back to back.
+        if (input || session.playing) && dt > 0.0 && dt < 1.0 {
             session.frame_interval_ms = Some(dt * 1e3);
         }
         if session.playing {

@@ -163,6 +163,9 @@ pub enum Command {
     /// Look for the object annotated in another recording (this folder) in this
     /// reconstruction.
     StartTransfer(PathBuf),
+    /// Show the other recording's surface over the 3D view where the transfer's placement
+    /// puts it, or not.
+    ShowTransferSurface(bool),
     /// Put the object found by the transfer into the annotation at this placement (best
     /// first), replacing what an earlier use of the transfer put there.
     UsePlacement(usize),

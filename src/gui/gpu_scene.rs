@@ -6,7 +6,7 @@
 //! camera and size did not change draws nothing again. Labels never come from here: the
 //! CPU renderer ([`crate::geometry::render`]) stays what they are computed against.
 
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 
 use eframe::egui_wgpu::{self, wgpu};
 use glam::{DAffine3, DMat4, DVec4};
@@ -132,8 +132,9 @@ fn fs_copy_linear(in: Copied) -> @location(0) vec4<f32> {
 
 /// The geometry's buffers on the GPU.
 struct GeometryBuffers {
-    /// Which reconstruction they hold (its address: one per open sequence).
-    key: usize,
+    /// The reconstruction they hold. Weak, so that a closed sequence's is freed; while
+    /// this lives, no other reconstruction can take its address.
+    source: Weak<Reconstruction>,
     /// Vertices (meshes) or one instance per surfel.
     vertices: wgpu::Buffer,
     /// Triangle indices (meshes).
@@ -301,10 +302,16 @@ impl GpuSceneResources {
 
     /// Uploads `reconstruction` unless its buffers are there.
     fn upload(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, scene: &GpuFrame) {
-        if self.geometry.as_ref().is_some_and(|g| g.key == scene.key) {
+        if self
+            .geometry
+            .as_ref()
+            .is_some_and(|g| std::ptr::eq(g.source.as_ptr(), Arc::as_ptr(&scene.reconstruction)))
+        {
             return;
         }
         let reconstruction = &scene.reconstruction;
+        // The old buffers go first: two big reconstructions need not fit at once.
+        self.geometry = None;
         let buffer = |label: &str, bytes: &[u8], usage: wgpu::BufferUsages| {
             let buffer = device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -323,7 +330,7 @@ impl GpuSceneResources {
                 .flat_map(|i| i.to_le_bytes())
                 .collect();
             GeometryBuffers {
-                key: scene.key,
+                source: Arc::downgrade(reconstruction),
                 vertices: buffer(
                     "kpa mesh vertices",
                     &mesh_vertex_bytes(reconstruction),
@@ -338,7 +345,7 @@ impl GpuSceneResources {
             }
         } else {
             GeometryBuffers {
-                key: scene.key,
+                source: Arc::downgrade(reconstruction),
                 vertices: buffer(
                     "kpa surfels",
                     &surfel_bytes(reconstruction),

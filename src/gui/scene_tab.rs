@@ -73,6 +73,26 @@ pub fn scene_tab_ui(
         .and_then(|f| f.world_from_camera);
     session.trajectory.current =
         current_pose.and_then(|p| session.trajectory.poses.iter().position(|q| *q == p));
+    // The other recording's surface where the placement in use (else the best) puts it.
+    let transferred_surface: Vec<DVec3> = session
+        .transfer_offer
+        .as_ref()
+        .filter(|_| session.show_transfer_surface)
+        .and_then(|offer| {
+            let placement = offer
+                .transfer
+                .placements
+                .get(session.transfer_used.unwrap_or(0))?;
+            Some(
+                offer
+                    .transfer
+                    .object_surface_m
+                    .iter()
+                    .map(|p| placement.scene_from_object.transform_point3(*p))
+                    .collect(),
+            )
+        })
+        .unwrap_or_default();
     let geometry = SceneGeometry {
         reconstruction: &session.scene.reconstruction,
         gpu,
@@ -87,6 +107,7 @@ pub fn scene_tab_ui(
         &Overlay {
             skeleton: &skeleton,
             names: session.show_skeleton,
+            surface_points_m: &transferred_surface,
         },
         &session.trajectory,
     );

@@ -16,6 +16,9 @@ use crate::gui::orbit::OrbitCamera;
 use crate::gui::picking::{SurfaceHit, SurfacePicker};
 use crate::model::{Intrinsics, Reconstruction};
 
+/// Colour of another recording's surface drawn over the view.
+pub const SURFACE_OVERLAY_COLOR: Color32 = Color32::from_rgb(255, 60, 220);
+
 /// Markers closer than this to the cursor are hit, points.
 pub const MARKER_HIT_RADIUS: f32 = 9.0;
 
@@ -59,10 +62,13 @@ pub struct SceneGeometry<'a> {
     pub face_colors: Option<&'a [[u8; 3]]>,
 }
 
-/// What is drawn over the markers: skeleton lines (world frame, in their object's colour)
-/// and whether every marker is named (else only the selected and hovered ones).
+/// What is drawn over the markers: skeleton lines (world frame, in their object's colour),
+/// whether every marker is named (else only the selected and hovered ones), and points of
+/// another recording's surface (world frame) where a transfer places it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Overlay<'a> {
+    /// Points of a surface to show over the view, as small dots.
+    pub surface_points_m: &'a [DVec3],
     /// Skeleton edges.
     pub skeleton: &'a [(DVec3, DVec3, Color32)],
     /// Name every marker.
@@ -104,6 +110,8 @@ pub struct SceneView {
     pub last_render_ms: f64,
     /// The marker being dragged.
     dragging: Option<(usize, usize)>,
+    /// Overlay surface points drawn last frame (in front of the camera, inside the view).
+    pub surface_points_drawn: usize,
 }
 
 /// Where the 3D view starts.
@@ -158,6 +166,7 @@ impl SceneView {
             rect: Rect::NOTHING,
             last_render_ms: 0.0,
             dragging: None,
+            surface_points_drawn: 0,
         }
     }
 
@@ -328,6 +337,15 @@ impl SceneView {
         for (a, b, color) in overlay.skeleton {
             if let (Some(a), Some(b)) = (self.screen_position(*a), self.screen_position(*b)) {
                 painter.line_segment([a, b], Stroke::new(2.0, color.gamma_multiply(0.8)));
+            }
+        }
+        self.surface_points_drawn = 0;
+        for point in overlay.surface_points_m {
+            if let Some(p) = self.screen_position(*point)
+                && rect.contains(p)
+            {
+                painter.circle_filled(p, 1.5, SURFACE_OVERLAY_COLOR);
+                self.surface_points_drawn += 1;
             }
         }
         self.paint_markers(&painter, markers, hovered_marker, overlay.names, picker);

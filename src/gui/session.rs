@@ -64,6 +64,8 @@ pub struct Session {
     /// picture really changes while the user drags, scrubs or plays (input to pixels,
     /// whatever part is slow). `None` until two frames came within a second.
     pub frame_interval_ms: Option<f64>,
+    /// Show the surface a transfer found, from the other recording, over the 3D view.
+    pub show_transfer_surface: bool,
     /// Refinement shown in the frame view.
     pub method: RefineMethod,
     /// The latest prepared frame.
@@ -216,6 +218,7 @@ impl Session {
             export_message: None,
             export_warning: None,
             frame_interval_ms: None,
+            show_transfer_surface: true,
             drift: None,
             drift_samples: None,
             review: None,

@@ -132,6 +132,16 @@ fn transfer_section(
                 ui.label(message);
             }
             if let Some(offer) = &session.transfer_offer {
+                let mut show = session.show_transfer_surface;
+                if ui
+                    .checkbox(&mut show, "show its surface from there")
+                    .on_hover_text(
+                        "Dots of the object's surface in the other recording, where the placement in use puts it",
+                    )
+                    .changed()
+                {
+                    commands.push(Command::ShowTransferSurface(show));
+                }
                 for (i, p) in offer.transfer.placements.iter().enumerate() {
                     ui.horizontal(|ui| {
                         let used = session.transfer_used == Some(i);

@@ -104,7 +104,14 @@ pub struct Transfer {
     pub scene_points: usize,
     /// Why the best placement is not trusted; `None`: it is.
     pub doubt: Option<Doubt>,
+    /// The object's surface in its own recording's world, metres: up to
+    /// [`SHOWN_SURFACE_POINTS`] points of the fine sampling the placements were polished
+    /// with, evenly taken, for showing it where a placement puts it.
+    pub object_surface_m: Vec<DVec3>,
 }
+
+/// Most points of the object's surface a [`Transfer`] keeps for showing.
+pub const SHOWN_SURFACE_POINTS: usize = 4000;
 
 impl Transfer {
     /// The best placement.
@@ -222,6 +229,12 @@ pub fn find_object(
         object_points: prepared.object.len(),
         scene_points: prepared.scene.len(),
         doubt,
+        object_surface_m: object_fine
+            .points_m
+            .iter()
+            .step_by(object_fine.len().div_ceil(SHOWN_SURFACE_POINTS).max(1))
+            .copied()
+            .collect(),
     })
 }
 
