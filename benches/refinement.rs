@@ -25,15 +25,17 @@ mod real_regions;
 /// ICP started at each frame's known pose and from a seeded drift away from it, on the
 /// real recordings in ../shared/data (regions of their first frame) when present.
 fn reference_checks() {
-    use kpa::review::reference_check::{check_with_seeded_drift, region_annotation, region_seen_m};
+    use kpa::review::reference_check::{
+        FrameOrder, check_with_seeded_drift, region_annotation, region_seen_m,
+    };
     println!(
         "\nICP started at the known pose (recorded or motion-capture) and from a seeded drift \
          (seed 99) away from it; pixel distances to the known pose's labels, per frame:\n"
     );
     println!(
-        "| recording | region | frames | at known pose: flagged | median move | moved > 1 px unflagged | drifted: projection median | ICP median | flagged | worse unflagged |"
+        "| recording | region | frames labelled | frames | at known pose: flagged | median move | moved > 1 px unflagged | drifted: projection median | ICP median | flagged | worse unflagged |"
     );
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
     let mut recordings = Vec::new();
     let realsense = root.join("apc-tabletop-realsense");
@@ -69,18 +71,23 @@ fn reference_checks() {
                 sequence.intrinsics.value,
                 PipelineParams::default(),
             );
-            let c = check_with_seeded_drift(&scene, sequence, 0, 99, RefineMethod::Icp);
-            println!(
-                "| {recording} | {name} | {} | {} | {:.2} | {} | {:.2} | {:.2} | {} | {} |",
-                c.frames,
-                c.flagged_at_reference,
-                c.moves_at_reference.median_px,
-                c.moved_unflagged,
-                c.drifted_projection.median_px,
-                c.drifted_refined.median_px,
-                c.flagged_from_drift,
-                c.worse_unflagged
-            );
+            for (order, words) in [
+                (FrameOrder::OneByOne, "one by one (window)"),
+                (FrameOrder::InRuns, "in the export's runs"),
+            ] {
+                let c = check_with_seeded_drift(&scene, sequence, 0, 99, RefineMethod::Icp, order);
+                println!(
+                    "| {recording} | {name} | {words} | {} | {} | {:.2} | {} | {:.2} | {:.2} | {} | {} |",
+                    c.frames,
+                    c.flagged_at_reference,
+                    c.moves_at_reference.median_px,
+                    c.moved_unflagged,
+                    c.drifted_projection.median_px,
+                    c.drifted_refined.median_px,
+                    c.flagged_from_drift,
+                    c.worse_unflagged
+                );
+            }
         }
     }
     if recordings.is_empty() {

@@ -374,13 +374,12 @@ impl WarmStarts {
         );
         self.previous.resize(results.len(), None);
         for (kept, result) in self.previous.iter_mut().zip(&results) {
-            // A frame whose alignment failed keeps the last correction of the run.
-            if let Some(icp) = result.icp {
-                *kept = Some(PreviousCorrection {
-                    world_from_camera: *world_from_camera,
-                    estimated_from_true: icp.estimated_from_true,
-                });
-            }
+            // Only a frame whose correction passed its checks starts the next one; after
+            // a flagged or failed frame the next searches from its trajectory pose.
+            *kept = result.icp.map(|icp| PreviousCorrection {
+                world_from_camera: *world_from_camera,
+                estimated_from_true: icp.estimated_from_true,
+            });
         }
         results
     }

@@ -17,7 +17,7 @@ use kpa::model::annotation::Annotation;
 use kpa::pipeline::{LabellingScene, PipelineParams};
 use kpa::refine::RefineMethod;
 use kpa::review::reference_check::{
-    ReferenceCheck, check_with_seeded_drift, region_annotation, region_seen_m,
+    FrameOrder, ReferenceCheck, check_with_seeded_drift, region_annotation, region_seen_m,
 };
 
 fn check(
@@ -25,6 +25,7 @@ fn check(
     mesh: &Arc<kpa::model::Reconstruction>,
     annotation: &Annotation,
     drift_seed: u64,
+    order: FrameOrder,
 ) -> ReferenceCheck {
     let scene = LabellingScene::new(
         Arc::clone(mesh),
@@ -33,7 +34,7 @@ fn check(
         sequence.intrinsics.value,
         PipelineParams::default(),
     );
-    check_with_seeded_drift(&scene, sequence, 0, drift_seed, RefineMethod::Icp)
+    check_with_seeded_drift(&scene, sequence, 0, drift_seed, RefineMethod::Icp, order)
 }
 
 fn report(name: &str, c: &ReferenceCheck) {
@@ -61,23 +62,35 @@ fn icp_keeps_the_recorded_poses_of_the_real_realsense_recording() {
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
     let mesh = Arc::new(mesh);
-    let mut worse = 0;
-    for (name, rect) in real_regions::REALSENSE_OBJECTS {
-        let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(&sequence, &mesh, &region_annotation(name, lo, hi), 99);
-        report(name, &c);
-        assert!(c.frames >= 40, "{name}: {} frames", c.frames);
-        // Started at the recorded pose, the median unflagged frame does not move.
+    // Labelled one by one (the window) and in the export's warm-started runs.
+    for order in [FrameOrder::OneByOne, FrameOrder::InRuns] {
+        let mut worse = 0;
+        for (name, rect) in real_regions::REALSENSE_OBJECTS {
+            let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
+            let c = check(
+                &sequence,
+                &mesh,
+                &region_annotation(name, lo, hi),
+                99,
+                order,
+            );
+            report(&format!("{name} ({order:?})"), &c);
+            assert!(c.frames >= 40, "{name}: {} frames", c.frames);
+            // Started at the recorded pose, the median unflagged frame does not move.
+            assert!(
+                c.moves_at_reference.median_px <= 1.0,
+                "{name} ({order:?}): {:?}",
+                c.moves_at_reference
+            );
+            worse += c.worse_unflagged;
+        }
+        // One frame of the 250 (of the box_side_wall region) still ends farther than its
+        // projection without a flag: the goal is not met there.
         assert!(
-            c.moves_at_reference.median_px <= 1.0,
-            "{name}: {:?}",
-            c.moves_at_reference
+            worse <= 1,
+            "{order:?}: {worse} frames made worse without a flag"
         );
-        worse += c.worse_unflagged;
     }
-    // One frame of the 250 (of the box_side_wall region) still
-    // ends farther than its projection without a flag: the goal is not met there.
-    assert!(worse <= 1, "{worse} frames made worse without a flag");
 }
 
 #[test]
@@ -88,7 +101,13 @@ fn icp_keeps_the_motion_capture_poses_of_the_real_tum_frames() {
     let (sequence, mesh) = real_regions::tum_with_reconstruction(&path);
     for (name, rect) in real_regions::TUM_OBJECTS {
         let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(&sequence, &mesh, &region_annotation(name, lo, hi), 99);
+        let c = check(
+            &sequence,
+            &mesh,
+            &region_annotation(name, lo, hi),
+            99,
+            FrameOrder::OneByOne,
+        );
         report(name, &c);
         assert!(c.frames >= 100, "{name}: {} frames", c.frames);
         // Measured, not the goal: over these frames the depth fits the fused
@@ -126,7 +145,13 @@ fn icp_keeps_the_true_poses_of_synthetic_flat_objects_and_never_worsens_drifted_
         let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();
         let annotation =
             kpa::io::annotation::read_annotation(&folder.join("annotation.json")).unwrap();
-        let c = check(&sequence, &Arc::new(mesh), &annotation, seed + 100);
+        let c = check(
+            &sequence,
+            &Arc::new(mesh),
+            &annotation,
+            seed + 100,
+            FrameOrder::OneByOne,
+        );
         report(&format!("synthetic {class} (seed {seed})"), &c);
         assert!(c.frames >= 40, "{class}: {} frames", c.frames);
         assert!(

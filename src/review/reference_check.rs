@@ -16,7 +16,7 @@ use crate::geometry::render::Renderer;
 use crate::io::sequence::Sequence;
 use crate::model::annotation::{AnnotatedKeypoint, AnnotatedObject, Annotation};
 use crate::model::labels::ObjectLabel;
-use crate::pipeline::{LabellingScene, ObjectResult, label_frame};
+use crate::pipeline::{LabellingScene, ObjectResult, WARM_RUN_FRAMES, WarmStarts, label_frame};
 use crate::refine::RefineMethod;
 use crate::review::DistanceStats;
 
@@ -65,6 +65,16 @@ fn mean_distance_px(labels: &ObjectLabel, reference: &ObjectLabel) -> Option<f64
     (!distances.is_empty()).then(|| distances.iter().sum::<f64>() / distances.len() as f64)
 }
 
+/// How the frames of a check are labelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum FrameOrder {
+    /// Each frame on its own, searching from its pose (the window's frame view).
+    OneByOne,
+    /// In the export's runs of [`WARM_RUN_FRAMES`] frames, each frame's ICP started from
+    /// the run's last correction ([`WarmStarts`]).
+    InRuns,
+}
+
 /// One frame's distances: (reference labels' move or `None` when flagged at the
 /// reference, drifted projection, refined from the drift, flagged from the drift).
 type FrameOutcome = (Option<f64>, f64, f64, bool);
@@ -73,8 +83,9 @@ fn first(results: Vec<ObjectResult>, object: usize) -> Option<ObjectResult> {
     results.into_iter().nth(object)
 }
 
-/// Checks `method` on object `object` of `scene`: `reference[i]` is frame `i`'s known
-/// pose and `drift[i]` the camera-frame error put on it (`reference · drift`).
+/// Checks `method` on object `object` of `scene`, labelling frames in `order`:
+/// `reference[i]` is frame `i`'s known pose and `drift[i]` the camera-frame error put on
+/// it (`reference · drift`).
 #[must_use]
 pub fn check_against_reference(
     scene: &LabellingScene,
@@ -83,35 +94,39 @@ pub fn check_against_reference(
     reference: &[Option<DAffine3>],
     drift: &[DAffine3],
     method: RefineMethod,
+    order: FrameOrder,
 ) -> ReferenceCheck {
-    let outcomes: Vec<FrameOutcome> = (0..sequence.frames.len())
-        .into_par_iter()
-        .map_init(Renderer::new, |renderer, i| -> Option<FrameOutcome> {
-            let known = reference.get(i).copied().flatten()?;
-            let measured = sequence.load_depth(i).ok()?;
-            let truth = first(
-                label_frame(scene, renderer, &known, None, RefineMethod::None),
-                object,
-            )?;
-            let at_reference = first(
-                label_frame(scene, renderer, &known, Some(&measured), method),
-                object,
-            )?;
-            let drifted_pose = known * drift.get(i).copied().unwrap_or(DAffine3::IDENTITY);
-            let drifted = first(
-                label_frame(scene, renderer, &drifted_pose, Some(&measured), method),
-                object,
-            )?;
-            let moved = mean_distance_px(&at_reference.refined, &truth.refined);
-            let projection = mean_distance_px(&drifted.projected, &truth.refined)?;
-            let refined = mean_distance_px(&drifted.refined, &truth.refined)?;
-            Some((
-                moved.filter(|_| at_reference.flags.is_empty()),
-                projection,
-                refined,
-                !drifted.flags.is_empty(),
-            ))
+    let frames: Vec<usize> = (0..sequence.frames.len()).collect();
+    let run_frames = match order {
+        FrameOrder::OneByOne => 1,
+        FrameOrder::InRuns => WARM_RUN_FRAMES,
+    };
+    let outcomes: Vec<FrameOutcome> = frames
+        .par_chunks(run_frames)
+        .map_init(Renderer::new, |renderer, run| {
+            // The two starts are two runs: at the known poses, and from the drift.
+            let (mut at_known, mut at_drift) = (WarmStarts::new(), WarmStarts::new());
+            run.iter()
+                .map(|&i| {
+                    let outcome = check_frame(
+                        scene,
+                        sequence,
+                        renderer,
+                        (&mut at_known, &mut at_drift),
+                        i,
+                        (reference, drift),
+                        (object, method),
+                    );
+                    if outcome.is_none() {
+                        // A frame passed over ends the warm start, as in the export.
+                        at_known.clear();
+                        at_drift.clear();
+                    }
+                    outcome
+                })
+                .collect::<Vec<_>>()
         })
+        .flatten()
         .flatten()
         .collect();
     let moves: Vec<f64> = outcomes.iter().filter_map(|o| o.0).collect();
@@ -132,6 +147,45 @@ pub fn check_against_reference(
     }
 }
 
+/// Frame `i` of a check: its labels at the known pose without refinement (the truth),
+/// refined from the known pose and from the drifted one, each start carried by its own
+/// warm starts. `None` where the frame has no known pose or depth, or the object is not
+/// labelled.
+fn check_frame(
+    scene: &LabellingScene,
+    sequence: &Sequence,
+    renderer: &mut Renderer,
+    (at_known, at_drift): (&mut WarmStarts, &mut WarmStarts),
+    i: usize,
+    (reference, drift): (&[Option<DAffine3>], &[DAffine3]),
+    (object, method): (usize, RefineMethod),
+) -> Option<FrameOutcome> {
+    let known = reference.get(i).copied().flatten()?;
+    let measured = sequence.load_depth(i).ok()?;
+    let truth = first(
+        label_frame(scene, renderer, &known, None, RefineMethod::None),
+        object,
+    )?;
+    let at_reference = first(
+        at_known.label_frame(scene, renderer, &known, Some(&measured), method),
+        object,
+    )?;
+    let drifted_pose = known * drift.get(i).copied().unwrap_or(DAffine3::IDENTITY);
+    let drifted = first(
+        at_drift.label_frame(scene, renderer, &drifted_pose, Some(&measured), method),
+        object,
+    )?;
+    let moved = mean_distance_px(&at_reference.refined, &truth.refined);
+    let projection = mean_distance_px(&drifted.projected, &truth.refined)?;
+    let refined = mean_distance_px(&drifted.refined, &truth.refined)?;
+    Some((
+        moved.filter(|_| at_reference.flags.is_empty()),
+        projection,
+        refined,
+        !drifted.flags.is_empty(),
+    ))
+}
+
 /// [`check_against_reference`] with every frame's trajectory pose as the known one and
 /// the drift of [`crate::synth::drift::drift`] drawn from `drift_seed`.
 #[must_use]
@@ -141,6 +195,7 @@ pub fn check_with_seeded_drift(
     object: usize,
     drift_seed: u64,
     method: RefineMethod,
+    order: FrameOrder,
 ) -> ReferenceCheck {
     let reference: Vec<Option<DAffine3>> = sequence
         .frames
@@ -151,7 +206,7 @@ pub fn check_with_seeded_drift(
         sequence.frames.len(),
         &mut crate::synth::random::stream(drift_seed, 3),
     );
-    check_against_reference(scene, sequence, object, &reference, &drift, method)
+    check_against_reference(scene, sequence, object, &reference, &drift, method, order)
 }
 
 /// An annotation whose one object's region is the box `lo_m..hi_m` (world frame): its
