@@ -3,8 +3,8 @@
 //! wgpu, or by the CPU renderer for comparison, egui's paint, and the pixels read back
 //! from the wgpu adapter: lavapipe without a GPU), at 371k and 1M triangles and at a 1M
 //! surfel map; whether every drag event turned the camera; picking latency on the BVH;
-//! and scrubbing a 640×480 recording, both the frame worker alone and the window's
-//! frames one after another until each is on screen. `cargo bench --bench gui`.
+//! and scrubbing a 640×480 recording with the frame worker alone (the real window's
+//! scrubbing, end to end, is `benches/window.rs`'s). `cargo bench --bench gui`.
 #![allow(clippy::unwrap_used)]
 
 use std::time::{Duration, Instant};
@@ -324,61 +324,5 @@ fn real_recording_scrubbing(dir: &std::path::Path) {
             "  scrubbing 640×480 frames, refinement {}: {fps:.1} frames/s (the frame worker)",
             method.name()
         );
-    }
-    // The window, end to end: the Right arrow pressed for each frame in turn, and the
-    // next press only once that frame is prepared, drawn and read back.
-    let copy = dir.join("tabletop");
-    copy_folder(&tabletop, &copy);
-    std::fs::copy(&annotation_path, copy.join("annotation.json")).unwrap();
-    let settings = dir.join("settings-tabletop");
-    let mut harness = Harness::builder()
-        .with_size([1400.0, 900.0])
-        .with_max_steps(100_000)
-        .wgpu()
-        .build_eframe(move |cc| KpaApp::new(&cc.egui_ctx, Some(&copy), Some(&settings)));
-    harness.state_mut().tab = kpa::gui::app::Tab::Frame;
-    for method in [RefineMethod::None, RefineMethod::Icp] {
-        harness.state_mut().session.as_mut().unwrap().method = method;
-        harness.state_mut().session.as_mut().unwrap().frame = 0;
-        let frames = harness.state().session.as_ref().unwrap().frame_count();
-        let shown = |h: &Harness<'static, KpaApp>, frame: usize| {
-            h.state()
-                .session
-                .as_ref()
-                .unwrap()
-                .prepared
-                .as_ref()
-                .is_some_and(|p| p.frame == frame && p.method == method)
-        };
-        while !shown(&harness, 0) {
-            harness.step();
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let t = Instant::now();
-        for frame in 1..frames {
-            harness.key_press(egui::Key::ArrowRight);
-            while !shown(&harness, frame) {
-                harness.step();
-            }
-            let _ = harness.render().unwrap();
-        }
-        println!(
-            "  scrubbing in the window with the Right arrow, end to end, refinement {}: {:.1} frames/s",
-            method.name(),
-            (frames - 1) as f64 / t.elapsed().as_secs_f64()
-        );
-    }
-}
-
-/// Copies a folder's files and subfolders.
-fn copy_folder(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        if entry.file_type().unwrap().is_dir() {
-            copy_folder(&entry.path(), &to.join(entry.file_name()));
-        } else {
-            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
-        }
     }
 }

@@ -5,6 +5,8 @@
 #![cfg(feature = "gui")]
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -36,7 +38,7 @@ fn copy_sample(dir: &Path) -> PathBuf {
 /// A copy of the crate sample (without exported labels) in `dir/name`.
 fn copy_sample_as(dir: &Path, name: &str) -> PathBuf {
     let to = dir.join(name);
-    copy_tree(&sample(), &to);
+    common::copy_dir(&sample(), &to);
     to
 }
 
@@ -351,15 +353,17 @@ fn scene_view_pixels(harness: &mut Harness<'static, KpaApp>) -> Vec<[u8; 3]> {
 
 #[test]
 fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
-    for (name, sample_name) in [("crate", "crate-mesh"), ("gas can", "gas-can-surfels")] {
-        let dir = tempfile::tempdir().unwrap();
-        let sequence = dir.path().join(sample_name);
-        copy_tree(
-            &Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("sample_sequences")
-                .join(sample_name),
-            &sequence,
-        );
+    // The two samples, and the real RealSense recording's TSDF mesh where ../shared has it
+    // (opened in place: nothing is written without an edit).
+    let dir = tempfile::tempdir().unwrap();
+    let mut sequences = vec![
+        ("crate", common::sample(dir.path(), "crate-mesh")),
+        ("gas can", common::sample(dir.path(), "gas-can-surfels")),
+    ];
+    if let Some(tabletop) = common::shared_data("apc-tabletop-realsense") {
+        sequences.push(("real tabletop", tabletop));
+    }
+    for (name, sequence) in sequences {
         let mut harness = harness(&sequence, dir.path(), true);
         harness.state_mut().show_timings = false;
         // Markers and frusta are drawn by egui over either; only the surface differs.
@@ -402,26 +406,11 @@ fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
             "{name}: {differing} of {} pixels differ",
             gpu.len()
         );
-        if sample_name == "gas-can-surfels" {
+        if name == "gas can" {
             harness.state_mut().view_drawing = kpa::gui::app::ViewDrawing::Gpu;
             harness.get_by_label("skeleton").click();
             harness.run_steps(3);
             harness.snapshot("scene_view_surfels_gpu");
-        }
-    }
-}
-
-/// Copies a folder with everything in it but exported labels.
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        if entry.file_type().unwrap().is_dir() {
-            if entry.file_name() != "labels" {
-                copy_tree(&entry.path(), &to.join(entry.file_name()));
-            }
-        } else {
-            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
         }
     }
 }

@@ -268,8 +268,12 @@ impl KpaApp {
 
     /// Opens a sequence folder, replacing the open one; problems go to `open_error`.
     pub fn open(&mut self, ctx: &egui::Context, path: &Path) {
-        if crate::project::Project::is_project_folder(path) {
-            self.open_project(ctx, path, None, None);
+        // A folder that is no recording but holds some is a project (listed once).
+        if path.is_dir()
+            && !crate::io::sequence::looks_like_sequence(path)
+            && let Ok(project) = ProjectState::open(path, None, &self.library)
+        {
+            self.enter_project(ctx, project, None);
             return;
         }
         match Session::open(path, &self.library, ctx) {
@@ -313,20 +317,29 @@ impl KpaApp {
         current: Option<&Path>,
     ) {
         match ProjectState::open(root, labels_root, &self.library) {
-            Ok(project) => {
-                let wanted = current
-                    .and_then(|c| project.index_of(c))
-                    .or_else(|| crate::project::next_unfinished(&project.statuses, None, true))
-                    .unwrap_or(0);
-                let sequence = project.project.sequences[wanted].clone();
-                self.project = Some(project);
-                self.open_error = None;
-                self.open_prompt = None;
-                self.open(ctx, &sequence);
-                self.remember_project();
-            }
+            Ok(project) => self.enter_project(ctx, project, current),
             Err(error) => self.open_error = Some(error.to_string()),
         }
+    }
+
+    /// Makes `project` the open one and opens in it the sequence `current` if given and
+    /// still there, else the first one with keypoints to place (else the first).
+    fn enter_project(
+        &mut self,
+        ctx: &egui::Context,
+        project: ProjectState,
+        current: Option<&Path>,
+    ) {
+        let wanted = current
+            .and_then(|c| project.index_of(c))
+            .or_else(|| crate::project::next_unfinished(&project.statuses, None, true))
+            .unwrap_or(0);
+        let sequence = project.project.sequences[wanted].clone();
+        self.project = Some(project);
+        self.open_error = None;
+        self.open_prompt = None;
+        self.open(ctx, &sequence);
+        self.remember_project();
     }
 
     /// Opens the project that was open when the window last closed, at the sequence

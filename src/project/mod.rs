@@ -67,14 +67,6 @@ impl Project {
         })
     }
 
-    /// Whether `folder` is a project: not a sequence itself, with sequences inside.
-    #[must_use]
-    pub fn is_project_folder(folder: &Path) -> bool {
-        folder.is_dir()
-            && !crate::io::sequence::looks_like_sequence(folder)
-            && Self::discover(folder, None).is_ok()
-    }
-
     /// Where the export writes `sequence`'s labels.
     #[must_use]
     pub fn labels_folder(&self, sequence: &Path) -> PathBuf {
