@@ -272,6 +272,7 @@ fn object_box_fraction(sequence: &Path, options: &SynthOptions) -> f64 {
         sequence,
         &OpenOptions {
             trajectory: Some(sequence.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .expect("open");

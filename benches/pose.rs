@@ -240,6 +240,7 @@ fn main() {
             &folder,
             &OpenOptions {
                 trajectory: Some(folder.join("groundtruth.txt")),
+                ..Default::default()
             },
         )
         .expect("open");

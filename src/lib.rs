@@ -32,4 +32,5 @@ pub mod reconstruct;
 pub mod refine;
 pub mod review;
 pub mod synth;
+pub mod trajectory_clock;
 pub mod transfer;

@@ -122,6 +122,7 @@ fn exported_labels_are_the_colour_images_taken_at_another_time() {
     // by the camera's motion in 12 ms: the check above can fail.
     let options = OpenOptions {
         trajectory: Some(folder.join("groundtruth.txt")),
+        ..Default::default()
     };
     let sequence = Sequence::open(&folder, &options).unwrap();
     let (mesh, _) = sequence.load_reconstruction().unwrap().unwrap();

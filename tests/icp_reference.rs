@@ -48,6 +48,7 @@ fn synthetic_at_true_poses(
         folder,
         &OpenOptions {
             trajectory: Some(folder.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .unwrap();

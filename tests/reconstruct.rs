@@ -149,6 +149,7 @@ fn first_frames(folder: &std::path::Path, frames: usize) -> kpa::io::sequence::S
         folder,
         &kpa::io::sequence::OpenOptions {
             trajectory: Some(folder.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .unwrap();

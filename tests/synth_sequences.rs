@@ -83,6 +83,7 @@ fn true_keypoints_projected_with_the_true_trajectory_reproduce_the_ground_truth(
     synth(&folder, "crate", 40, false);
     let options = OpenOptions {
         trajectory: Some(folder.join("groundtruth.txt")),
+        ..Default::default()
     };
     let sequence = Sequence::open(&folder, &options).unwrap();
     assert!(sequence.problems.is_empty(), "{:?}", sequence.problems);
@@ -157,6 +158,7 @@ fn the_estimated_trajectory_drifts_by_1_to_3_cm_and_half_to_2_degrees() {
         &folder,
         &OpenOptions {
             trajectory: Some(folder.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -187,6 +189,7 @@ fn sensor_depth_is_noisy_like_a_structured_light_camera() {
         &folder,
         &OpenOptions {
             trajectory: Some(folder.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -295,6 +298,7 @@ fn every_class_generates_and_a_surfel_map_renders_like_the_mesh() {
         &folder,
         &OpenOptions {
             trajectory: Some(folder.join("groundtruth.txt")),
+            ..Default::default()
         },
     )
     .unwrap();

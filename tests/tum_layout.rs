@@ -174,6 +174,7 @@ fn the_freiburg_estimate_is_the_default_and_trajectory_selects_another() {
 
     let options = OpenOptions {
         trajectory: Some(dir.path().join("groundtruth.txt")),
+        ..Default::default()
     };
     let sequence = Sequence::open(dir.path(), &options).unwrap();
     let x0 = sequence.frames[0].world_from_camera.unwrap().translation.x;

@@ -8,6 +8,7 @@ use serde::Serialize;
 use crate::io::sequence::{AssociationSummary, OpenOptions, Sequence, Sourced, TrajectorySummary};
 use crate::io::sequence_config::Layout;
 use crate::model::{Intrinsics, Problem, ReconstructionKind, Severity};
+use crate::trajectory_clock::{ClockEstimate, ClockParams, estimate_trajectory_offset};
 
 /// Arguments of `kpa info`.
 #[derive(Debug, Clone, clap::Args)]
@@ -49,6 +50,9 @@ pub struct InfoReport {
     pub association: Option<AssociationSummary>,
     /// Trajectory coverage.
     pub trajectory: Option<TrajectorySummary>,
+    /// What the depth images say about the trajectory's clock (timestamped trajectory
+    /// files only).
+    pub trajectory_clock: Option<ClockEstimate>,
     /// The reconstruction.
     pub reconstruction: Option<ReconstructionReport>,
     /// Everything found wrong or assumed.
@@ -82,6 +86,7 @@ pub struct ReconstructionReport {
 pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::SequenceError> {
     let options = OpenOptions {
         trajectory: args.sequence.trajectory.clone(),
+        ..Default::default()
     };
     let mut sequence = Sequence::open(&args.sequence.sequence, &options)?;
     if args.verify {
@@ -132,6 +137,7 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
             .unwrap_or_else(|_| crate::io::class_schema::ClassLibrary::built_in())
     });
     check_annotation(&mut sequence, &library);
+    let trajectory_clock = check_trajectory_clock(&mut sequence);
     let k = sequence.intrinsics.value;
     Ok(InfoReport {
         sequence: sequence.root.clone(),
@@ -148,9 +154,44 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
         intrinsics: sequence.intrinsics.clone(),
         association: sequence.association.clone(),
         trajectory: sequence.trajectory.clone(),
+        trajectory_clock,
         reconstruction,
         problems: sequence.problems.clone(),
     })
+}
+
+/// Estimates the trajectory's clock offset ([`crate::trajectory_clock`]) and warns when
+/// the depth images fit another offset clearly better than the one in use.
+fn check_trajectory_clock(sequence: &mut Sequence) -> Option<ClockEstimate> {
+    match estimate_trajectory_offset(sequence, &ClockParams::default()) {
+        Ok(estimate) => {
+            if let Some(e) = estimate.as_ref().filter(|e| e.suggests_change) {
+                let path = sequence.trajectory.as_ref().and_then(|t| t.path.clone());
+                sequence.problems.push(Problem::warning(
+                    path,
+                    None,
+                    format!(
+                        "the depth images agree best with the poses {:+.1} ms from their timestamps (depth disagreement between frames {:.1} mm there, {:.1} mm at {:+.1} ms; the mean of {} frame pairs' medians): the trajectory's clock looks offset; set trajectory_offset_s = {:.4} in sequence.toml",
+                        e.best_offset_s * 1e3,
+                        e.disagreement_at_best_m * 1e3,
+                        e.disagreement_in_use_m * 1e3,
+                        e.offset_in_use_s * 1e3,
+                        e.pairs,
+                        e.best_offset_s
+                    ),
+                ));
+            }
+            estimate
+        }
+        Err(error) => {
+            sequence.problems.push(Problem::warning(
+                None,
+                None,
+                format!("the trajectory's clock was not checked: {error}"),
+            ));
+            None
+        }
+    }
 }
 
 /// Checks the sequence's `annotation.json` (when there is one): that it reads, and that
@@ -245,6 +286,17 @@ pub fn format_text(report: &InfoReport) -> String {
             );
         }
         None => out.push_str("trajectory      none\n"),
+    }
+    if let Some(c) = &report.trajectory_clock {
+        let _ = writeln!(
+            out,
+            "trajectory clock  offset in use {:+.1} ms; the depth images fit {:+.1} ms best (depth disagreement between frames {:.1} mm there, {:.1} mm at the offset in use; the mean of {} frame pairs' medians)",
+            c.offset_in_use_s * 1e3,
+            c.best_offset_s * 1e3,
+            c.disagreement_at_best_m * 1e3,
+            c.disagreement_in_use_m * 1e3,
+            c.pairs
+        );
     }
     match &report.reconstruction {
         Some(r) => {

@@ -47,6 +47,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<String> {
     let root = &args.sequence.sequence;
     let options = OpenOptions {
         trajectory: args.sequence.trajectory.clone(),
+        ..Default::default()
     };
     let sequence = Sequence::open(root, &options)
         .with_context(|| format!("cannot open {}", root.display()))?;

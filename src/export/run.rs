@@ -218,6 +218,7 @@ fn export_sequence(
     let staging = Staging::new(&destination, options.force)?;
     let open_options = OpenOptions {
         trajectory: options.trajectory.clone(),
+        ..Default::default()
     };
     let OpenedSequence {
         sequence, scene, ..

@@ -168,6 +168,13 @@ pub struct TrajectorySummary {
     pub frames: usize,
     /// Largest time between consecutive poses, seconds.
     pub largest_gap_s: f64,
+    /// Seconds added to an image's timestamp to find its pose in the trajectory (the
+    /// trajectory's clock minus the images'; `trajectory_offset_s`).
+    pub offset_s: f64,
+    /// The trajectory file, when the poses came from one.
+    pub path: Option<PathBuf>,
+    /// How far from an image's time (plus `offset_s`) a pose may lie, seconds.
+    pub max_difference_s: f64,
 }
 
 /// Options that come from the command line rather than the folder.
@@ -175,6 +182,9 @@ pub struct TrajectorySummary {
 pub struct OpenOptions {
     /// Use this trajectory file instead of the discovered one.
     pub trajectory: Option<PathBuf>,
+    /// Use this trajectory clock offset instead of `sequence.toml`'s
+    /// `trajectory_offset_s`, seconds.
+    pub trajectory_offset_s: Option<f64>,
 }
 
 /// An opened sequence.
@@ -1072,16 +1082,22 @@ fn attach_trajectory(
         ));
     }
     let rgb_depth_offset_s = config.rgb_depth_offset_s.unwrap_or(0.0);
+    let offset_s = options
+        .trajectory_offset_s
+        .or(config.trajectory_offset_s)
+        .unwrap_or(0.0);
     let mut without_pose = Vec::new();
     for (index, frame) in frames.iter_mut().enumerate() {
-        frame.world_from_camera = trajectory.at(frame.depth_timestamp_s, max_difference_s);
-        // The trajectory runs on the depth images' clock (`rgb_depth_offset_s` is added
-        // to it to pair them with the colour images).
+        frame.world_from_camera =
+            trajectory.at(frame.depth_timestamp_s + offset_s, max_difference_s);
+        // The trajectory runs on the depth images' clock plus `offset_s`
+        // (`rgb_depth_offset_s` is added to the depth images' to pair them with the colour
+        // images).
         frame.colour_from_depth_camera = frame
             .rgb_timestamp_s
             .map(|t| t - rgb_depth_offset_s)
             .filter(|t| (t - frame.depth_timestamp_s).abs() > 1e-9)
-            .and_then(|t| trajectory.at(t, max_difference_s))
+            .and_then(|t| trajectory.at(t + offset_s, max_difference_s))
             .zip(frame.world_from_camera)
             .map_or(
                 DAffine3::IDENTITY,
@@ -1100,6 +1116,9 @@ fn attach_trajectory(
         frames_with_pose: frames.len() - without_pose.len(),
         frames: frames.len(),
         largest_gap_s: trajectory.largest_gap_s(),
+        offset_s,
+        path: Some(path),
+        max_difference_s,
     })
 }
 
@@ -1185,6 +1204,9 @@ fn per_frame_poses(
             .windows(2)
             .map(|w| w[1] - w[0])
             .fold(0.0, f64::max),
+        offset_s: 0.0,
+        path: None,
+        max_difference_s: 0.0,
     }
 }
 

@@ -10,6 +10,7 @@
 //! rgb_depth_max_difference_s = 0.02   # RGB ↔ depth association (associate.py)
 //! rgb_depth_offset_s = 0.0            # added to depth timestamps before association
 //! trajectory_max_difference_s = 0.02  # depth frame ↔ trajectory pose association
+//! trajectory_offset_s = 0.0           # added to image timestamps to find their poses
 //! width_px = 640                      # .klg resolution (not stored in the log)
 //! height_px = 480
 //! intrinsics_file = "calibration.txt" # ElasticFusion `fx fy cx cy` or a 3×3 matrix
@@ -73,6 +74,9 @@ pub struct SequenceConfig {
     pub rgb_depth_offset_s: Option<f64>,
     /// Depth frame ↔ trajectory association tolerance, seconds.
     pub trajectory_max_difference_s: Option<f64>,
+    /// Added to an image's timestamp to find its pose in the trajectory, seconds: the
+    /// trajectory's clock minus the images' (`kpa info` estimates it).
+    pub trajectory_offset_s: Option<f64>,
     /// Image width for `.klg` logs.
     pub width_px: Option<u32>,
     /// Image height for `.klg` logs.
@@ -141,6 +145,13 @@ impl SequenceConfig {
             config.trajectory_max_difference_s,
             "trajectory_max_difference_s",
         )?;
+        if let Some(v) = config.trajectory_offset_s.filter(|v| !v.is_finite()) {
+            return Err(SequenceConfigError::Invalid {
+                path: path.to_owned(),
+                line: line_of_key(text, "trajectory_offset_s"),
+                message: format!("trajectory_offset_s must be a number of seconds, found {v}"),
+            });
+        }
         Ok(config)
     }
 }

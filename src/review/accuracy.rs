@@ -228,6 +228,7 @@ pub fn evaluate_visibility(
     let truth = read_coco(&folder.join("synthetic/true_labels.coco.json"))?;
     let options = OpenOptions {
         trajectory: Some(folder.join("groundtruth.txt")),
+        ..Default::default()
     };
     let OpenedSequence {
         sequence, scene, ..
