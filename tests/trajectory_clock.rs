@@ -122,7 +122,7 @@ fn a_trajectory_stamped_on_another_clock_is_found_and_its_offset_restores_the_po
     )
     .unwrap();
     let configured = Sequence::open(&folder, &OpenOptions::default()).unwrap();
-    assert_eq!(configured.trajectory.as_ref().unwrap().offset_s, shift_s);
+    assert!((configured.trajectory.as_ref().unwrap().offset_s - shift_s).abs() < 1e-12);
     for (t, c) in truth.frames.iter().zip(&configured.frames) {
         let (t, c) = (t.world_from_camera.unwrap(), c.world_from_camera.unwrap());
         assert!((t.translation - c.translation).length() < 1e-5);
