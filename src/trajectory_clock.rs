@@ -3,11 +3,11 @@
 //! A motion-capture system or an external tracker stamps its poses on its own clock. An
 //! offset of a few tens of milliseconds puts every pose where the camera was a moment
 //! before or after its image was taken: in a fast sweep, several pixels everywhere. The
-//! shared TUM fr1/rpy frames fit best about 20 ms off. The offset is estimated from the
+//! shared TUM fr1/rpy frames fit best with poses about 17 ms early. The offset is estimated from the
 //! depth images alone, with no model and no refinement. Each sampled frame's depth is
 //! moved into the frame about a third of a second later, with both poses looked up at
 //! each candidate offset, and compared with that frame's own depth. The offset with the
-//! least disagreement (each pair's median, averaged over the pairs) wins.
+//! least disagreement (the mean over the pairs' points, each truncated) wins.
 
 use glam::{DAffine3, DVec2, DVec3};
 use rayon::prelude::*;
@@ -30,8 +30,7 @@ pub struct ClockParams {
     pub baseline_s: f64,
     /// Every this many pixels of the first frame's depth, in each direction, are moved.
     pub pixel_step: u32,
-    /// Disagreements larger than this (occlusions, the edges of surfaces) are left out,
-    /// metres.
+    /// Disagreements are counted up to this (occlusions, the edges of surfaces), metres.
     pub outlier_m: f64,
 }
 
@@ -56,8 +55,8 @@ pub struct ClockEstimate {
     pub best_offset_s: f64,
     /// The offset the sequence uses now, seconds.
     pub offset_in_use_s: f64,
-    /// Depth disagreement at `best_offset_s`, metres: the mean over the frame pairs of
-    /// each pair's median.
+    /// Depth disagreement at `best_offset_s`, metres: the mean over the frame pairs and
+    /// their points, each point's at most [`ClockParams::outlier_m`].
     pub disagreement_at_best_m: f64,
     /// The same at `offset_in_use_s`, metres.
     pub disagreement_in_use_m: f64,
@@ -122,15 +121,14 @@ pub fn estimate_trajectory_offset(
     let curve: Vec<f64> = offsets
         .par_iter()
         .map(|&offset| {
-            // The mean over pairs: the pairs where the camera moves fast say the most, and
-            // a median over pairs would drown them in the slow ones.
+            // The mean over pairs: the pairs where the camera moves fast say the most.
             let medians: Vec<f64> = loaded
                 .iter()
                 .filter_map(|pair| {
                     let world_from_first = pose(pair.times_s[0] + offset)?;
                     let world_from_second = pose(pair.times_s[1] + offset)?;
                     let second_from_first = world_from_second.inverse() * world_from_first;
-                    median_disagreement_m(pair, &second_from_first, &k, params.outlier_m)
+                    mean_disagreement_m(pair, &second_from_first, &k, params.outlier_m)
                 })
                 .collect();
             if medians.len() == loaded.len() {
@@ -214,16 +212,19 @@ fn sampled_points(depth: &DepthImage, k: &Intrinsics, step: u32) -> Vec<DVec3> {
     points
 }
 
-/// The median of |predicted − measured| depth over the first frame's points that land
-/// on a measured pixel of the second frame, leaving out those beyond `outlier_m`; `None`
-/// when fewer than a hundred land.
-fn median_disagreement_m(
+/// The mean of |predicted − measured| depth, each at most `outlier_m`, over the first
+/// frame's points that land on a measured pixel of the second frame; `None` when fewer
+/// than a hundred land. (A median hides the change: most points lie on surfaces that a
+/// small timing error barely moves, and the fit shows at the edges and the near
+/// surfaces, which a truncated mean counts. On the shared TUM frames the median's best
+/// offset was 12 ms early, the mean's 17 ms, where ICP's corrections are smallest.)
+fn mean_disagreement_m(
     pair: &PairDepth,
     second_from_first: &DAffine3,
     k: &Intrinsics,
     outlier_m: f64,
 ) -> Option<f64> {
-    let mut errors: Vec<f64> = pair
+    let errors: Vec<f64> = pair
         .points
         .iter()
         .filter_map(|p| {
@@ -234,23 +235,13 @@ fn median_disagreement_m(
                 return None;
             }
             let measured = pair.second.at(u as u32, v as u32)?;
-            let error = (q.z - f64::from(measured)).abs();
-            (error <= outlier_m).then_some(error)
+            Some((q.z - f64::from(measured)).abs().min(outlier_m))
         })
         .collect();
     if errors.len() < 100 {
         return None;
     }
-    median(&mut errors)
-}
-
-fn median(values: &mut [f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let middle = values.len() / 2;
-    let (_, m, _) = values.select_nth_unstable_by(middle, f64::total_cmp);
-    Some(*m)
+    Some(errors.iter().sum::<f64>() / errors.len() as f64)
 }
 
 /// The minimum of the parabola through the curve's lowest sample and its two

@@ -337,3 +337,49 @@ fn a_correction_the_scene_around_does_not_bear_out_is_flagged() {
         "{flagged_by_scene}"
     );
 }
+
+/// The TUM motion-capture poses, looked up at the clock offset `kpa info` estimates from
+/// the depth alone (`trajectory_offset_s`: 16.9 ms early) with the model fused there: the
+/// depth agrees with them better, and ICP corrects far fewer frames without a flag (5
+/// moved by more than a pixel and 5 made worse, against 14 and 19 at the recorded
+/// timestamps; a sweep of offsets gave the fewest between 16 and 18 ms early).
+#[test]
+fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
+    let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
+        return;
+    };
+    let plain = Sequence::open(&path, &OpenOptions::default()).unwrap();
+    let estimate = kpa::trajectory_clock::estimate_trajectory_offset(
+        &plain,
+        &kpa::trajectory_clock::ClockParams::default(),
+    )
+    .unwrap()
+    .unwrap();
+    println!("{estimate:?}");
+    assert!(estimate.suggests_change, "{estimate:?}");
+    let (sequence, mesh) =
+        real_regions::tum_with_reconstruction_at(&path, Some(estimate.best_offset_s));
+    let (mut moved, mut worse) = (0, 0);
+    for (name, rect) in real_regions::TUM_OBJECTS {
+        let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
+        let c = check(
+            &sequence,
+            &mesh,
+            &region_annotation(name, lo, hi),
+            99,
+            FrameOrder::OneByOne,
+        );
+        report(
+            &format!("{name} at {:+.1} ms", estimate.best_offset_s * 1e3),
+            &c,
+        );
+        moved += c.moved_unflagged;
+        worse += c.worse_unflagged;
+    }
+    // At the recorded timestamps the four regions have 14 frames moved by more than a
+    // pixel and 19 made worse without a flag (icp_keeps_the_motion_capture_poses...):
+    // at most half of each here.
+    println!("moved unflagged {moved}, worse unflagged {worse}");
+    assert!(moved <= 7, "{moved} frames moved without a flag");
+    assert!(worse <= 9, "{worse} frames made worse without a flag");
+}

@@ -2,7 +2,7 @@
 //! images' timestamps, and [`estimate_trajectory_offset`] finds the offset from the depth
 //! images alone. The synthetic truth is a trajectory re-stamped by a known offset; the
 //! real case is the shared TUM fr1/rpy frames, whose motion-capture poses fit their depth
-//! best some 10–20 ms early.
+//! best about 17 ms early.
 #![allow(clippy::unwrap_used)]
 
 mod common;

@@ -171,7 +171,7 @@ fn check_trajectory_clock(sequence: &mut Sequence) -> Option<ClockEstimate> {
                     path,
                     None,
                     format!(
-                        "the depth images agree best with the poses {:+.1} ms from their timestamps (depth disagreement between frames {:.1} mm there, {:.1} mm at {:+.1} ms; the mean of {} frame pairs' medians): the trajectory's clock looks offset; set trajectory_offset_s = {:.4} in sequence.toml",
+                        "the depth images agree best with the poses {:+.1} ms from their timestamps (depth disagreement between frames {:.1} mm there, {:.1} mm at {:+.1} ms, {} frame pairs): the trajectory's clock looks offset; set trajectory_offset_s = {:.4} in sequence.toml",
                         e.best_offset_s * 1e3,
                         e.disagreement_at_best_m * 1e3,
                         e.disagreement_in_use_m * 1e3,
@@ -290,7 +290,7 @@ pub fn format_text(report: &InfoReport) -> String {
     if let Some(c) = &report.trajectory_clock {
         let _ = writeln!(
             out,
-            "trajectory clock  offset in use {:+.1} ms; the depth images fit {:+.1} ms best (depth disagreement between frames {:.1} mm there, {:.1} mm at the offset in use; the mean of {} frame pairs' medians)",
+            "trajectory clock  offset in use {:+.1} ms; the depth images fit {:+.1} ms best (depth disagreement between frames {:.1} mm there, {:.1} mm at the offset in use, {} frame pairs)",
             c.offset_in_use_s * 1e3,
             c.best_offset_s * 1e3,
             c.disagreement_at_best_m * 1e3,

@@ -30,7 +30,20 @@ pub const TUM_OBJECTS: [(&str, [u32; 4]); 4] = [
 /// lists' header names), and a reconstruction fused
 /// from them at their motion-capture poses (`kpa reconstruct`, 5 mm voxels, up to 2 m).
 pub fn tum_with_reconstruction(path: &Path) -> (Sequence, Arc<Reconstruction>) {
-    let sequence = Sequence::open(path, &OpenOptions::default()).expect("open TUM");
+    tum_with_reconstruction_at(path, None)
+}
+
+/// [`tum_with_reconstruction`] with the motion-capture poses looked up
+/// `trajectory_offset_s` from each image's timestamp (fused there too).
+pub fn tum_with_reconstruction_at(
+    path: &Path,
+    trajectory_offset_s: Option<f64>,
+) -> (Sequence, Arc<Reconstruction>) {
+    let options = OpenOptions {
+        trajectory_offset_s,
+        ..OpenOptions::default()
+    };
+    let sequence = Sequence::open(path, &options).expect("open TUM");
     assert!((sequence.intrinsics.value.fx_px - 517.3).abs() < 1e-9);
     let options = kpa::reconstruct::ReconstructOptions {
         voxel_m: 0.005,
