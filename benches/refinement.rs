@@ -43,7 +43,7 @@ fn reference_checks() {
         let sequence = Sequence::open(&realsense, &OpenOptions::default()).expect("open");
         let (mesh, _) = sequence.load_reconstruction().expect("mesh").expect("read");
         recordings.push((
-            "RealSense tabletop",
+            "RealSense tabletop".to_owned(),
             sequence,
             std::sync::Arc::new(mesh),
             &real_regions::REALSENSE_OBJECTS[..],
@@ -52,12 +52,32 @@ fn reference_checks() {
     let tum = root.join("tum-fr1-rpy-first200");
     if tum.is_dir() {
         let (sequence, mesh) = real_regions::tum_with_reconstruction(&tum);
+        // The same frames with their poses looked up at the clock offset the depth
+        // suggests (what `kpa info` estimates), the model fused there.
+        let offset_s = kpa::trajectory_clock::estimate_trajectory_offset(
+            &sequence,
+            &kpa::trajectory_clock::ClockParams::default(),
+        )
+        .expect("estimate")
+        .map(|e| e.best_offset_s);
         recordings.push((
-            "TUM fr1/rpy (kpa reconstruct)",
+            "TUM fr1/rpy (kpa reconstruct)".to_owned(),
             sequence,
             mesh,
             &real_regions::TUM_OBJECTS[..],
         ));
+        if let Some(offset_s) = offset_s {
+            let (sequence, mesh) = real_regions::tum_with_reconstruction_at(&tum, Some(offset_s));
+            recordings.push((
+                format!(
+                    "TUM fr1/rpy, trajectory_offset_s {:+.1} ms (kpa reconstruct)",
+                    offset_s * 1e3
+                ),
+                sequence,
+                mesh,
+                &real_regions::TUM_OBJECTS[..],
+            ));
+        }
     }
     for (recording, sequence, mesh, regions) in &recordings {
         for (name, rect) in *regions {

@@ -290,7 +290,7 @@ pub fn format_text(report: &InfoReport) -> String {
     if let Some(c) = &report.trajectory_clock {
         let _ = writeln!(
             out,
-            "trajectory clock  offset in use {:+.1} ms; the depth images fit {:+.1} ms best (depth disagreement between frames {:.1} mm there, {:.1} mm at the offset in use, {} frame pairs)",
+            "clock           offset in use {:+.1} ms; the depth images fit {:+.1} ms best (depth disagreement between frames {:.1} mm there, {:.1} mm at the offset in use, {} frame pairs)",
             c.offset_in_use_s * 1e3,
             c.best_offset_s * 1e3,
             c.disagreement_at_best_m * 1e3,
