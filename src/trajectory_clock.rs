@@ -67,6 +67,25 @@ pub struct ClockEstimate {
     pub suggests_change: bool,
 }
 
+impl ClockEstimate {
+    /// What to tell the user when the estimate suggests another offset: the value to set
+    /// in `sequence.toml`, and the evidence.
+    #[must_use]
+    pub fn advice(&self) -> Option<String> {
+        self.suggests_change.then(|| {
+            format!(
+                "the depth images agree best with the poses {:+.1} ms from their timestamps (depth disagreement between frames {:.1} mm there, {:.1} mm at {:+.1} ms, {} frame pairs): the trajectory's clock looks offset; set trajectory_offset_s = {:.4} in sequence.toml",
+                self.best_offset_s * 1e3,
+                self.disagreement_at_best_m * 1e3,
+                self.disagreement_in_use_m * 1e3,
+                self.offset_in_use_s * 1e3,
+                self.pairs,
+                self.best_offset_s
+            )
+        })
+    }
+}
+
 /// Why the clock could not be estimated.
 #[derive(Debug, thiserror::Error)]
 pub enum ClockError {

@@ -168,3 +168,58 @@ fn the_tum_motion_capture_clock_fits_the_depth_best_a_little_early() {
         );
     }
 }
+
+#[test]
+fn the_export_warns_of_a_trajectory_on_another_clock_until_its_offset_is_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("crate");
+    let options = SynthOptions {
+        class: "crate".to_owned(),
+        frames: 60,
+        seed: 5,
+        colour_lag_s: 0.0,
+        ..SynthOptions::default()
+    };
+    write_synthetic_sequence(&folder, &options, false).unwrap();
+    restamp(
+        &folder.join("groundtruth.txt"),
+        &folder.join("restamped.txt"),
+        -0.02,
+    );
+    let config = folder.join("sequence.toml");
+    let export = |name: &str| {
+        let out = dir.path().join(name);
+        let output = common::kpa(&[
+            "--export",
+            folder.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--formats",
+            "coco",
+            "--refine",
+            "none",
+        ]);
+        assert!(output.status.success(), "{}", common::said(&output));
+        let summary = std::fs::read_to_string(out.join("crate").join("summary.json")).unwrap();
+        (common::said(&output), summary)
+    };
+    std::fs::write(&config, "trajectory = \"restamped.txt\"\n").unwrap();
+    let (said, summary) = export("off");
+    assert!(said.contains("trajectory's clock looks offset"), "{said}");
+    let suggested: f64 = said
+        .split("set trajectory_offset_s = ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|value| value.parse().ok())
+        .unwrap_or_else(|| panic!("no offset suggested: {said}"));
+    assert!((suggested + 0.02).abs() <= 0.003, "{said}");
+    assert!(summary.contains("clock_warning"), "{summary}");
+    std::fs::write(
+        &config,
+        "trajectory = \"restamped.txt\"\ntrajectory_offset_s = -0.02\n",
+    )
+    .unwrap();
+    let (said, summary) = export("set");
+    assert!(!said.contains("clock looks offset"), "{said}");
+    assert!(!summary.contains("clock_warning"), "{summary}");
+}

@@ -150,6 +150,9 @@ pub fn run(sequences: &[PathBuf], args: &ExportArgs) -> bool {
                 for warning in &summary.keypoint_warnings {
                     eprintln!("warning: {}: {warning}", sequence.display());
                 }
+                if let Some(warning) = &summary.clock_warning {
+                    eprintln!("warning: {}: {warning}", sequence.display());
+                }
                 println!("{}", describe(&summary));
             }
             Err(error) => {

@@ -165,21 +165,9 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
 fn check_trajectory_clock(sequence: &mut Sequence) -> Option<ClockEstimate> {
     match estimate_trajectory_offset(sequence, &ClockParams::default()) {
         Ok(estimate) => {
-            if let Some(e) = estimate.as_ref().filter(|e| e.suggests_change) {
+            if let Some(advice) = estimate.as_ref().and_then(ClockEstimate::advice) {
                 let path = sequence.trajectory.as_ref().and_then(|t| t.path.clone());
-                sequence.problems.push(Problem::warning(
-                    path,
-                    None,
-                    format!(
-                        "the depth images agree best with the poses {:+.1} ms from their timestamps (depth disagreement between frames {:.1} mm there, {:.1} mm at {:+.1} ms, {} frame pairs): the trajectory's clock looks offset; set trajectory_offset_s = {:.4} in sequence.toml",
-                        e.best_offset_s * 1e3,
-                        e.disagreement_at_best_m * 1e3,
-                        e.disagreement_in_use_m * 1e3,
-                        e.offset_in_use_s * 1e3,
-                        e.pairs,
-                        e.best_offset_s
-                    ),
-                ));
+                sequence.problems.push(Problem::warning(path, None, advice));
             }
             estimate
         }

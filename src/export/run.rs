@@ -35,6 +35,7 @@ use crate::pipeline::{
     prepare_for_labelling,
 };
 use crate::refine::RefineMethod;
+use crate::trajectory_clock::{ClockParams, estimate_trajectory_offset};
 
 /// Options of a labelling run.
 #[derive(Debug, Clone)]
@@ -225,6 +226,12 @@ fn export_sequence(
     } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
     summary.frames = sequence.frames.len();
     check_input(root, &sequence, &mut summary)?;
+    // A trajectory on another clock puts every label where the camera was a moment off;
+    // the estimate reads a few dozen depth images. One that cannot be made says nothing.
+    summary.clock_warning = estimate_trajectory_offset(&sequence, &ClockParams::default())
+        .ok()
+        .flatten()
+        .and_then(|estimate| estimate.advice());
     check_instance_files(root, &scene.objects)?;
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());

@@ -38,6 +38,11 @@ pub struct SequenceSummary {
     /// `allow_unknown_keypoints`, the dropped ones), in words.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub keypoint_warnings: Vec<String>,
+    /// The trajectory's clock, when the depth images fit another `trajectory_offset_s`
+    /// clearly better ([`crate::trajectory_clock`]): the labels then sit where the camera
+    /// was a moment before or after each image.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clock_warning: Option<String>,
     /// Object-frames whose refinement was flagged (left as projected).
     pub flagged: usize,
     /// Mean ICP fitness of the refined object-frames.
@@ -67,6 +72,7 @@ impl SequenceSummary {
             refused_objects: Vec::new(),
             input_errors: Vec::new(),
             keypoint_warnings: Vec::new(),
+            clock_warning: None,
             flagged: 0,
             mean_fitness: None,
             frames_per_second: 0.0,
