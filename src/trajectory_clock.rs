@@ -3,11 +3,12 @@
 //! A motion-capture system or an external tracker stamps its poses on its own clock. An
 //! offset of a few tens of milliseconds puts every pose where the camera was a moment
 //! before or after its image was taken: in a fast sweep, several pixels everywhere. The
-//! shared TUM fr1/rpy frames fit best with poses about 17 ms early. The offset is estimated from the
-//! depth images alone, with no model and no refinement. Each sampled frame's depth is
-//! moved into the frame about a third of a second later, with both poses looked up at
-//! each candidate offset, and compared with that frame's own depth. The offset with the
-//! least disagreement (the mean over the pairs' points, each truncated) wins.
+//! shared TUM fr1/rpy frames fit best with poses about 17 ms early. The offset is
+//! estimated from the depth images alone, with no model and no refinement. Each sampled
+//! frame's depth is moved into the frame about a third of a second later, with both
+//! poses looked up at each candidate offset, and compared with that frame's own depth.
+//! The offset with the least disagreement (the mean over the pairs' points, each
+//! truncated) wins.
 
 use glam::{DAffine3, DVec2, DVec3};
 use rayon::prelude::*;
