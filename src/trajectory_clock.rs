@@ -124,38 +124,41 @@ pub fn estimate_trajectory_offset(
         return Ok(None);
     }
     let k = sequence.intrinsics.value;
-    let loaded: Vec<PairDepth> = pairs
+    // Each pair's disagreement at every offset, its two images dropped as soon as it is
+    // done (a few dozen decoded images at once would double the export's memory).
+    let per_pair: Vec<Vec<Option<f64>>> = pairs
         .par_iter()
-        .map(|&(i, j)| -> Result<PairDepth, ClockError> {
-            let first = sequence.load_depth(i)?;
-            Ok(PairDepth {
+        .map(|&(i, j)| -> Result<Vec<Option<f64>>, ClockError> {
+            let pair = PairDepth {
                 times_s: [
                     sequence.frames[i].depth_timestamp_s,
                     sequence.frames[j].depth_timestamp_s,
                 ],
-                points: sampled_points(&first, &k, params.pixel_step),
+                points: sampled_points(&sequence.load_depth(i)?, &k, params.pixel_step),
                 second: sequence.load_depth(j)?,
-            })
-        })
-        .collect::<Result<_, _>>()?;
-    let curve: Vec<f64> = offsets
-        .par_iter()
-        .map(|&offset| {
-            // The mean over pairs: the pairs where the camera moves fast say the most.
-            let medians: Vec<f64> = loaded
+            };
+            Ok(offsets
                 .iter()
-                .filter_map(|pair| {
+                .map(|&offset| {
                     let world_from_first = pose(pair.times_s[0] + offset)?;
                     let world_from_second = pose(pair.times_s[1] + offset)?;
                     let second_from_first = world_from_second.inverse() * world_from_first;
-                    mean_disagreement_m(pair, &second_from_first, &k, params.outlier_m)
+                    mean_disagreement_m(&pair, &second_from_first, &k, params.outlier_m)
                 })
-                .collect();
-            if medians.len() == loaded.len() {
-                medians.iter().sum::<f64>() / medians.len() as f64
-            } else {
-                f64::INFINITY // Some pair cannot be compared at this offset.
-            }
+                .collect())
+        })
+        .collect::<Result<_, _>>()?;
+    // The mean over pairs (the pairs where the camera moves fast say the most), at the
+    // offsets where every pair can be compared.
+    let curve: Vec<f64> = (0..offsets.len())
+        .map(|o| {
+            per_pair
+                .iter()
+                .map(|pair| pair[o])
+                .collect::<Option<Vec<f64>>>()
+                .map_or(f64::INFINITY, |values| {
+                    values.iter().sum::<f64>() / values.len() as f64
+                })
         })
         .collect();
     let centre = steps as usize;
@@ -171,7 +174,7 @@ pub fn estimate_trajectory_offset(
         offset_in_use_s: in_use,
         disagreement_at_best_m: curve[best],
         disagreement_in_use_m: curve[centre],
-        pairs: loaded.len(),
+        pairs: per_pair.len(),
         suggests_change: interior
             && best.abs_diff(centre) >= 2
             && curve[best] <= 0.9 * curve[centre],
