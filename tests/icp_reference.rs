@@ -340,9 +340,9 @@ fn a_correction_the_scene_around_does_not_bear_out_is_flagged() {
 
 /// The TUM motion-capture poses, looked up at the clock offset `kpa info` estimates from
 /// the depth alone (`trajectory_offset_s`: 16.9 ms early) with the model fused there: the
-/// depth agrees with them better, and ICP corrects far fewer frames without a flag (5
-/// moved by more than a pixel and 5 made worse, against 14 and 19 at the recorded
-/// timestamps; a sweep of offsets gave the fewest between 16 and 18 ms early).
+/// depth agrees with them better, and ICP corrects far fewer frames without a flag than
+/// at the recorded timestamps (5 moved by more than a pixel and 5 made worse, against 14
+/// and 19; a sweep of offsets gave the fewest between 16 and 18 ms early).
 #[test]
 fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
@@ -357,29 +357,33 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     .unwrap();
     println!("{estimate:?}");
     assert!(estimate.suggests_change, "{estimate:?}");
-    let (sequence, mesh) =
-        real_regions::tum_with_reconstruction_at(&path, Some(estimate.best_offset_s));
-    let (mut moved, mut worse) = (0, 0);
-    for (name, rect) in real_regions::TUM_OBJECTS {
-        let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(
-            &sequence,
-            &mesh,
-            &region_annotation(name, lo, hi),
-            99,
-            FrameOrder::OneByOne,
-        );
-        report(
-            &format!("{name} at {:+.1} ms", estimate.best_offset_s * 1e3),
-            &c,
-        );
-        moved += c.moved_unflagged;
-        worse += c.worse_unflagged;
-    }
-    // At the recorded timestamps the four regions have 14 frames moved by more than a
-    // pixel and 19 made worse without a flag (icp_keeps_the_motion_capture_poses...):
-    // at most half of each here.
-    println!("moved unflagged {moved}, worse unflagged {worse}");
-    assert!(moved <= 7, "{moved} frames moved without a flag");
-    assert!(worse <= 9, "{worse} frames made worse without a flag");
+    // Frames moved by more than a pixel and made worse, without a flag, over the four
+    // regions, with the poses looked up at `offset_s`.
+    let unflagged = |offset_s: Option<f64>| {
+        let (sequence, mesh) = real_regions::tum_with_reconstruction_at(&path, offset_s);
+        let (mut moved, mut worse) = (0, 0);
+        for (name, rect) in real_regions::TUM_OBJECTS {
+            let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
+            let c = check(
+                &sequence,
+                &mesh,
+                &region_annotation(name, lo, hi),
+                99,
+                FrameOrder::OneByOne,
+            );
+            report(&format!("{name} at {offset_s:?} s"), &c);
+            moved += c.moved_unflagged;
+            worse += c.worse_unflagged;
+        }
+        (moved, worse)
+    };
+    let recorded = unflagged(None);
+    let estimated = unflagged(Some(estimate.best_offset_s));
+    println!(
+        "moved and worse unflagged: {recorded:?} at the recorded timestamps, {estimated:?} at the estimated offset"
+    );
+    assert!(
+        estimated.0 * 2 <= recorded.0 && estimated.1 * 2 <= recorded.1,
+        "{estimated:?} against {recorded:?}"
+    );
 }
