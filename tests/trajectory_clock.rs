@@ -204,6 +204,13 @@ fn the_export_warns_of_a_trajectory_on_another_clock_until_its_offset_is_set() {
         (common::said(&output), summary)
     };
     std::fs::write(&config, "trajectory = \"restamped.txt\"\n").unwrap();
+    // `kpa info` says it first: its clock line, and the warning with the value to set.
+    let info = common::said(&common::kpa(&["info", folder.to_str().unwrap()]));
+    assert!(
+        info.contains("clock           offset in use +0.0 ms"),
+        "{info}"
+    );
+    assert!(info.contains("set trajectory_offset_s = -0.0"), "{info}");
     let (said, summary) = export("off");
     assert!(said.contains("trajectory's clock looks offset"), "{said}");
     let suggested: f64 = said
@@ -221,5 +228,11 @@ fn the_export_warns_of_a_trajectory_on_another_clock_until_its_offset_is_set() {
     .unwrap();
     let (said, summary) = export("set");
     assert!(!said.contains("clock looks offset"), "{said}");
+    let info = common::said(&common::kpa(&["info", folder.to_str().unwrap()]));
+    assert!(
+        info.contains("clock           offset in use -20.0 ms"),
+        "{info}"
+    );
+    assert!(!info.contains("clock looks offset"), "{info}");
     assert!(!summary.contains("clock_warning"), "{summary}");
 }
