@@ -342,7 +342,8 @@ fn a_correction_the_scene_around_does_not_bear_out_is_flagged() {
 /// the depth alone (`trajectory_offset_s`: 16.9 ms early) with the model fused there: the
 /// depth agrees with them better, and ICP corrects far fewer frames without a flag than
 /// at the recorded timestamps (5 moved by more than a pixel and 5 made worse, against 14
-/// and 19; a sweep of offsets gave the fewest between 16 and 18 ms early).
+/// and 19; a throwaway sweep of fixed offsets gave the fewest between 16 and 18 ms
+/// early).
 #[test]
 fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
