@@ -18,6 +18,8 @@ use rayon::prelude::*;
 
 use crate::model::{Intrinsics, Reconstruction, ReconstructionKind};
 
+mod occlusion;
+
 /// Face id of a pixel that sees nothing.
 pub const NO_FACE: u32 = u32::MAX;
 
@@ -315,22 +317,27 @@ impl Renderer {
         } else if let Some(index) = index {
             let to_camera = |p: Vec3| rotation * p + translation;
             let radii = reconstruction.radii_m.as_deref();
-            index.window_clusters().par_iter().for_each(|cluster| {
-                if !cluster.may_be_seen(rotation, translation, &projection) {
-                    return;
-                }
-                for &primitive in index.members(cluster) {
-                    draw_primitive(
-                        reconstruction,
-                        radii,
-                        primitive,
-                        rotation,
-                        &to_camera,
-                        &projection,
-                        &nearest,
-                    );
-                }
-            });
+            occlusion::draw_nearest_first(
+                index.window_clusters(),
+                rotation,
+                translation,
+                &projection,
+                &nearest,
+                || (),
+                |(), _, cluster| {
+                    for &primitive in index.members(cluster) {
+                        draw_primitive(
+                            reconstruction,
+                            radii,
+                            primitive,
+                            rotation,
+                            &to_camera,
+                            &projection,
+                            &nearest,
+                        );
+                    }
+                },
+            );
         } else {
             match reconstruction.kind {
                 ReconstructionKind::Mesh => {
@@ -401,38 +408,36 @@ fn draw_mesh_clusters(
     nearest: &NearestBuffer<'_>,
 ) {
     let positions = &reconstruction.positions_m;
-    index
-        .window_clusters()
-        .par_iter()
-        .enumerate()
-        .for_each_init(
-            || (Vec::new(), Vec::new()),
-            |(in_camera, screen), (k, cluster)| {
-                if !cluster.may_be_seen(rotation, translation, projection) {
-                    return;
+    occlusion::draw_nearest_first(
+        index.window_clusters(),
+        rotation,
+        translation,
+        projection,
+        nearest,
+        || (Vec::new(), Vec::new()),
+        |(in_camera, screen), k, cluster| {
+            in_camera.clear();
+            screen.clear();
+            for &v in cluster_vertices.of(k) {
+                let p = rotation * positions[v as usize] + translation;
+                in_camera.push(p);
+                screen.push(screen_of(projection, p));
+            }
+            let range = cluster.start as usize..cluster.end as usize;
+            for (&face, corners) in index.order[range.clone()]
+                .iter()
+                .zip(&cluster_vertices.corners[range])
+            {
+                let at = corners.map(|c| in_camera[c as usize]);
+                if at.iter().all(|p| p.z >= NEAR_PLANE_M) {
+                    let pixels = corners.map(|c| screen[c as usize]);
+                    draw_clipped_triangle(projection, nearest, at, pixels, face);
+                } else {
+                    draw_triangle(projection, nearest, at, face);
                 }
-                in_camera.clear();
-                screen.clear();
-                for &v in cluster_vertices.of(k) {
-                    let p = rotation * positions[v as usize] + translation;
-                    in_camera.push(p);
-                    screen.push(screen_of(projection, p));
-                }
-                let range = cluster.start as usize..cluster.end as usize;
-                for (&face, corners) in index.order[range.clone()]
-                    .iter()
-                    .zip(&cluster_vertices.corners[range])
-                {
-                    let at = corners.map(|c| in_camera[c as usize]);
-                    if at.iter().all(|p| p.z >= NEAR_PLANE_M) {
-                        let pixels = corners.map(|c| screen[c as usize]);
-                        draw_clipped_triangle(projection, nearest, at, pixels, face);
-                    } else {
-                        draw_triangle(projection, nearest, at, face);
-                    }
-                }
-            },
-        );
+            }
+        },
+    );
 }
 
 /// Draws one triangle (meshes) or disc (surfels, points) of `reconstruction`.
@@ -945,17 +950,6 @@ impl Cluster {
         }
         Some([lo_x, lo_y, hi_x, hi_y])
     }
-
-    /// Whether any part of the box may land in the window (conservative).
-    fn may_be_seen(
-        &self,
-        rotation: glam::Mat3,
-        translation: Vec3,
-        projection: &Projection,
-    ) -> bool {
-        self.screen_bounds(rotation, translation, projection)
-            .is_some_and(|b| overlaps(b, 0.0, 0.0, projection.width, projection.height))
-    }
 }
 
 /// Whether screen bounds `[x0, y0, x1, y1]` may touch the pixels of a window whose first
@@ -1271,7 +1265,6 @@ fn draw_float_triangle(
     }
 }
 
-/// Draws an oriented disc (surfel) by intersecting each pixel ray with its plane.
 /// `x.floor()` without a call into libm (x86-64's baseline has no rounding instruction,
 /// and the rasteriser rounds a few times per triangle). Exact for finite `x`; values
 /// beyond the i64 range saturate, which the callers clamp to the image anyway.
@@ -1285,6 +1278,7 @@ fn ceil(x: f32) -> f32 {
     -floor(-x)
 }
 
+/// Draws an oriented disc (surfel) by intersecting each pixel ray with its plane.
 fn draw_disc(
     projection: &Projection,
     buffers: &NearestBuffer<'_>,
