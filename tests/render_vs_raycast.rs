@@ -272,6 +272,10 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
         radii_m: Some(radii.clone()),
         triangles: Vec::new(),
     };
+    // The index's window render draws nearest first and skips what is hidden: it must
+    // show the same, and the discs cross and hide each other everywhere here.
+    let index = kpa::geometry::render::ClusterIndex::new(&map);
+    let mut renderer = kpa::geometry::render::Renderer::new();
     for _ in 0..3 {
         let world_from_camera = random_camera(&mut rng);
         let camera_from_world = world_from_camera.inverse();
@@ -282,6 +286,16 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
             PixelWindow::full(&CAMERA),
             RenderOutputs::default(),
         );
+        let mut indexed = view.clone();
+        renderer.render_indexed_into(
+            &map,
+            &index,
+            &CAMERA,
+            &camera_from_world,
+            RenderOutputs::default(),
+            &mut indexed,
+        );
+        assert_eq!(indexed, view);
         let origin = world_from_camera.translation;
         let mut checked = 0;
         for v in (0..CAMERA.height_px).step_by(3) {
