@@ -31,18 +31,34 @@ fn restamp(groundtruth: &Path, out: &Path, shift_s: f64) {
     std::fs::write(out, lines.join("\n") + "\n").unwrap();
 }
 
-#[test]
-fn a_trajectory_stamped_on_another_clock_is_found_and_its_offset_restores_the_poses() {
-    let dir = tempfile::tempdir().unwrap();
-    let folder = dir.path().join("crate");
+/// A `kpa synth` crate sequence in `dir` (colour taken with the depth) with its true
+/// trajectory also written as `restamped.txt`, each pose stamped `shift_s` later.
+fn restamped_crate(dir: &Path, frames: usize, seed: u64, shift_s: f64) -> std::path::PathBuf {
+    let folder = dir.join("crate");
     let options = SynthOptions {
         class: "crate".to_owned(),
-        frames: 90,
-        seed: 4,
+        frames,
+        seed,
         colour_lag_s: 0.0,
         ..SynthOptions::default()
     };
     write_synthetic_sequence(&folder, &options, false).unwrap();
+    restamp(
+        &folder.join("groundtruth.txt"),
+        &folder.join("restamped.txt"),
+        shift_s,
+    );
+    folder
+}
+
+#[test]
+fn a_trajectory_stamped_on_another_clock_is_found_and_its_offset_restores_the_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tracker's clock runs 24 ms ahead of the camera's: the pose of the image taken
+    // at t is stamped t + 24 ms.
+    let shift_s = 0.024;
+    let folder = restamped_crate(dir.path(), 90, 4, shift_s);
+    let restamped = folder.join("restamped.txt");
     let truth = Sequence::open(
         &folder,
         &OpenOptions {
@@ -51,11 +67,6 @@ fn a_trajectory_stamped_on_another_clock_is_found_and_its_offset_restores_the_po
         },
     )
     .unwrap();
-    // The tracker's clock runs 24 ms ahead of the camera's: the pose of the image taken
-    // at t is stamped t + 24 ms.
-    let shift_s = 0.024;
-    let restamped = folder.join("restamped.txt");
-    restamp(&folder.join("groundtruth.txt"), &restamped, shift_s);
     let open = |offset_s: Option<f64>| {
         Sequence::open(
             &folder,
@@ -172,20 +183,7 @@ fn the_tum_motion_capture_clock_fits_the_depth_best_a_little_early() {
 #[test]
 fn the_export_warns_of_a_trajectory_on_another_clock_until_its_offset_is_set() {
     let dir = tempfile::tempdir().unwrap();
-    let folder = dir.path().join("crate");
-    let options = SynthOptions {
-        class: "crate".to_owned(),
-        frames: 60,
-        seed: 5,
-        colour_lag_s: 0.0,
-        ..SynthOptions::default()
-    };
-    write_synthetic_sequence(&folder, &options, false).unwrap();
-    restamp(
-        &folder.join("groundtruth.txt"),
-        &folder.join("restamped.txt"),
-        -0.02,
-    );
+    let folder = restamped_crate(dir.path(), 60, 5, -0.02);
     let config = folder.join("sequence.toml");
     let export = |name: &str| {
         let out = dir.path().join(name);
