@@ -113,22 +113,37 @@ fn icp_keeps_the_recorded_poses_of_the_real_realsense_recording() {
     }
 }
 
+/// ICP's check of each TUM region of the first frame, frames labelled one by one (the
+/// window), from the seeded drift 99; each reported under its name and `tag`.
+fn tum_region_checks(
+    sequence: &Sequence,
+    mesh: &Arc<kpa::model::Reconstruction>,
+    tag: &str,
+) -> Vec<(&'static str, ReferenceCheck)> {
+    real_regions::TUM_OBJECTS
+        .iter()
+        .map(|&(name, rect)| {
+            let (lo, hi) = region_seen_m(sequence, 0, rect).unwrap();
+            let c = check(
+                sequence,
+                mesh,
+                &region_annotation(name, lo, hi),
+                99,
+                FrameOrder::OneByOne,
+            );
+            report(&format!("{name}{tag}"), &c);
+            (name, c)
+        })
+        .collect()
+}
+
 #[test]
 fn icp_keeps_the_motion_capture_poses_of_the_real_tum_frames() {
     let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
         return;
     };
     let (sequence, mesh) = real_regions::tum_with_reconstruction(&path);
-    for (name, rect) in real_regions::TUM_OBJECTS {
-        let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-        let c = check(
-            &sequence,
-            &mesh,
-            &region_annotation(name, lo, hi),
-            99,
-            FrameOrder::OneByOne,
-        );
-        report(name, &c);
+    for (name, c) in tum_region_checks(&sequence, &mesh, "") {
         assert!(c.frames >= 100, "{name}: {} frames", c.frames);
         // Measured, not the goal: over these frames the depth fits the fused
         // model best at poses 4–25 px (median) from the motion-capture ones (README).
@@ -362,21 +377,11 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     // regions, with the poses looked up at `offset_s`.
     let unflagged = |offset_s: Option<f64>| {
         let (sequence, mesh) = real_regions::tum_with_reconstruction_at(&path, offset_s);
-        let (mut moved, mut worse) = (0, 0);
-        for (name, rect) in real_regions::TUM_OBJECTS {
-            let (lo, hi) = region_seen_m(&sequence, 0, rect).unwrap();
-            let c = check(
-                &sequence,
-                &mesh,
-                &region_annotation(name, lo, hi),
-                99,
-                FrameOrder::OneByOne,
-            );
-            report(&format!("{name} at {offset_s:?} s"), &c);
-            moved += c.moved_unflagged;
-            worse += c.worse_unflagged;
-        }
-        (moved, worse)
+        tum_region_checks(&sequence, &mesh, &format!(" at {offset_s:?} s"))
+            .iter()
+            .fold((0, 0), |(moved, worse), (_, c)| {
+                (moved + c.moved_unflagged, worse + c.worse_unflagged)
+            })
     };
     let recorded = unflagged(None);
     let estimated = unflagged(Some(estimate.best_offset_s));
