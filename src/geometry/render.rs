@@ -665,8 +665,9 @@ const WINDOW_LEVEL: usize = 5;
 /// world bounding boxes, built once per reconstruction: runs of [`LEAF_SIZE`] primitives
 /// at the bottom, each level above bounding pairs of the one below, up to one box.
 /// Rendering a window skips every cluster of 256 primitives whose box projects outside
-/// it; rendering a few pixels descends the tree to the leaves that may touch them. The
-/// image is the same as without the index.
+/// it, and draws the others nearest first, skipping those hidden by what is drawn
+/// already (`occlusion`); rendering a few pixels descends the tree to the leaves that
+/// may touch them. The image is the same as without the index.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClusterIndex {
     order: Vec<u32>,
