@@ -325,17 +325,15 @@ impl Renderer {
                 &nearest,
                 || (),
                 |(), _, cluster| {
-                    for &primitive in index.members(cluster) {
-                        draw_primitive(
-                            reconstruction,
-                            radii,
-                            primitive,
-                            rotation,
-                            &to_camera,
-                            &projection,
-                            &nearest,
-                        );
-                    }
+                    draw_primitives(
+                        reconstruction,
+                        radii,
+                        index.members(cluster).iter().copied(),
+                        rotation,
+                        &to_camera,
+                        &projection,
+                        &nearest,
+                    );
                 },
             );
         } else {
@@ -438,6 +436,29 @@ fn draw_mesh_clusters(
             }
         },
     );
+}
+
+/// Draws each of `primitives` of `reconstruction` with [`draw_primitive`].
+fn draw_primitives(
+    reconstruction: &Reconstruction,
+    radii: Option<&[f32]>,
+    primitives: impl IntoIterator<Item = u32>,
+    rotation: glam::Mat3,
+    to_camera: &impl Fn(Vec3) -> Vec3,
+    projection: &Projection,
+    nearest: &NearestBuffer<'_>,
+) {
+    for primitive in primitives {
+        draw_primitive(
+            reconstruction,
+            radii,
+            primitive,
+            rotation,
+            to_camera,
+            projection,
+            nearest,
+        );
+    }
 }
 
 /// Draws one triangle (meshes) or disc (surfels, points) of `reconstruction`.
@@ -592,17 +613,15 @@ impl Renderer {
                     let nearest = NearestBuffer {
                         packed: &self.packed[offsets[t]..offsets[t + 1]],
                     };
-                    for &primitive in index.members(cluster) {
-                        draw_primitive(
-                            reconstruction,
-                            radii,
-                            primitive,
-                            rotation,
-                            &to_camera,
-                            &projections[t],
-                            &nearest,
-                        );
-                    }
+                    draw_primitives(
+                        reconstruction,
+                        radii,
+                        index.members(cluster).iter().copied(),
+                        rotation,
+                        &to_camera,
+                        &projections[t],
+                        &nearest,
+                    );
                 }
             }
         }
@@ -919,7 +938,16 @@ impl Cluster {
         translation: Vec3,
         projection: &Projection,
     ) -> Option<[f32; 4]> {
-        let corners: [Vec3; 8] = std::array::from_fn(|c| rotation * self.corner(c) + translation);
+        Self::screen_bounds_of(&self.corners_in_camera(rotation, translation), projection)
+    }
+
+    /// The box's corners ([`Self::corner`]'s order) moved into the camera frame.
+    fn corners_in_camera(&self, rotation: glam::Mat3, translation: Vec3) -> [Vec3; 8] {
+        std::array::from_fn(|c| rotation * self.corner(c) + translation)
+    }
+
+    /// [`Self::screen_bounds`] of a box given by its camera-frame corners.
+    fn screen_bounds_of(corners: &[Vec3; 8], projection: &Projection) -> Option<[f32; 4]> {
         let (mut lo_x, mut hi_x, mut lo_y, mut hi_y) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
         let mut add = |q: Vec3| {
             let (x, y) = projection.project(q);

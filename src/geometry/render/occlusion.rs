@@ -71,13 +71,12 @@ fn schedule(
     translation: Vec3,
     projection: &Projection,
 ) -> Option<Scheduled> {
-    let bounds = cluster.screen_bounds(rotation, translation, projection)?;
+    let corners = cluster.corners_in_camera(rotation, translation);
+    let bounds = Cluster::screen_bounds_of(&corners, projection)?;
     if !super::overlaps(bounds, 0.0, 0.0, projection.width, projection.height) {
         return None;
     }
-    let nearest_z_m = (0..8)
-        .map(|c| (rotation * cluster.corner(c) + translation).z)
-        .fold(f32::INFINITY, f32::min);
+    let nearest_z_m = corners.iter().map(|c| c.z).fold(f32::INFINITY, f32::min);
     let (width, height) = (projection.width as f32, projection.height as f32);
     let x0 = (ceil(bounds[0]) - 1.0).max(0.0);
     let x1 = (floor(bounds[2]) + 1.0).min(width - 1.0);
@@ -126,7 +125,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     use super::super::{
-        ClusterIndex, EMPTY_PIXEL, NearestBuffer, PixelWindow, Projection, draw_primitive,
+        ClusterIndex, EMPTY_PIXEL, NearestBuffer, PixelWindow, Projection, draw_primitives,
     };
     use super::draw_nearest_first;
     use crate::model::reconstruction::NormalSource;
@@ -202,17 +201,15 @@ mod tests {
         let nearest = NearestBuffer {
             packed: &everything,
         };
-        for primitive in 0..scene.positions_m.len() as u32 {
-            draw_primitive(
-                &scene,
-                radii,
-                primitive,
-                rotation,
-                &to_camera,
-                &projection,
-                &nearest,
-            );
-        }
+        draw_primitives(
+            &scene,
+            radii,
+            0..scene.positions_m.len() as u32,
+            rotation,
+            &to_camera,
+            &projection,
+            &nearest,
+        );
         let index = ClusterIndex::new(&scene);
         let culled = buffer();
         let nearest = NearestBuffer { packed: &culled };
@@ -224,17 +221,15 @@ mod tests {
             &nearest,
             || (),
             |(), _, cluster| {
-                for &primitive in index.members(cluster) {
-                    draw_primitive(
-                        &scene,
-                        radii,
-                        primitive,
-                        rotation,
-                        &to_camera,
-                        &projection,
-                        &nearest,
-                    );
-                }
+                draw_primitives(
+                    &scene,
+                    radii,
+                    index.members(cluster).iter().copied(),
+                    rotation,
+                    &to_camera,
+                    &projection,
+                    &nearest,
+                );
             },
         );
         let loaded = |b: &[AtomicU64]| {
