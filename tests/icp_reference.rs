@@ -374,22 +374,73 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     println!("{estimate:?}");
     assert!(estimate.suggests_change, "{estimate:?}");
     // Frames moved by more than a pixel and made worse, without a flag, over the four
-    // regions, with the poses looked up at `offset_s`.
+    // regions, with the poses looked up at `offset_s`; and of the moved frames, those
+    // whose neighbours' depth sides with the motion capture.
     let unflagged = |offset_s: Option<f64>| {
         let (sequence, mesh) = real_regions::tum_with_reconstruction_at(&path, offset_s);
-        tum_region_checks(&sequence, &mesh, &format!(" at {offset_s:?} s"))
+        let checks = tum_region_checks(&sequence, &mesh, &format!(" at {offset_s:?} s"));
+        let moved: usize = checks.iter().map(|(_, c)| c.moved_unflagged).sum();
+        let worse: usize = checks.iter().map(|(_, c)| c.worse_unflagged).sum();
+        let with_reference = checks
             .iter()
-            .fold((0, 0), |(moved, worse), (_, c)| {
-                (moved + c.moved_unflagged, worse + c.worse_unflagged)
-            })
+            .flat_map(|(_, c)| &c.moved_frames)
+            .filter(|m| neighbours_side_with_the_known_pose(&sequence, m))
+            .count();
+        (moved, worse, with_reference)
     };
     let recorded = unflagged(None);
     let estimated = unflagged(Some(estimate.best_offset_s));
     println!(
-        "moved and worse unflagged: {recorded:?} at the recorded timestamps, {estimated:?} at the estimated offset"
+        "moved, worse unflagged, and moved frames whose neighbours side with the motion \
+         capture: {recorded:?} at the recorded timestamps, {estimated:?} at the estimated offset"
     );
     assert!(
         estimated.0 * 2 <= recorded.0 && estimated.1 * 2 <= recorded.1,
         "{estimated:?} against {recorded:?}"
     );
+    // The frames ICP still moves are its errors, not the reference's: the depth of the
+    // frames around each (at their motion-capture poses, which agree with each other to
+    // millimetres) fits the frame's depth at its motion-capture pose better than at ICP's
+    // (session 20 measured 14 of 14 at the recorded timestamps and 6 of 6 at the
+    // estimated offset).
+    for (moved, _, with_reference) in [recorded, estimated] {
+        assert!(
+            with_reference * 10 >= moved * 9,
+            "{with_reference} of {moved} moved frames side with the motion capture"
+        );
+    }
+}
+
+/// Whether the measured depth of the frames up to two before and after `moved` (each at
+/// its motion-capture pose) fits `moved`'s depth better at its motion-capture pose than
+/// at the pose ICP moved it to: the sum of the four median depth disagreements.
+fn neighbours_side_with_the_known_pose(
+    sequence: &Sequence,
+    moved: &kpa::review::reference_check::MovedFrame,
+) -> bool {
+    let i = moved.frame;
+    let known = sequence.frames[i].world_from_camera.unwrap();
+    let (mut at_known_m, mut at_moved_m) = (0.0, 0.0);
+    for j in [i.wrapping_sub(2), i.wrapping_sub(1), i + 1, i + 2] {
+        let Some(world_from_j) = sequence.frames.get(j).and_then(|f| f.world_from_camera) else {
+            continue;
+        };
+        let disagreement_m = |world_from_i| {
+            common::median(&common::reprojection_depth_errors_at_m(
+                sequence,
+                (i, world_from_i),
+                (j, world_from_j),
+            ))
+        };
+        at_known_m += disagreement_m(known);
+        at_moved_m += disagreement_m(moved.world_from_camera);
+    }
+    println!(
+        "frame {i}, moved {:.1} px: the neighbours' median depth disagreements sum to {:.1} mm \
+         at the motion-capture pose, {:.1} mm at ICP's",
+        moved.move_px,
+        at_known_m * 1e3,
+        at_moved_m * 1e3
+    );
+    at_known_m < at_moved_m
 }

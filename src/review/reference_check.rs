@@ -38,6 +38,8 @@ pub struct ReferenceCheck {
     pub moves_at_reference: DistanceStats,
     /// Started at the known pose: unflagged frames moved by more than [`MOVED_PX`].
     pub moved_unflagged: usize,
+    /// Those frames, in frame order, with where the refinement put their camera.
+    pub moved_frames: Vec<MovedFrame>,
     /// Started from the drift: the projection's per-frame distance.
     pub drifted_projection: DistanceStats,
     /// Started from the drift: the refined per-frame distance (the projection's where
@@ -48,6 +50,20 @@ pub struct ReferenceCheck {
     /// Started from the drift: unflagged frames more than [`WORSE_MARGIN_PX`] farther
     /// than their projection.
     pub worse_unflagged: usize,
+}
+
+/// A frame that a refinement started at its known pose moved by more than [`MOVED_PX`]
+/// without a flag.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MovedFrame {
+    /// The frame's index in the sequence.
+    pub frame: usize,
+    /// The mean keypoint move, pixels.
+    pub move_px: f64,
+    /// The pose the refinement gave the frame (its known pose where it has none: a
+    /// keypoint-level method moves keypoints, not the camera).
+    #[serde(skip)]
+    pub world_from_camera: DAffine3,
 }
 
 /// The mean pixel distance between the keypoints of `labels` and of `reference` that
@@ -75,9 +91,21 @@ pub enum FrameOrder {
     InRuns,
 }
 
-/// One frame's distances: (reference labels' move or `None` when flagged at the
-/// reference, drifted projection, refined from the drift, flagged from the drift).
-type FrameOutcome = (Option<f64>, f64, f64, bool);
+/// One frame's outcome.
+struct FrameOutcome {
+    /// The frame's index.
+    frame: usize,
+    /// Started at the known pose: the labels' move, `None` when flagged.
+    moved_px: Option<f64>,
+    /// Started at the known pose: the refined camera pose.
+    moved_to: DAffine3,
+    /// Started from the drift: the projection's distance.
+    projection_px: f64,
+    /// Started from the drift: the refined distance.
+    refined_px: f64,
+    /// Started from the drift: whether the refinement flagged the frame.
+    flagged_from_drift: bool,
+}
 
 fn first(results: Vec<ObjectResult>, object: usize) -> Option<ObjectResult> {
     results.into_iter().nth(object)
@@ -129,20 +157,32 @@ pub fn check_against_reference(
         .flatten()
         .flatten()
         .collect();
-    let moves: Vec<f64> = outcomes.iter().filter_map(|o| o.0).collect();
-    let projection: Vec<f64> = outcomes.iter().map(|o| o.1).collect();
-    let refined: Vec<f64> = outcomes.iter().map(|o| o.2).collect();
+    let moves: Vec<f64> = outcomes.iter().filter_map(|o| o.moved_px).collect();
+    let projection: Vec<f64> = outcomes.iter().map(|o| o.projection_px).collect();
+    let refined: Vec<f64> = outcomes.iter().map(|o| o.refined_px).collect();
+    let moved_frames: Vec<MovedFrame> = outcomes
+        .iter()
+        .filter_map(|o| {
+            let move_px = o.moved_px.filter(|m| *m > MOVED_PX)?;
+            Some(MovedFrame {
+                frame: o.frame,
+                move_px,
+                world_from_camera: o.moved_to,
+            })
+        })
+        .collect();
     ReferenceCheck {
         frames: outcomes.len(),
         flagged_at_reference: outcomes.len() - moves.len(),
         moves_at_reference: DistanceStats::of(&moves),
-        moved_unflagged: moves.iter().filter(|m| **m > MOVED_PX).count(),
+        moved_unflagged: moved_frames.len(),
+        moved_frames,
         drifted_projection: DistanceStats::of(&projection),
         drifted_refined: DistanceStats::of(&refined),
-        flagged_from_drift: outcomes.iter().filter(|o| o.3).count(),
+        flagged_from_drift: outcomes.iter().filter(|o| o.flagged_from_drift).count(),
         worse_unflagged: outcomes
             .iter()
-            .filter(|o| !o.3 && o.2 > o.1 + WORSE_MARGIN_PX)
+            .filter(|o| !o.flagged_from_drift && o.refined_px > o.projection_px + WORSE_MARGIN_PX)
             .count(),
     }
 }
@@ -178,12 +218,17 @@ fn check_frame(
     let moved = mean_distance_px(&at_reference.refined, &truth.refined);
     let projection = mean_distance_px(&drifted.projected, &truth.refined)?;
     let refined = mean_distance_px(&drifted.refined, &truth.refined)?;
-    Some((
-        moved.filter(|_| at_reference.flags.is_empty()),
-        projection,
-        refined,
-        !drifted.flags.is_empty(),
-    ))
+    let moved_to = at_reference
+        .corrected_world_from_camera
+        .map_or(known, |rows| crate::model::pose::pose_from_rows(&rows));
+    Some(FrameOutcome {
+        frame: i,
+        moved_px: moved.filter(|_| at_reference.flags.is_empty()),
+        moved_to,
+        projection_px: projection,
+        refined_px: refined,
+        flagged_from_drift: !drifted.flags.is_empty(),
+    })
 }
 
 /// [`check_against_reference`] with every frame's trajectory pose as the known one and

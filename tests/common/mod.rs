@@ -37,11 +37,19 @@ pub fn shared_data(name: &str) -> Option<PathBuf> {
 /// into frame `to` and returns |predicted depth − measured depth| in metres at each pixel
 /// where both exist. Proof that depth scale, intrinsics and pose conventions agree.
 pub fn reprojection_depth_errors_m(sequence: &Sequence, from: usize, to: usize) -> Vec<f64> {
+    let pose = |i: usize| sequence.frames[i].world_from_camera.unwrap();
+    reprojection_depth_errors_at_m(sequence, (from, pose(from)), (to, pose(to)))
+}
+
+/// [`reprojection_depth_errors_m`] with each frame at the pose given beside its index.
+pub fn reprojection_depth_errors_at_m(
+    sequence: &Sequence,
+    (from, world_from_a): (usize, glam::DAffine3),
+    (to, world_from_b): (usize, glam::DAffine3),
+) -> Vec<f64> {
     let k = sequence.intrinsics.value;
     let depth_from = sequence.load_depth(from).unwrap();
     let depth_to = sequence.load_depth(to).unwrap();
-    let world_from_a = sequence.frames[from].world_from_camera.unwrap();
-    let world_from_b = sequence.frames[to].world_from_camera.unwrap();
     let b_from_a = world_from_b.inverse() * world_from_a;
     let mut errors = Vec::new();
     for v in 0..k.height_px {
