@@ -1,8 +1,10 @@
 //! Drift refinement on synthetic sequences with known truth: per class, the pixel error of
 //! each method against the true labels (all / visible / occluded keypoints), visibility
 //! agreement, flagged frames and frames made worse without a flag; then the per-frame time
-//! of each method at 640×480 beside the time to decode one depth PNG.
-//! `cargo bench --bench refinement` (about three minutes on 2 cores).
+//! of each method at 640×480 beside the time to decode one depth PNG; then ICP on close
+//! surfel maps, at the full-resolution target and at one pixel per 2×2.
+//! `cargo bench --bench refinement` (about six minutes on 2 cores);
+//! `cargo bench --bench refinement -- surfels` for the surfel-map table alone.
 
 use std::time::Instant;
 
@@ -115,9 +117,68 @@ fn reference_checks() {
     }
 }
 
+/// ICP's accuracy on `kpa synth` surfel maps filmed close (0.58 m, spacing a third of the
+/// generator's, over 500k surfels), at each target resolution: what a level of detail
+/// for surfel maps would be measured against.
+fn surfel_map_accuracy(dir: &std::path::Path) {
+    println!(
+        "\nICP on close `kpa synth` surfel maps ({FRAMES} frames, 640×480, seed 7, camera loop at \
+         0.58 m, `--surfels --subdivide 3`), by the target's resolution:\n"
+    );
+    println!(
+        "| class | surfels | ICP target | none median | ICP median | ICP p95 | flagged frames | worse unflagged | ms per frame |"
+    );
+    println!("|---|---:|---|---:|---:|---:|---:|---:|---:|");
+    for class in ["crate", "barrel", "keyboard"] {
+        let folder = dir.join(format!("{class}-surfels"));
+        let options = SynthOptions {
+            class: class.to_owned(),
+            frames: FRAMES,
+            seed: 7,
+            surfels: true,
+            subdivision: 3,
+            camera_distance_m: 0.58,
+            ..SynthOptions::default()
+        };
+        write_synthetic_sequence(&folder, &options, false).expect("write a surfel sequence");
+        let surfels = Sequence::open(&folder, &OpenOptions::default())
+            .expect("open")
+            .load_reconstruction()
+            .expect("reconstruction")
+            .expect("read")
+            .0
+            .positions_m
+            .len();
+        for step in [1, 2] {
+            let mut params = PipelineParams::default();
+            params.icp.target_pixel_step = step;
+            let start = Instant::now();
+            let results =
+                evaluate_synthetic(&folder, &[RefineMethod::None, RefineMethod::Icp], params)
+                    .expect("evaluate");
+            let ms = start.elapsed().as_secs_f64() * 1e3 / FRAMES as f64;
+            let (none, icp) = (&results[0], &results[1]);
+            println!(
+                "| {class} | {surfels} | one pixel per {step}×{step} | {:.2} | {:.2} | {:.2} | {}/{} | {} | {ms:.1} |",
+                none.all.median_px,
+                icp.all.median_px,
+                icp.all.p95_px,
+                icp.flagged_frames,
+                icp.frames,
+                icp.worse_unflagged_frames
+            );
+        }
+    }
+}
+
 fn main() {
     let dir = std::env::temp_dir().join(format!("kpa-refinement-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
+    if std::env::args().any(|a| a == "surfels") {
+        surfel_map_accuracy(&dir);
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    }
     println!(
         "Accuracy on `kpa synth` sequences ({FRAMES} frames, 640×480, seed 7, drifting `recording.freiburg`); pixel error against the true labels:\n"
     );
@@ -254,5 +315,6 @@ fn main() {
     println!(
         "| projection + ICP + re-projection, in the export's runs of {WARM_RUN_FRAMES} (warm starts) | | {warm_ms:.2} |"
     );
+    surfel_map_accuracy(&dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
