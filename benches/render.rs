@@ -1,4 +1,5 @@
-//! Rendering benchmark: 640×480 depth of 100k, 300k and 1M triangle meshes, beside the
+//! Rendering benchmark: 640×480 depth of 100k, 300k and 1M triangle meshes and a 300k
+//! surfel map, beside the
 //! time to decode one 640×480 depth PNG (the per-frame floor of any labelling pipeline),
 //! measured in the same run. `cargo bench --bench render`.
 
@@ -120,6 +121,38 @@ fn main() {
             ms(min)
         );
     }
+    // A surfel map of the same terrain: about 300k discs, 3.6 mm apart with 5 mm radii
+    // (about 1.4 px here, each pixel on about six discs, as in a close ElasticFusion map).
+    let surfels = kpa::synth::surfels::sample_surfels(
+        &terrain(100_000),
+        |_, _| Some(0.0036),
+        &mut kpa::synth::random::stream(1, 0),
+    );
+    let mut renderer = Renderer::new();
+    let mut view = renderer.render(
+        &surfels,
+        &CAMERA,
+        &camera_from_world,
+        PixelWindow::full(&CAMERA),
+        RenderOutputs::default(),
+    );
+    let (median, min) = time(30, || {
+        renderer.render_into(
+            &surfels,
+            &CAMERA,
+            &camera_from_world,
+            RenderOutputs::default(),
+            &mut view,
+        );
+    });
+    let covered = view.depth_m.iter().filter(|d| **d > 0.0).count();
+    println!(
+        "| render depth, {}k surfels ({:.0}% of pixels covered) | {:.2} | {:.2} |",
+        surfels.positions_m.len() / 1000,
+        100.0 * covered as f64 / CAMERA.width_px as f64 / CAMERA.height_px as f64,
+        ms(median),
+        ms(min)
+    );
     let mesh = terrain(300_000);
     let outputs = RenderOutputs {
         normals: true,

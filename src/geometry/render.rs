@@ -122,7 +122,7 @@ impl RenderedView {
 }
 
 /// The camera model in window coordinates, in f32 for the inner loops.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Projection {
     fx: f32,
     fy: f32,
@@ -130,17 +130,27 @@ struct Projection {
     cy: f32,
     width: u32,
     height: u32,
+    /// [`Self::ray`]'s x at each window column (the discs' inner loop reads it there
+    /// instead of dividing per pixel: the same numbers).
+    ray_x: Vec<f32>,
+    /// [`Self::ray`]'s y at each window row.
+    ray_y: Vec<f32>,
 }
 
 impl Projection {
     fn new(intrinsics: &Intrinsics, window: PixelWindow) -> Self {
+        let (fx, fy) = (intrinsics.fx_px as f32, intrinsics.fy_px as f32);
+        let cx = (intrinsics.cx_px - f64::from(window.u0)) as f32;
+        let cy = (intrinsics.cy_px - f64::from(window.v0)) as f32;
         Self {
-            fx: intrinsics.fx_px as f32,
-            fy: intrinsics.fy_px as f32,
-            cx: (intrinsics.cx_px - f64::from(window.u0)) as f32,
-            cy: (intrinsics.cy_px - f64::from(window.v0)) as f32,
+            fx,
+            fy,
+            cx,
+            cy,
             width: window.width,
             height: window.height,
+            ray_x: (0..window.width).map(|x| (x as f32 - cx) / fx).collect(),
+            ray_y: (0..window.height).map(|y| (y as f32 - cy) / fy).collect(),
         }
     }
 
@@ -166,7 +176,15 @@ const EMPTY_PIXEL: u64 = u64::MAX;
 
 impl NearestBuffer<'_> {
     fn offer(&self, index: usize, depth_m: f32, face: u32) {
-        let candidate = (u64::from(depth_m.to_bits()) << 32) | u64::from(face);
+        self.offer_packed(
+            index,
+            (u64::from(depth_m.to_bits()) << 32) | u64::from(face),
+        );
+    }
+
+    /// [`Self::offer`] of a packed depth and face; [`EMPTY_PIXEL`] offers nothing.
+    #[inline]
+    fn offer_packed(&self, index: usize, candidate: u64) {
         let slot = &self.packed[index];
         if candidate < slot.load(Ordering::Relaxed) {
             slot.fetch_min(candidate, Ordering::Relaxed);
@@ -1346,20 +1364,25 @@ fn draw_disc(
     let plane_offset = normal.dot(centre);
     let radius_squared = radius * radius;
     let width = projection.width as usize;
+    let columns = &projection.ray_x[min_x as usize..=max_x as usize];
     for py in min_y as usize..=max_y as usize {
-        // `Projection::ray`'s y, once per row.
-        let ray_y = (py as f32 - projection.cy) / projection.fy;
-        for px in min_x as usize..=max_x as usize {
-            let ray = Vec3::new((px as f32 - projection.cx) / projection.fx, ray_y, 1.0);
+        let ray_y = projection.ray_y[py];
+        for (px, &ray_x) in (min_x as usize..).zip(columns) {
+            let ray = Vec3::new(ray_x, ray_y, 1.0);
             let facing = normal.dot(ray);
-            if facing.abs() < 1e-6 {
-                continue;
-            }
             let depth = plane_offset / facing;
-            if depth < NEAR_PLANE_M || (ray * depth - centre).length_squared() > radius_squared {
-                continue;
-            }
-            buffers.offer(py * width + px, depth, id);
+            // Decided without branches (a disc's pixels are few, and which of them it
+            // covers is hard to predict): the same tests as skipping each in turn.
+            #[allow(clippy::needless_bitwise_bool)] // On purpose: no branch per test.
+            let missed = (facing.abs() < 1e-6)
+                | (depth < NEAR_PLANE_M)
+                | ((ray * depth - centre).length_squared() > radius_squared);
+            let candidate = if missed {
+                EMPTY_PIXEL
+            } else {
+                (u64::from(depth.to_bits()) << 32) | u64::from(id)
+            };
+            buffers.offer_packed(py * width + px, candidate);
         }
     }
 }
