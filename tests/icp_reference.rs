@@ -401,7 +401,7 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     // The frames ICP still moves are its errors, not the reference's: the depth of the
     // frames around each (at their motion-capture poses, which agree with each other to
     // millimetres) fits the frame's depth at its motion-capture pose better than at ICP's
-    // (session 20 measured 14 of 14 at the recorded timestamps and 6 of 6 at the
+    // (session 20 measured 14 of 14 at the recorded timestamps and 5 of 5 at the
     // estimated offset).
     for (moved, _, with_reference) in [recorded, estimated] {
         assert!(
