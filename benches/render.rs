@@ -1,7 +1,6 @@
 //! Rendering benchmark: 640×480 depth of 100k, 300k and 1M triangle meshes and a 300k
-//! surfel map, beside the
-//! time to decode one 640×480 depth PNG (the per-frame floor of any labelling pipeline),
-//! measured in the same run. `cargo bench --bench render`.
+//! surfel map, beside the time to decode one 640×480 depth PNG (the per-frame floor of
+//! any labelling pipeline), measured in the same run. `cargo bench --bench render`.
 
 use std::time::{Duration, Instant};
 
