@@ -68,6 +68,36 @@ fn time(runs: usize, mut f: impl FnMut()) -> (Duration, Duration) {
     (samples[runs / 2], samples[0])
 }
 
+/// Times depth-only renders of `reconstruction` over the whole image and prints its row,
+/// `what` naming it.
+fn depth_row(reconstruction: &Reconstruction, what: &str, camera_from_world: &glam::DAffine3) {
+    // A long-lived renderer and view, as the per-frame pipeline keeps them.
+    let mut renderer = Renderer::new();
+    let mut view = renderer.render(
+        reconstruction,
+        &CAMERA,
+        camera_from_world,
+        PixelWindow::full(&CAMERA),
+        RenderOutputs::default(),
+    );
+    let (median, min) = time(30, || {
+        renderer.render_into(
+            reconstruction,
+            &CAMERA,
+            camera_from_world,
+            RenderOutputs::default(),
+            &mut view,
+        );
+    });
+    let covered = view.depth_m.iter().filter(|d| **d > 0.0).count();
+    println!(
+        "| render depth, {what} ({:.0}% of pixels covered) | {:.2} | {:.2} |",
+        100.0 * covered as f64 / CAMERA.width_px as f64 / CAMERA.height_px as f64,
+        ms(median),
+        ms(min)
+    );
+}
+
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -93,31 +123,10 @@ fn main() {
     let camera_from_world = look_at(DVec3::new(0.0, -1.4, 1.3), DVec3::ZERO).inverse();
     for triangles in [100_000, 300_000, 1_000_000] {
         let mesh = terrain(triangles);
-        // A long-lived renderer and view, as the per-frame pipeline keeps them.
-        let mut renderer = Renderer::new();
-        let mut view = renderer.render(
+        depth_row(
             &mesh,
-            &CAMERA,
+            &format!("{}k triangles", mesh.triangles.len() / 1000),
             &camera_from_world,
-            PixelWindow::full(&CAMERA),
-            RenderOutputs::default(),
-        );
-        let (median, min) = time(30, || {
-            renderer.render_into(
-                &mesh,
-                &CAMERA,
-                &camera_from_world,
-                RenderOutputs::default(),
-                &mut view,
-            );
-        });
-        let covered = view.depth_m.iter().filter(|d| **d > 0.0).count();
-        println!(
-            "| render depth, {}k triangles ({:.0}% of pixels covered) | {:.2} | {:.2} |",
-            mesh.triangles.len() / 1000,
-            100.0 * covered as f64 / CAMERA.width_px as f64 / CAMERA.height_px as f64,
-            ms(median),
-            ms(min)
         );
     }
     // A surfel map of the same terrain: about 300k discs, 3.6 mm apart with 5 mm radii
@@ -127,30 +136,10 @@ fn main() {
         |_, _| Some(0.0036),
         &mut kpa::synth::random::stream(1, 0),
     );
-    let mut renderer = Renderer::new();
-    let mut view = renderer.render(
+    depth_row(
         &surfels,
-        &CAMERA,
+        &format!("{}k surfels", surfels.positions_m.len() / 1000),
         &camera_from_world,
-        PixelWindow::full(&CAMERA),
-        RenderOutputs::default(),
-    );
-    let (median, min) = time(30, || {
-        renderer.render_into(
-            &surfels,
-            &CAMERA,
-            &camera_from_world,
-            RenderOutputs::default(),
-            &mut view,
-        );
-    });
-    let covered = view.depth_m.iter().filter(|d| **d > 0.0).count();
-    println!(
-        "| render depth, {}k surfels ({:.0}% of pixels covered) | {:.2} | {:.2} |",
-        surfels.positions_m.len() / 1000,
-        100.0 * covered as f64 / CAMERA.width_px as f64 / CAMERA.height_px as f64,
-        ms(median),
-        ms(min)
     );
     let mesh = terrain(300_000);
     let outputs = RenderOutputs {

@@ -420,16 +420,18 @@ fn neighbours_side_with_the_known_pose(
 ) -> bool {
     let i = moved.frame;
     let known = sequence.frames[i].world_from_camera.unwrap();
+    let depth_i = sequence.load_depth(i).unwrap();
     let (mut at_known_m, mut at_moved_m) = (0.0, 0.0);
     for j in [i.wrapping_sub(2), i.wrapping_sub(1), i + 1, i + 2] {
         let Some(world_from_j) = sequence.frames.get(j).and_then(|f| f.world_from_camera) else {
             continue;
         };
+        let depth_j = sequence.load_depth(j).unwrap();
         let disagreement_m = |world_from_i| {
             common::median(&common::reprojection_depth_errors_at_m(
-                sequence,
-                (i, world_from_i),
-                (j, world_from_j),
+                &sequence.intrinsics.value,
+                (&depth_i, world_from_i),
+                (&depth_j, world_from_j),
             ))
         };
         at_known_m += disagreement_m(known);

@@ -37,19 +37,27 @@ pub fn shared_data(name: &str) -> Option<PathBuf> {
 /// into frame `to` and returns |predicted depth − measured depth| in metres at each pixel
 /// where both exist. Proof that depth scale, intrinsics and pose conventions agree.
 pub fn reprojection_depth_errors_m(sequence: &Sequence, from: usize, to: usize) -> Vec<f64> {
-    let pose = |i: usize| sequence.frames[i].world_from_camera.unwrap();
-    reprojection_depth_errors_at_m(sequence, (from, pose(from)), (to, pose(to)))
+    let frame = |i: usize| {
+        (
+            sequence.load_depth(i).unwrap(),
+            sequence.frames[i].world_from_camera.unwrap(),
+        )
+    };
+    let ((depth_from, world_from_a), (depth_to, world_from_b)) = (frame(from), frame(to));
+    reprojection_depth_errors_at_m(
+        &sequence.intrinsics.value,
+        (&depth_from, world_from_a),
+        (&depth_to, world_from_b),
+    )
 }
 
-/// [`reprojection_depth_errors_m`] with each frame at the pose given beside its index.
+/// [`reprojection_depth_errors_m`] of two depth images already read, each at the pose
+/// given beside it.
 pub fn reprojection_depth_errors_at_m(
-    sequence: &Sequence,
-    (from, world_from_a): (usize, glam::DAffine3),
-    (to, world_from_b): (usize, glam::DAffine3),
+    k: &Intrinsics,
+    (depth_from, world_from_a): (&DepthImage, glam::DAffine3),
+    (depth_to, world_from_b): (&DepthImage, glam::DAffine3),
 ) -> Vec<f64> {
-    let k = sequence.intrinsics.value;
-    let depth_from = sequence.load_depth(from).unwrap();
-    let depth_to = sequence.load_depth(to).unwrap();
     let b_from_a = world_from_b.inverse() * world_from_a;
     let mut errors = Vec::new();
     for v in 0..k.height_px {
@@ -65,7 +73,7 @@ pub fn reprojection_depth_errors_at_m(
             if !k.contains(pixel) {
                 continue;
             }
-            if let Some(measured) = interpolated_depth_m(&depth_to, pixel) {
+            if let Some(measured) = interpolated_depth_m(depth_to, pixel) {
                 errors.push((point_in_b.z - measured).abs());
             }
         }
