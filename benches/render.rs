@@ -145,6 +145,7 @@ fn main() {
     let outputs = RenderOutputs {
         normals: true,
         colors: false,
+        ..RenderOutputs::default()
     };
     let mut renderer = Renderer::new();
     let mut shaded: RenderedView = renderer.render(

@@ -123,6 +123,7 @@ fn icp_on_sensor_noise_gets_within_a_millimetre() {
         RenderOutputs {
             normals: true,
             colors: false,
+            ..RenderOutputs::default()
         },
     )
     .normals

@@ -186,6 +186,7 @@ fn a_crop_window_renders_the_same_pixels_as_the_full_image() {
     let outputs = RenderOutputs {
         normals: true,
         colors: false,
+        ..RenderOutputs::default()
     };
     let full = render(
         &scene,
@@ -273,10 +274,17 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
         triangles: Vec::new(),
     };
     // The index's window render draws nearest first and skips what is hidden: it must
-    // show the same, and the discs cross and hide each other everywhere here.
+    // show the same, and the discs cross and hide each other everywhere here. With
+    // `front_faces_only` (ICP's renders) a disc the camera sees from behind is not drawn:
+    // the truth then casts rays against the discs whose normal side holds the camera.
     let index = kpa::geometry::render::ClusterIndex::new(&map);
     let mut renderer = kpa::geometry::render::Renderer::new();
-    for _ in 0..3 {
+    for round in 0..6 {
+        let front_faces_only = round % 2 == 1;
+        let outputs = RenderOutputs {
+            front_faces_only,
+            ..RenderOutputs::default()
+        };
         let world_from_camera = random_camera(&mut rng);
         let camera_from_world = world_from_camera.inverse();
         let view = render(
@@ -284,7 +292,7 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
             &CAMERA,
             &camera_from_world,
             PixelWindow::full(&CAMERA),
-            RenderOutputs::default(),
+            outputs,
         );
         let mut indexed = view.clone();
         renderer.render_indexed_into(
@@ -292,18 +300,18 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
             &index,
             &CAMERA,
             &camera_from_world,
-            RenderOutputs::default(),
+            outputs,
             &mut indexed,
         );
         assert_eq!(indexed, view);
         let origin = world_from_camera.translation;
-        let mut checked = 0;
+        let (mut checked, mut behind) = (0, 0);
         for v in (0..CAMERA.height_px).step_by(3) {
             for u in (0..CAMERA.width_px).step_by(3) {
                 let direction = world_from_camera.transform_vector3(
                     CAMERA.unproject(glam::DVec2::new(f64::from(u), f64::from(v)), 1.0),
                 );
-                let mut nearest = f64::INFINITY;
+                let (mut nearest, mut nearest_of_all) = (f64::INFINITY, f64::INFINITY);
                 for k in 0..count {
                     let (c, n) = (positions[k].as_dvec3(), normals[k].as_dvec3());
                     let facing = n.dot(direction);
@@ -311,13 +319,14 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
                         continue;
                     }
                     let t = n.dot(c - origin) / facing;
-                    if t > 0.01
-                        && (origin + t * direction - c).length() <= f64::from(radii[k])
-                        && t < nearest
-                    {
-                        nearest = t;
+                    if t > 0.01 && (origin + t * direction - c).length() <= f64::from(radii[k]) {
+                        nearest_of_all = nearest_of_all.min(t);
+                        if !front_faces_only || n.dot(origin - c) > 0.0 {
+                            nearest = nearest.min(t);
+                        }
                     }
                 }
+                behind += usize::from(nearest_of_all < nearest);
                 let rendered = f64::from(view.depth_m[(v * CAMERA.width_px + u) as usize]);
                 if nearest.is_finite() {
                     checked += 1;
@@ -333,7 +342,51 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
                 }
             }
         }
+        // Seen from behind, the nearest disc is the one left out on many rays.
+        assert_eq!(behind > 100, front_faces_only, "{behind} rays");
         assert!(checked > 200, "{checked}");
+    }
+}
+
+#[test]
+fn only_surfel_maps_with_their_files_normals_leave_out_discs_seen_from_behind() {
+    // A disc facing away from the camera in front of one facing it.
+    let map = |kind, normal_source| Reconstruction {
+        kind,
+        positions_m: vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, 2.0)],
+        normals: vec![Vec3::Z, -Vec3::Z],
+        normal_source,
+        colors_rgb: None,
+        radii_m: Some(vec![0.2, 0.5]),
+        triangles: Vec::new(),
+    };
+    // The depth seen at the centre pixel, millimetres.
+    let centre_depth_mm = |map: &Reconstruction, front_faces_only| {
+        let view = render(
+            map,
+            &CAMERA,
+            &DAffine3::IDENTITY,
+            PixelWindow::full(&CAMERA),
+            RenderOutputs {
+                front_faces_only,
+                ..RenderOutputs::default()
+            },
+        );
+        (view.depth_m[(120 * CAMERA.width_px + 160) as usize] * 1000.0).round() as i32
+    };
+    let from_file = map(ReconstructionKind::Surfels, NormalSource::File);
+    assert_eq!(centre_depth_mm(&from_file, false), 1000);
+    assert_eq!(centre_depth_mm(&from_file, true), 2000);
+    // Fitted normals are oriented by a guess (towards the world origin), so nothing is
+    // left out; nor from a point cloud.
+    for (kind, source) in [
+        (
+            ReconstructionKind::Surfels,
+            NormalSource::ComputedFromNeighbours,
+        ),
+        (ReconstructionKind::PointCloud, NormalSource::File),
+    ] {
+        assert_eq!(centre_depth_mm(&map(kind, source), true), 1000, "{kind:?}");
     }
 }
 
@@ -395,6 +448,7 @@ fn the_cluster_index_renders_exactly_what_the_plain_renderer_does() {
             let outputs = RenderOutputs {
                 normals: true,
                 colors: false,
+                ..RenderOutputs::default()
             };
             let plain = render(&scene, &CAMERA, &camera_from_world, window, outputs);
             let mut indexed = plain.clone();

@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use glam::{DAffine3, Vec3};
 use rayon::prelude::*;
 
+use crate::model::reconstruction::NormalSource;
 use crate::model::{Intrinsics, Reconstruction, ReconstructionKind};
 
 mod occlusion;
@@ -70,13 +71,20 @@ impl PixelWindow {
     }
 }
 
-/// Which optional outputs to produce besides depth.
+/// Which optional outputs to produce besides depth, and which surfaces to draw.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RenderOutputs {
     /// Unit normals in the camera frame (interpolated vertex normals for meshes).
     pub normals: bool,
     /// Interpolated vertex colours.
     pub colors: bool,
+    /// Surfel maps whose normals come from the file (an ElasticFusion map's face the
+    /// camera that saw them) draw only the discs that face this camera: the surface a
+    /// depth sensor can measure from here, for comparing with measured depth. A disc seen
+    /// from behind belongs to a surface seen from its other side, and where it sticks out
+    /// past an edge or fills a gap in the near side it shows a depth no sensor measures
+    /// there. Meshes, point clouds and surfel maps with fitted normals draw everything.
+    pub front_faces_only: bool,
 }
 
 /// A rendered view. Buffers are row-major over the window.
@@ -320,6 +328,12 @@ impl Renderer {
             .with_min_len(8192)
             .for_each(|p| p.store(EMPTY_PIXEL, Ordering::Relaxed));
         let nearest = NearestBuffer { packed };
+        let discs = Discs {
+            radii_m: reconstruction.radii_m.as_deref(),
+            front_only: outputs.front_faces_only
+                && reconstruction.kind == ReconstructionKind::Surfels
+                && reconstruction.normal_source == NormalSource::File,
+        };
         if let Some((index, cluster_vertices)) =
             index.and_then(|i| Some((i, i.window_vertices.as_ref()?)))
         {
@@ -334,7 +348,6 @@ impl Renderer {
             );
         } else if let Some(index) = index {
             let to_camera = |p: Vec3| rotation * p + translation;
-            let radii = reconstruction.radii_m.as_deref();
             occlusion::draw_nearest_first(
                 index.window_clusters(),
                 rotation,
@@ -345,7 +358,7 @@ impl Renderer {
                 |(), _, cluster| {
                     draw_primitives(
                         reconstruction,
-                        radii,
+                        discs,
                         index.members(cluster).iter().copied(),
                         rotation,
                         &to_camera,
@@ -379,15 +392,13 @@ impl Renderer {
                         });
                 }
                 ReconstructionKind::Surfels | ReconstructionKind::PointCloud => {
-                    let radii = reconstruction.radii_m.as_deref();
                     positions_in_camera
                         .par_iter()
                         .enumerate()
                         .with_min_len(4096)
                         .for_each(|(index, centre)| {
-                            let radius = radii.map_or(POINT_RADIUS_M, |r| r[index]);
                             let normal = rotation * reconstruction.normals[index];
-                            draw_disc(&projection, &nearest, *centre, normal, radius, index as u32);
+                            discs.draw(&projection, &nearest, *centre, normal, index as u32);
                         });
                 }
             }
@@ -456,10 +467,39 @@ fn draw_mesh_clusters(
     );
 }
 
+/// How the discs of a surfel map or point cloud are drawn.
+#[derive(Debug, Clone, Copy)]
+struct Discs<'a> {
+    /// Each surfel's radius, metres; `None`: points of [`POINT_RADIUS_M`].
+    radii_m: Option<&'a [f32]>,
+    /// Only the discs that face the camera ([`RenderOutputs::front_faces_only`]).
+    front_only: bool,
+}
+
+impl Discs<'_> {
+    /// Draws disc `index`, its centre and normal in the camera frame.
+    #[inline]
+    fn draw(
+        &self,
+        projection: &Projection,
+        buffers: &NearestBuffer<'_>,
+        centre: Vec3,
+        normal: Vec3,
+        index: u32,
+    ) {
+        // Seen from behind when the camera (the origin) lies behind the disc's plane.
+        if self.front_only && normal.dot(centre) > 0.0 {
+            return;
+        }
+        let radius = self.radii_m.map_or(POINT_RADIUS_M, |r| r[index as usize]);
+        draw_disc(projection, buffers, centre, normal, radius, index);
+    }
+}
+
 /// Draws each of `primitives` of `reconstruction` with [`draw_primitive`].
 fn draw_primitives(
     reconstruction: &Reconstruction,
-    radii: Option<&[f32]>,
+    discs: Discs<'_>,
     primitives: impl IntoIterator<Item = u32>,
     rotation: glam::Mat3,
     to_camera: &impl Fn(Vec3) -> Vec3,
@@ -469,7 +509,7 @@ fn draw_primitives(
     for primitive in primitives {
         draw_primitive(
             reconstruction,
-            radii,
+            discs,
             primitive,
             rotation,
             to_camera,
@@ -482,7 +522,7 @@ fn draw_primitives(
 /// Draws one triangle (meshes) or disc (surfels, points) of `reconstruction`.
 fn draw_primitive(
     reconstruction: &Reconstruction,
-    radii: Option<&[f32]>,
+    discs: Discs<'_>,
     primitive: u32,
     rotation: glam::Mat3,
     to_camera: &impl Fn(Vec3) -> Vec3,
@@ -495,14 +535,11 @@ fn draw_primitive(
         draw_triangle(projection, nearest, corners, primitive);
     } else {
         let i = primitive as usize;
-        let radius = radii.map_or(POINT_RADIUS_M, |r| r[i]);
-        let centre = to_camera(reconstruction.positions_m[i]);
-        draw_disc(
+        discs.draw(
             projection,
             nearest,
-            centre,
+            to_camera(reconstruction.positions_m[i]),
             rotation * reconstruction.normals[i],
-            radius,
             primitive,
         );
     }
@@ -566,7 +603,11 @@ impl Renderer {
         let rotation = camera_from_world.matrix3.as_mat3();
         let translation = camera_from_world.translation.as_vec3();
         let to_camera = |p: Vec3| rotation * p + translation;
-        let radii = reconstruction.radii_m.as_deref();
+        // Visibility: a surface occludes from either side.
+        let discs = Discs {
+            radii_m: reconstruction.radii_m.as_deref(),
+            front_only: false,
+        };
         let full = Projection::new(intrinsics, PixelWindow::full(intrinsics));
         let projections: Vec<Projection> = tiles
             .iter()
@@ -633,7 +674,7 @@ impl Renderer {
                     };
                     draw_primitives(
                         reconstruction,
-                        radii,
+                        discs,
                         index.members(cluster).iter().copied(),
                         rotation,
                         &to_camera,

@@ -398,6 +398,7 @@ impl SceneView {
             RenderOutputs {
                 normals: smooth,
                 colors: smooth,
+                ..RenderOutputs::default()
             },
             &mut view,
         );

@@ -98,7 +98,11 @@ impl RefineContext<'_> {
             self.surroundings,
             &intrinsics,
             self.camera_from_world,
-            RenderOutputs::default(),
+            // Compared with measured depth: only what a sensor can see from here.
+            RenderOutputs {
+                front_faces_only: true,
+                ..RenderOutputs::default()
+            },
             &mut view,
         );
         Some(ObjectWindow {

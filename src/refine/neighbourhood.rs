@@ -70,7 +70,11 @@ pub(crate) fn check_neighbourhood(
         context.neighbourhood,
         &coarse,
         context.camera_from_world,
-        RenderOutputs::default(),
+        // Compared with measured depth: only what a sensor can see from here.
+        RenderOutputs {
+            front_faces_only: true,
+            ..RenderOutputs::default()
+        },
         &mut view,
     );
     let rotation = context.camera_from_world.matrix3;

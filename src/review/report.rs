@@ -192,6 +192,7 @@ pub fn write_report(review: &Review, out: &Path) -> Result<(), ReportError> {
                 RenderOutputs {
                     normals: true,
                     colors: false,
+                    ..RenderOutputs::default()
                 },
             );
             let normals = view.normals.unwrap_or_default();

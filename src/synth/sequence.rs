@@ -688,6 +688,7 @@ fn simulate_frame(
     let outputs = RenderOutputs {
         normals: true,
         colors: true,
+        ..RenderOutputs::default()
     };
     let view = renderer.render(
         &scene.reconstruction,

@@ -191,7 +191,10 @@ mod tests {
         let projection = Projection::new(&camera, PixelWindow::full(&camera));
         let (rotation, translation) = (Mat3::IDENTITY, Vec3::ZERO);
         let to_camera = |p: Vec3| p;
-        let radii = scene.radii_m.as_deref();
+        let discs = super::super::Discs {
+            radii_m: scene.radii_m.as_deref(),
+            front_only: false,
+        };
         let buffer = || {
             (0..320 * 240)
                 .map(|_| AtomicU64::new(EMPTY_PIXEL))
@@ -203,7 +206,7 @@ mod tests {
         };
         draw_primitives(
             &scene,
-            radii,
+            discs,
             0..scene.positions_m.len() as u32,
             rotation,
             &to_camera,
@@ -223,7 +226,7 @@ mod tests {
             |(), _, cluster| {
                 draw_primitives(
                     &scene,
-                    radii,
+                    discs,
                     index.members(cluster).iter().copied(),
                     rotation,
                     &to_camera,
