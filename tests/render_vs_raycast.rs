@@ -278,6 +278,10 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
     // `front_faces_only` (ICP's renders) a disc the camera sees from behind is not drawn:
     // the truth then casts rays against the discs whose normal side holds the camera.
     let index = kpa::geometry::render::ClusterIndex::new(&map);
+    // An object's surroundings keep a copy of their discs in cluster order: the same.
+    let surroundings =
+        kpa::geometry::render::ClusterIndex::within(&map, Vec3::splat(-1.0), Vec3::splat(1.0));
+    assert_eq!(surroundings.len(), count);
     let mut renderer = kpa::geometry::render::Renderer::new();
     for round in 0..6 {
         let front_faces_only = round % 2 == 1;
@@ -298,6 +302,15 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
         renderer.render_indexed_into(
             &map,
             &index,
+            &CAMERA,
+            &camera_from_world,
+            outputs,
+            &mut indexed,
+        );
+        assert_eq!(indexed, view);
+        renderer.render_indexed_into(
+            &map,
+            &surroundings,
             &CAMERA,
             &camera_from_world,
             outputs,

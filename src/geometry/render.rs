@@ -347,25 +347,14 @@ impl Renderer {
                 &nearest,
             );
         } else if let Some(index) = index {
-            let to_camera = |p: Vec3| rotation * p + translation;
-            occlusion::draw_nearest_first(
-                index.window_clusters(),
+            draw_disc_clusters(
+                reconstruction,
+                index,
+                discs,
                 rotation,
                 translation,
                 &projection,
                 &nearest,
-                || (),
-                |(), _, cluster| {
-                    draw_primitives(
-                        reconstruction,
-                        discs,
-                        index.members(cluster).iter().copied(),
-                        rotation,
-                        &to_camera,
-                        &projection,
-                        &nearest,
-                    );
-                },
             );
         } else {
             match reconstruction.kind {
@@ -421,6 +410,53 @@ impl Renderer {
             );
         }
     }
+}
+
+/// Draws the discs of `index`'s window clusters that may be seen (surfel maps and point
+/// clouds), from the index's copies in cluster order where it has them.
+fn draw_disc_clusters(
+    reconstruction: &Reconstruction,
+    index: &ClusterIndex,
+    discs: Discs<'_>,
+    rotation: glam::Mat3,
+    translation: Vec3,
+    projection: &Projection,
+    nearest: &NearestBuffer<'_>,
+) {
+    let to_camera = |p: Vec3| rotation * p + translation;
+    occlusion::draw_nearest_first(
+        index.window_clusters(),
+        rotation,
+        translation,
+        projection,
+        nearest,
+        || (),
+        |(), _, cluster| {
+            let range = cluster.start as usize..cluster.end as usize;
+            if let Some(copies) = &index.window_discs {
+                for (disc, &id) in copies[range.clone()].iter().zip(&index.order[range]) {
+                    discs.draw_disc(
+                        projection,
+                        nearest,
+                        to_camera(disc.centre_m),
+                        rotation * disc.normal,
+                        disc.radius_m,
+                        id,
+                    );
+                }
+            } else {
+                draw_primitives(
+                    reconstruction,
+                    discs,
+                    index.members(cluster).iter().copied(),
+                    rotation,
+                    &to_camera,
+                    projection,
+                    nearest,
+                );
+            }
+        },
+    );
 }
 
 /// Draws the triangles of `index`'s window clusters that may be seen, each cluster's
@@ -487,11 +523,26 @@ impl Discs<'_> {
         normal: Vec3,
         index: u32,
     ) {
+        let radius = self.radii_m.map_or(POINT_RADIUS_M, |r| r[index as usize]);
+        self.draw_disc(projection, buffers, centre, normal, radius, index);
+    }
+
+    /// Draws a disc of `radius` with id `index`, its centre and normal in the camera
+    /// frame, unless it is left out as seen from behind.
+    #[inline]
+    fn draw_disc(
+        &self,
+        projection: &Projection,
+        buffers: &NearestBuffer<'_>,
+        centre: Vec3,
+        normal: Vec3,
+        radius: f32,
+        index: u32,
+    ) {
         // Seen from behind when the camera (the origin) lies behind the disc's plane.
         if self.front_only && normal.dot(centre) > 0.0 {
             return;
         }
-        let radius = self.radii_m.map_or(POINT_RADIUS_M, |r| r[index as usize]);
         draw_disc(projection, buffers, centre, normal, radius, index);
     }
 }
@@ -754,6 +805,21 @@ pub struct ClusterIndex {
     levels: Vec<Vec<Cluster>>,
     /// Meshes, surroundings only: each window cluster's vertices (see [`ClusterVertices`]).
     window_vertices: Option<ClusterVertices>,
+    /// Surfel maps and point clouds, surroundings only: per entry of `order`, its disc.
+    window_discs: Option<Vec<Disc>>,
+}
+
+/// A surfel's disc, copied in the index's order: a window render reads a cluster's discs
+/// from one run of memory instead of from wherever the reconstruction's arrays hold them
+/// (a surfel map's order is the order its surfels were fused in).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Disc {
+    /// Centre in the world frame, metres.
+    centre_m: Vec3,
+    /// Unit normal in the world frame.
+    normal: Vec3,
+    /// Radius, metres.
+    radius_m: f32,
 }
 
 /// The vertices of each window cluster's triangles, each listed once per cluster, and each
@@ -864,12 +930,13 @@ impl ClusterIndex {
     }
 
     /// The index of the primitives `keep` accepts by their bounding boxes; with
-    /// `window_vertices` (meshes), each window cluster's vertices are listed for window
-    /// renders (the surroundings of an object, which ICP renders every frame).
+    /// `window_copies`, each window cluster's vertices (meshes) or discs (surfel maps,
+    /// point clouds) are listed in cluster order for window renders (the surroundings of
+    /// an object, which ICP renders every frame).
     fn build(
         reconstruction: &Reconstruction,
         keep: impl Fn(Vec3, Vec3) -> bool + Sync,
-        window_vertices: bool,
+        window_copies: bool,
     ) -> Self {
         let radii = reconstruction.radii_m.as_deref();
         let bounds = |i: usize| -> (Vec3, Vec3) {
@@ -944,13 +1011,30 @@ impl ClusterIndex {
             order,
             levels,
             window_vertices: None,
+            window_discs: None,
         };
-        if window_vertices && reconstruction.kind == ReconstructionKind::Mesh {
+        if window_copies && reconstruction.kind == ReconstructionKind::Mesh {
             index.window_vertices = Some(ClusterVertices::build(
                 reconstruction,
                 &index.order,
                 index.window_clusters(),
             ));
+        } else if window_copies {
+            index.window_discs = Some(
+                index
+                    .order
+                    .par_iter()
+                    .with_min_len(8192)
+                    .map(|&i| {
+                        let i = i as usize;
+                        Disc {
+                            centre_m: reconstruction.positions_m[i],
+                            normal: reconstruction.normals[i],
+                            radius_m: radii.map_or(POINT_RADIUS_M, |r| r[i]),
+                        }
+                    })
+                    .collect(),
+            );
         }
         index
     }
