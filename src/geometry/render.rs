@@ -139,7 +139,8 @@ struct Projection {
     width: u32,
     height: u32,
     /// [`Self::ray`]'s x at each window column (the discs' inner loop reads it there
-    /// instead of dividing per pixel: the same numbers).
+    /// instead of dividing per pixel: the same numbers), and at [`DISC_LANES`] − 1
+    /// columns past the window, so that a run of lanes may start at any column.
     ray_x: Vec<f32>,
     /// [`Self::ray`]'s y at each window row.
     ray_y: Vec<f32>,
@@ -157,7 +158,9 @@ impl Projection {
             cy,
             width: window.width,
             height: window.height,
-            ray_x: (0..window.width).map(|x| (x as f32 - cx) / fx).collect(),
+            ray_x: (0..window.width + DISC_LANES as u32 - 1)
+                .map(|x| (x as f32 - cx) / fx)
+                .collect(),
             ray_y: (0..window.height).map(|y| (y as f32 - cy) / fy).collect(),
         }
     }
@@ -1450,6 +1453,9 @@ fn ceil(x: f32) -> f32 {
     -floor(-x)
 }
 
+/// Pixels of a disc's row that [`draw_disc`] decides side by side.
+const DISC_LANES: usize = 4;
+
 /// Draws an oriented disc (surfel) by intersecting each pixel ray with its plane.
 fn draw_disc(
     projection: &Projection,
@@ -1489,25 +1495,36 @@ fn draw_disc(
     let plane_offset = normal.dot(centre);
     let radius_squared = radius * radius;
     let width = projection.width as usize;
-    let columns = &projection.ray_x[min_x as usize..=max_x as usize];
+    let (x0, x1) = (min_x as usize, max_x as usize);
     for py in min_y as usize..=max_y as usize {
         let ray_y = projection.ray_y[py];
-        for (px, &ray_x) in (min_x as usize..).zip(columns) {
-            let ray = Vec3::new(ray_x, ray_y, 1.0);
-            let facing = normal.dot(ray);
-            let depth = plane_offset / facing;
-            // Decided without branches (a disc's pixels are few, and which of them it
-            // covers is hard to predict): the same tests as skipping each in turn.
-            #[allow(clippy::needless_bitwise_bool)] // On purpose: no branch per test.
-            let missed = (facing.abs() < 1e-6)
-                | (depth < NEAR_PLANE_M)
-                | ((ray * depth - centre).length_squared() > radius_squared);
-            let candidate = if missed {
-                EMPTY_PIXEL
-            } else {
-                (u64::from(depth.to_bits()) << 32) | u64::from(id)
-            };
-            buffers.offer_packed(py * width + px, candidate);
+        // The ray's y and z terms of the facing, per row (the same sum as `normal.dot`).
+        let facing_y = normal.y * ray_y;
+        let row = py * width;
+        // The row's pixels in runs of DISC_LANES, computed side by side (the compiler
+        // turns each run into vector instructions); lanes past the box are not offered.
+        for start in (x0..=x1).step_by(DISC_LANES) {
+            let rays: &[f32; DISC_LANES] = projection.ray_x[start..start + DISC_LANES]
+                .try_into()
+                .unwrap_or(&[0.0; DISC_LANES]);
+            let mut candidates = [EMPTY_PIXEL; DISC_LANES];
+            for (candidate, &ray_x) in candidates.iter_mut().zip(rays) {
+                let facing = normal.x * ray_x + facing_y + normal.z;
+                let depth = plane_offset / facing;
+                let offset = Vec3::new(ray_x * depth, ray_y * depth, depth) - centre;
+                // Decided without branches (a disc's pixels are few, and which of them it
+                // covers is hard to predict): the same tests as skipping each in turn.
+                #[allow(clippy::needless_bitwise_bool)] // On purpose: no branch per test.
+                let missed = (facing.abs() < 1e-6)
+                    | (depth < NEAR_PLANE_M)
+                    | (offset.length_squared() > radius_squared);
+                if !missed {
+                    *candidate = (u64::from(depth.to_bits()) << 32) | u64::from(id);
+                }
+            }
+            for (px, &candidate) in (start..=x1).zip(&candidates) {
+                buffers.offer_packed(row + px, candidate);
+            }
         }
     }
 }
