@@ -808,7 +808,8 @@ pub struct ClusterIndex {
     levels: Vec<Vec<Cluster>>,
     /// Meshes, surroundings only: each window cluster's vertices (see [`ClusterVertices`]).
     window_vertices: Option<ClusterVertices>,
-    /// Surfel maps and point clouds, surroundings only: per entry of `order`, its disc.
+    /// Surfel maps and point clouds, indexes of a box only (an object's surroundings,
+    /// the scene around it): per entry of `order`, its disc.
     window_discs: Option<Vec<Disc>>,
 }
 
@@ -1498,15 +1499,14 @@ fn draw_disc(
     let (x0, x1) = (min_x as usize, max_x as usize);
     for py in min_y as usize..=max_y as usize {
         let ray_y = projection.ray_y[py];
-        // The ray's y and z terms of the facing, per row (the same sum as `normal.dot`).
+        // The ray's y term of the facing, per row (summed as `normal.dot` sums).
         let facing_y = normal.y * ray_y;
         let row = py * width;
         // The row's pixels in runs of DISC_LANES, computed side by side (the compiler
         // turns each run into vector instructions); lanes past the box are not offered.
         for start in (x0..=x1).step_by(DISC_LANES) {
-            let rays: &[f32; DISC_LANES] = projection.ray_x[start..start + DISC_LANES]
-                .try_into()
-                .unwrap_or(&[0.0; DISC_LANES]);
+            // In range: the table runs DISC_LANES − 1 columns past the window.
+            let rays = &projection.ray_x[start..start + DISC_LANES];
             let mut candidates = [EMPTY_PIXEL; DISC_LANES];
             for (candidate, &ray_x) in candidates.iter_mut().zip(rays) {
                 let facing = normal.x * ray_x + facing_y + normal.z;
