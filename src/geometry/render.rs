@@ -815,7 +815,7 @@ pub struct ClusterIndex {
 
 /// A surfel's disc, copied in the index's order: a window render reads a cluster's discs
 /// from one run of memory instead of from wherever the reconstruction's arrays hold them
-/// (a surfel map's order is the order its surfels were fused in).
+/// (the order the file lists them in: for ElasticFusion, the order they were fused in).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Disc {
     /// Centre in the world frame, metres.
