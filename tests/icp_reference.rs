@@ -374,9 +374,11 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     println!("{estimate:?}");
     assert!(estimate.suggests_change, "{estimate:?}");
     // Frames moved by more than a pixel and made worse, without a flag, over the four
-    // regions, with the poses looked up at `offset_s`; and of the moved frames, those
-    // whose neighbours' depth sides with the motion capture.
-    let unflagged = |offset_s: Option<f64>| {
+    // regions, with the poses looked up at `offset_s`; of the moved frames, those whose
+    // neighbours' depth sides with the motion capture; and how the moved frames of one
+    // region within three frames of each other agree in pairs.
+    let mut pairs = Pairs::default();
+    let mut unflagged = |offset_s: Option<f64>| {
         let (sequence, mesh) = real_regions::tum_with_reconstruction_at(&path, offset_s);
         let checks = tum_region_checks(&sequence, &mesh, &format!(" at {offset_s:?} s"));
         let moved: usize = checks.iter().map(|(_, c)| c.moved_unflagged).sum();
@@ -386,6 +388,9 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
             .flat_map(|(_, c)| &c.moved_frames)
             .filter(|m| neighbours_side_with_the_known_pose(&sequence, m))
             .count();
+        for (_, c) in &checks {
+            pairs.add_moved_together(&sequence, &c.moved_frames);
+        }
         (moved, worse, with_reference)
     };
     let recorded = unflagged(None);
@@ -398,16 +403,83 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
         estimated.0 * 2 <= recorded.0 && estimated.1 * 2 <= recorded.1,
         "{estimated:?} against {recorded:?}"
     );
-    // The frames ICP still moves are its errors, not the reference's: the depth of the
-    // frames around each (at their motion-capture poses, which agree with each other to
-    // millimetres) fits the frame's depth at its motion-capture pose better than at ICP's
-    // (session 20 measured 14 of 14 at the recorded timestamps and 5 of 5 at the
-    // estimated offset).
+    // What the depth can say about the frames ICP still moves. The depth of the frames
+    // around each, at their motion-capture poses, fits the frame's depth better at its
+    // motion-capture pose than at ICP's (session 20: 14 of 14 at the recorded timestamps,
+    // 5 of 5 at the estimated offset): ICP's move is not one its neighbours' reference
+    // poses share.
     for (moved, _, with_reference) in [recorded, estimated] {
         assert!(
             with_reference * 10 >= moved * 9,
             "{with_reference} of {moved} moved frames side with the motion capture"
         );
+    }
+    // But where ICP moves frames a few apart, it moves them together: two such frames'
+    // depth agrees at both of ICP's poses about as well as at both reference poses, and
+    // far worse with one of each (session 22: 50 mm against 51 and 106, summed over 8
+    // pairs). So these moves are a common offset of runs of frames, which the relative
+    // poses the depth fixes cannot tell from an error the reference's poses share; only
+    // the model, fused at those same poses, places them absolutely.
+    println!("{pairs:?}");
+    assert!(pairs.count >= 3, "{pairs:?}");
+    assert!(
+        pairs.both_moved_m * 3.0 < pairs.one_moved_m * 2.0,
+        "ICP's moves of nearby frames do not agree with each other: {pairs:?}"
+    );
+}
+
+/// Pairs of frames ICP moved, within three frames of each other: the sums of their
+/// median depth disagreements at both reference poses, at both of ICP's poses, and at
+/// ICP's pose for the first and the reference pose for the second.
+#[derive(Debug, Default)]
+struct Pairs {
+    count: usize,
+    at_reference_m: f64,
+    both_moved_m: f64,
+    one_moved_m: f64,
+}
+
+impl Pairs {
+    fn add_moved_together(
+        &mut self,
+        sequence: &Sequence,
+        moved: &[kpa::review::reference_check::MovedFrame],
+    ) {
+        for a in moved {
+            for b in moved
+                .iter()
+                .filter(|b| b.frame > a.frame && b.frame <= a.frame + 3)
+            {
+                let known = |i: usize| sequence.frames[i].world_from_camera.unwrap();
+                let (depth_a, depth_b) = (
+                    sequence.load_depth(a.frame).unwrap(),
+                    sequence.load_depth(b.frame).unwrap(),
+                );
+                let disagreement_m = |pose_a, pose_b| {
+                    common::median(&common::reprojection_depth_errors_at_m(
+                        &sequence.intrinsics.value,
+                        (&depth_a, pose_a),
+                        (&depth_b, pose_b),
+                    ))
+                };
+                let at_reference = disagreement_m(known(a.frame), known(b.frame));
+                let both_moved = disagreement_m(a.world_from_camera, b.world_from_camera);
+                let one_moved = disagreement_m(a.world_from_camera, known(b.frame));
+                println!(
+                    "frames {} and {}: {:.1} mm at the motion-capture poses, {:.1} mm at \
+                     ICP's, {:.1} mm with the first at ICP's",
+                    a.frame,
+                    b.frame,
+                    at_reference * 1e3,
+                    both_moved * 1e3,
+                    one_moved * 1e3
+                );
+                self.count += 1;
+                self.at_reference_m += at_reference;
+                self.both_moved_m += both_moved;
+                self.one_moved_m += one_moved;
+            }
+        }
     }
 }
 
