@@ -526,7 +526,7 @@ impl Discs<'_> {
         normal: Vec3,
         index: u32,
     ) {
-        let radius = self.radii_m.map_or(POINT_RADIUS_M, |r| r[index as usize]);
+        let radius = disc_radius_m(self.radii_m, index as usize);
         self.draw_disc(projection, buffers, centre, normal, radius, index);
     }
 
@@ -949,7 +949,7 @@ impl ClusterIndex {
                     reconstruction.triangles[i].map(|k| reconstruction.positions_m[k as usize]);
                 (a.min(b).min(c), a.max(b).max(c))
             } else {
-                let r = Vec3::splat(radii.map_or(POINT_RADIUS_M, |r| r[i]).max(0.0));
+                let r = Vec3::splat(disc_radius_m(radii, i).max(0.0));
                 let p = reconstruction.positions_m[i];
                 (p - r, p + r)
             }
@@ -1034,7 +1034,7 @@ impl ClusterIndex {
                         Disc {
                             centre_m: reconstruction.positions_m[i],
                             normal: reconstruction.normals[i],
-                            radius_m: radii.map_or(POINT_RADIUS_M, |r| r[i]),
+                            radius_m: disc_radius_m(radii, i),
                         }
                     })
                     .collect(),
@@ -1136,6 +1136,12 @@ fn overlaps(b: [f32; 4], u0: f32, v0: f32, width: u32, height: u32) -> bool {
 
 /// Disc radius given to the points of a bare point cloud, metres.
 pub const POINT_RADIUS_M: f32 = 0.002;
+
+/// The radius disc `i` is drawn with, metres: its surfel's (`radii`, a surfel map's), or
+/// [`POINT_RADIUS_M`] for a bare point cloud.
+fn disc_radius_m(radii: Option<&[f32]>, i: usize) -> f32 {
+    radii.map_or(POINT_RADIUS_M, |r| r[i])
+}
 
 /// Draws one triangle, clipping it against the near plane first when needed.
 fn draw_triangle(
