@@ -146,7 +146,7 @@ fn icp_keeps_the_motion_capture_poses_of_the_real_tum_frames() {
     for (name, c) in tum_region_checks(&sequence, &mesh, "") {
         assert!(c.frames >= 100, "{name}: {} frames", c.frames);
         // Measured, not the goal: over these frames the depth fits the fused
-        // model best at poses 4–25 px (median) from the motion-capture ones (README).
+        // model best at poses 4–25 px (median) from the motion-capture ones (docs/drift-refinement.md).
         // The scene around the object now flags nearly every such correction; 2–8
         // frames per region remain (in those the surfaces around agree with ICP that
         // the motion-capture pose is off). The bounds catch a regression from today.
@@ -222,7 +222,7 @@ fn the_tum_motion_capture_poses_agree_with_the_depth_to_millimetres_only() {
     };
     let sequence = Sequence::open(&path, &OpenOptions::default()).unwrap();
     // Each sampled frame's depth reprojected into the frame `gap` later with the
-    // motion-capture poses (the README quotes these two medians).
+    // motion-capture poses (docs/benchmarks.md quotes these two medians).
     let mut medians_mm = Vec::new();
     for gap in [1, 10] {
         let mut medians = Vec::new();
@@ -357,8 +357,7 @@ fn a_correction_the_scene_around_does_not_bear_out_is_flagged() {
 /// the depth alone (`trajectory_offset_s`: 16.9 ms early) with the model fused there: the
 /// depth agrees with them better, and ICP corrects far fewer frames without a flag than
 /// at the recorded timestamps (5 moved by more than a pixel and 5 made worse, against 14
-/// and 19; a throwaway sweep of fixed offsets gave the fewest between 16 and 18 ms
-/// early).
+/// and 19; fixed offsets between 16 and 18 ms early give the fewest).
 #[test]
 fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     let Some(path) = common::shared_data("tum-fr1-rpy-first200") else {
@@ -405,9 +404,8 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     );
     // What the depth can say about the frames ICP still moves. The depth of the frames
     // around each, at their motion-capture poses, fits the frame's depth better at its
-    // motion-capture pose than at ICP's (session 20: 14 of 14 at the recorded timestamps,
-    // 5 of 5 at the estimated offset): ICP's move is not one its neighbours' reference
-    // poses share.
+    // motion-capture pose than at ICP's (14 of 14 at the recorded timestamps, 5 of 5 at
+    // the estimated offset): ICP's move is not one its neighbours' reference poses share.
     for (moved, _, with_reference) in [recorded, estimated] {
         assert!(
             with_reference * 10 >= moved * 9,
@@ -416,8 +414,7 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
     }
     // But where ICP moves frames a few apart, it moves them together: two such frames'
     // depth agrees at both of ICP's poses about as well as at both reference poses, and
-    // far worse with one of each (session 22: 50 mm against 51 and 106, summed over 8
-    // pairs). So these moves are a common offset of runs of frames, which the relative
+    // far worse with one of each (50 mm against 51 and 106, summed over 8 pairs). So these moves are a common offset of runs of frames, which the relative
     // poses the depth fixes cannot tell from an error the reference's poses share; only
     // the model, fused at those same poses, places them absolutely.
     println!("{pairs:?}");

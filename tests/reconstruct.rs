@@ -209,7 +209,7 @@ fn tracking_a_synthetic_loop_follows_its_true_trajectory() {
             error.max_m * 1e3
         );
         assert_eq!(error.pairs, frames);
-        // Issue 18's goal on synthetic sequences: 1 cm.
+        // The goal on synthetic sequences: 1 cm.
         assert!(error.rmse_m < 0.01 && error.max_m < 0.03, "{error:?}");
     }
 }
@@ -291,7 +291,7 @@ fn tracking_the_real_tum_frames_stays_near_the_motion_capture() {
     assert!(error.rmse_m < 0.02, "{error:?}");
 }
 
-/// Issue 18's end-to-end check: a synthetic recording with its reconstruction and
+/// End to end: a synthetic recording with its reconstruction and
 /// trajectory removed is reconstructed with tracking, its true keypoints are carried into
 /// the tracked world (the first camera's frame) by the first camera's true pose, and the
 /// export with ICP lands on the true labels.

@@ -304,7 +304,7 @@ fn icp_brings_drifted_real_poses_back_to_the_recorded_ones() {
     );
     let mesh = std::sync::Arc::new(mesh);
     // The default renders ICP's target at every pixel; `--icp-target-step 2` at one per
-    // 2×2, a little less accurately (the README quotes both lines).
+    // 2×2, a little less accurately (docs/export.md quotes both lines).
     for target_pixel_step in [1, 2] {
         let mut params = PipelineParams::default();
         params.icp.target_pixel_step = target_pixel_step;
@@ -344,9 +344,9 @@ fn icp_brings_drifted_real_poses_back_to_the_recorded_ones() {
             common::median(&before) * 1e3,
             t * 1e3
         );
-        // Before the halves of the region had to agree (issue 23) 48 frames were refined;
-        // the check now flags about half of them, where the desk's two halves, aligned on
-        // their own, disagree by more than half the correction (about 20 on this run).
+        // Of the 48 frames ICP corrects, the halves check flags about half, where the
+        // desk's two halves, aligned on their own, disagree by more than half the
+        // correction (about 20 are refined on this run).
         assert!(
             translations.len() >= 15,
             "{} frames refined",

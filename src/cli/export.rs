@@ -9,11 +9,11 @@ use crate::refine::RefineMethod;
 /// Options of a labelling run (shared by `--export` and `export`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExportArgs {
-    /// Output root: each sequence's labels go to OUT/<sequence folder name>
-    /// (default: <SEQ>/labels).
+    /// Output root: each sequence's labels go to DIR/SEQUENCE_FOLDER_NAME
+    /// (default: SEQ/labels).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Annotation file (default: <SEQ>/annotation.json).
+    /// Annotation file (default: SEQ/annotation.json).
     #[arg(long, value_name = "FILE")]
     pub annotation: Option<PathBuf>,
     /// Trajectory to use instead of the discovered one.
@@ -40,7 +40,7 @@ pub struct ExportArgs {
     )]
     pub formats: Vec<FormatChoice>,
     /// Render ICP's target with one pixel per N×N image pixels: 2 labels a dense mesh
-    /// about 1.5× as fast, a little less accurately (README, the labelling run).
+    /// about 1.5× as fast, a little less accurately (docs/export.md).
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=8))]
     pub icp_target_step: u32,
     /// Replace existing output folders.

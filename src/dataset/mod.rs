@@ -2,7 +2,7 @@
 //! (`kpa dataset`, and `kpa --export … --merge`). Each sequence's export is read back
 //! ([`source::ExportSource`]); its images get a split (whole sequences by a seeded draw or
 //! a list file; a single sequence by contiguous blocks with gaps, see
-//! [`crate::export::split`]); and [`write`] writes COCO, YOLO-pose, the hourglass
+//! [`crate::export::split`]); and [`mod@write`] writes COCO, YOLO-pose, the hourglass
 //! trainer's layout, BOP scenes and per-class shape models for the whole, with
 //! `splits.json`, `stats.json` and `summary.json`, atomically like an export.
 

@@ -56,7 +56,7 @@ pub enum ExportError {
         /// What is wrong, as `kpa info` says it.
         problems: String,
     },
-    /// Every annotated object was refused (see [`SequenceSummary::refused_objects`]).
+    /// Every annotated object was refused (see [`crate::export::summary::SequenceSummary::refused_objects`]).
     #[error("{}: no object can be labelled: {}; rename the keypoints (the window lists them), or pass --allow-unknown-keypoints to drop them", sequence.display(), reasons.join("; "))]
     NoLabelableObject {
         /// The sequence.

@@ -292,9 +292,9 @@ fn export_sequence(
         Ok(())
     };
     // Each chunk is labelled (on the worker pool, started from a scoped thread) while
-    // this thread writes the one before it, in frame order: the writes no longer leave
-    // the workers idle between chunks. (Writing on a pool worker instead, through
-    // rayon::join, made resident memory creep up by 5 MiB over 9000 frames.)
+    // this thread writes the one before it, in frame order, so the workers are not idle
+    // while a chunk is written. (Writing on a pool worker instead, through rayon::join,
+    // makes resident memory creep up by 5 MiB over 9000 frames.)
     let mut unwritten: Option<Vec<Result<LabelledFrame, FrameSkip>>> = None;
     for chunk in selected.chunks(CHUNK_FRAMES) {
         if observer.is_some_and(ExportObserver::cancelled) {

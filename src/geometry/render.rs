@@ -794,7 +794,7 @@ const LEAF_SIZE: usize = 8;
 const WINDOW_LEVEL: usize = 5;
 
 /// A reconstruction's triangles (or surfels) sorted along a Morton curve into a tree of
-/// world bounding boxes, built once per reconstruction: runs of [`LEAF_SIZE`] primitives
+/// world bounding boxes, built once per reconstruction: runs of `LEAF_SIZE` primitives
 /// at the bottom, each level above bounding pairs of the one below, up to one box.
 /// Rendering a window skips every cluster of 256 primitives whose box projects outside
 /// it, and draws the others nearest first, skipping those hidden by what is drawn

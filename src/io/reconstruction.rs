@@ -1,6 +1,6 @@
 //! Finding and reading a sequence's reconstruction, whatever its format.
 //!
-//! Rule when a folder holds several (documented in the README):
+//! Rule when a folder holds several (documented in docs/recordings.md):
 //! 1. the file named in `sequence.toml` (`reconstruction = "…"`);
 //! 2. otherwise meshes before surfel maps before point clouds (a mesh is what a user makes
 //!    from a surfel map to annotate on);

@@ -65,9 +65,9 @@ pub struct IcpParams {
     pub max_rmse_m: f64,
     /// A direction of the update with a strength below this is left as the trajectory has
     /// it (see [`crate::refine::degeneracy`]): 0.001 is a surface whose normals tilt about
-    /// 1.8° RMS along it. (0.01 froze directions the barrel and the crate constrain: their
-    /// medians grew by 0.17 and 0.03 px, and no real recording gained.) When no direction
-    /// reaches it, ICP fails.
+    /// 1.8° RMS along it. (0.01 freezes directions the barrel and the crate constrain:
+    /// their medians grow by 0.17 and 0.03 px, and no real recording gains.) When no
+    /// direction reaches it, ICP fails.
     pub min_direction_strength: f64,
     /// A correction that moves the keypoints by more than this, pixels, is checked by
     /// aligning each half of the measured points on its own (split across the points'

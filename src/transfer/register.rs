@@ -26,7 +26,7 @@ pub struct RegisterParams {
     /// Descriptor radius, voxels (Open3D's examples: 5).
     pub feature_radius_voxels: f64,
     /// Points whose descriptor is this close to a plane's are not matched
-    /// ([`salience`]).
+    /// ([`crate::transfer::features::salience`]).
     pub min_salience: f64,
     /// At most this many of the object's points are matched (spread over them).
     pub max_object_features: usize,

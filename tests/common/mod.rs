@@ -18,6 +18,10 @@ pub const SMALL_CAMERA: Intrinsics = Intrinsics {
 };
 
 /// `../shared/data/<name>` when the shared data is present; prints a notice otherwise.
+///
+/// # Panics
+/// With `KPA_REQUIRE_SHARED_DATA` set (as `.ci/run` sets it) when the data is absent, so
+/// that a run meant to measure the real recordings cannot pass without them.
 pub fn shared_data(name: &str) -> Option<PathBuf> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data")
@@ -25,6 +29,11 @@ pub fn shared_data(name: &str) -> Option<PathBuf> {
     if path.is_dir() {
         Some(path)
     } else {
+        assert!(
+            std::env::var_os("KPA_REQUIRE_SHARED_DATA").is_none(),
+            "{} is absent, and KPA_REQUIRE_SHARED_DATA asks for the shared recordings",
+            path.display()
+        );
         println!(
             "SKIPPED: {} is absent (the shared recordings live beside the repository)",
             path.display()

@@ -211,6 +211,22 @@ fn layout_of(length: usize, options: &YoloOptions) -> Option<(usize, usize, usiz
 /// A label file's image, when found, and the image size (width, height), pixels.
 type ImageOfLabels = (Option<PathBuf>, (u32, u32));
 
+/// The images folder that Ultralytics pairs with a labels folder: the path with its last
+/// `labels` component replaced by `images`.
+fn images_folder_of(labels_folder: &Path) -> Option<PathBuf> {
+    let components: Vec<_> = labels_folder.components().collect();
+    let last_labels = components.iter().rposition(|c| c.as_os_str() == "labels")?;
+    let mut images = PathBuf::new();
+    for (i, component) in components.iter().enumerate() {
+        if i == last_labels {
+            images.push("images");
+        } else {
+            images.push(component);
+        }
+    }
+    Some(images)
+}
+
 /// The image of a label file and its size.
 fn image_of(label: &Path, options: &YoloOptions) -> Result<ImageOfLabels, DetectionsError> {
     let stem = label.file_stem().unwrap_or_default();
@@ -219,6 +235,11 @@ fn image_of(label: &Path, options: &YoloOptions) -> Result<ImageOfLabels, Detect
     if let Some(images) = &options.images {
         folders.push(images.clone());
     } else {
+        // Ultralytics' own rule: a dataset's `…/labels/<split>/` belongs to
+        // `…/images/<split>/`.
+        if let Some(images) = images_folder_of(labels_folder) {
+            folders.push(images);
+        }
         if let Some(parent) = labels_folder.parent() {
             folders.push(parent.to_owned());
             folders.push(parent.join("images"));
@@ -255,5 +276,24 @@ fn image_of(label: &Path, options: &YoloOptions) -> Result<ImageOfLabels, Detect
                     .join(", ")
             ),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::images_folder_of;
+    use std::path::{Path, PathBuf};
+
+    #[test]
+    fn a_labels_folder_pairs_with_the_images_folder_ultralytics_reads() {
+        assert_eq!(
+            images_folder_of(Path::new("ds/yolo/labels/val")),
+            Some(PathBuf::from("ds/yolo/images/val"))
+        );
+        assert_eq!(
+            images_folder_of(Path::new("labels/run/labels")),
+            Some(PathBuf::from("labels/run/images"))
+        );
+        assert_eq!(images_folder_of(Path::new("predict/out")), None);
     }
 }
