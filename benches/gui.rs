@@ -5,7 +5,10 @@
 //! surfel map; whether every drag event turned the camera; picking latency on the BVH;
 //! and scrubbing a 640×480 recording with the frame worker alone (the real window's
 //! scrubbing, end to end, is `benches/window.rs`'s). `cargo bench --bench gui`.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::time::{Duration, Instant};
 
@@ -25,7 +28,10 @@ fn median(mut values: Vec<f64>) -> f64 {
     values[values.len() / 2]
 }
 
-#[allow(clippy::too_many_lines)] // The bench's rows, measured in turn on one window.
+#[expect(
+    clippy::too_many_lines,
+    reason = "The bench's rows, measured in turn on one window."
+)]
 fn main() {
     let dir = std::env::temp_dir().join(format!("kpa-gui-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

@@ -8,7 +8,10 @@
 //! frame before is on screen).
 //!
 //! Needs an X display: `xvfb-run -a -s "-screen 0 1600x1000x24" cargo bench --bench window`.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

@@ -17,7 +17,7 @@
 //! - [`pose`]: 6-DoF pose from detected keypoints with a deformable shape model;
 //! - [`pipeline`]: one frame in, labels out, for the export, the window and the review;
 //! - [`refine`]: drift refinement: jump-edge, FPFH, ICP;
-//! - [`colour_image`]: labels moved from the depth image's time to the colour image's;
+
 //! - [`trajectory_clock`]: the trajectory's clock offset, estimated from the depth;
 //! - [`synth`]: synthetic recordings with ground truth independent of the renderer;
 //! - [`geometry`]: normals, the CPU renderer, visibility, snapping;
@@ -27,7 +27,6 @@
 //! Nothing in the library needs a display or a GPU.
 
 pub mod cli;
-pub mod colour_image;
 pub mod dataset;
 pub mod export;
 pub mod geometry;

@@ -1,6 +1,9 @@
 //! Bad input gets a clear error naming the file and the problem, never a panic and never
 //! a silently wrong label (each case from the review of about 400 faults).
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

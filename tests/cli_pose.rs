@@ -1,7 +1,9 @@
 //! `kpa pose` and `kpa shape-model` as a user runs them: on the exported labels of a
 //! bundled sample the estimator recovers the poses the export wrote in BOP form.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::path::Path;
 use std::process::Command;

@@ -2,8 +2,10 @@
 //! COCO results lists, with several classes and several objects per image, classes mapped
 //! to shape models by the detector's dataset, wrong detections reported as outliers, and
 //! `--draw`. Truth: poses chosen by the test and projected by the test itself.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::fmt::Write as _;
 use std::path::Path;

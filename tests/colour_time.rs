@@ -2,21 +2,23 @@
 //! the depth image (a Kinect v1 up to 15 ms apart): `kpa synth` renders its colour image
 //! where the camera is then, with ray-cast truth there, and the export's labels must
 //! match that truth, not the depth image's pose.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 
 use std::path::Path;
 use std::sync::Arc;
 
-use kpa::colour_image::move_to_colour_image;
 use kpa::geometry::render::Renderer;
 use kpa::io::annotation::read_annotation;
 use kpa::io::class_schema::ClassLibrary;
 use kpa::io::coco::{CocoDataset, CocoVisibility, read_coco};
 use kpa::io::sequence::{OpenOptions, Sequence};
 use kpa::model::labels::ObjectLabel;
+use kpa::pipeline::colour_image::move_to_colour_image;
 use kpa::pipeline::{LabellingScene, PipelineParams, label_frame};
 use kpa::refine::RefineMethod;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};

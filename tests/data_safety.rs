@@ -3,7 +3,10 @@
 //! leaves the old or the new labels whole, and the next run cleans up after it), never
 //! writes one output from two runs at once, and keeps the old labels when a run labels
 //! nothing or fails.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

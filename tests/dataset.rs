@@ -1,8 +1,10 @@
 //! Many sequences' exports merged into one dataset (`kpa dataset`, `--merge`): unique ids,
 //! every image in exactly one split, no sequence in two, the files as their trainers read
 //! them, blocks with gaps for one sequence, and the split list file's errors.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};

@@ -1,10 +1,12 @@
 //! The headless labelling run end to end on the bundled samples: every format checked
 //! against its spec and the ground truth, byte-identical output for any thread count,
 //! and outputs that are never half-written or silently replaced.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 // COCO and YOLO visibility flags are the integers 0, 1, 2 stored as numbers.
-#![allow(clippy::float_cmp)]
+#![expect(clippy::float_cmp, reason = "exact values are compared on purpose")]
 
 mod common;
 
@@ -54,7 +56,10 @@ fn tree(folder: &Path) -> BTreeMap<String, Vec<u8>> {
 }
 
 #[test]
-#[allow(clippy::too_many_lines)] // One export, every format checked in turn against its spec.
+#[expect(
+    clippy::too_many_lines,
+    reason = "One export, every format checked in turn against its spec."
+)]
 fn every_format_matches_its_spec_and_the_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
     let sequence = sample(dir.path(), "crate-mesh");

@@ -1,11 +1,14 @@
 //! Every frame the export passes over is counted under the reason it was passed over,
 //! in the summary line and in `summary.json`.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 
 use kpa::export::run::{ExportError, ExportOptions, export_sequences};
-use kpa::export::skip::SkipReason;
+use kpa::pipeline::skip::SkipReason;
 
 /// Frame `index`'s line of a TUM list or trajectory (comments skipped).
 fn data_line(text: &str, index: usize) -> &str {

@@ -1,6 +1,4 @@
 //! The 7-Scenes / 3DMatch frame layout: numbered files, per-frame 4×4 poses, 3×3 intrinsics.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 mod common;
 

@@ -3,7 +3,10 @@
 //! the bundled crate sample. Two wgpu image snapshots (lavapipe on machines without a
 //! GPU) pin down what the views look like.
 #![cfg(feature = "gui")]
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 
@@ -293,7 +296,7 @@ fn the_frame_view_shows_the_pipelines_labels_and_skip_is_one_click() {
             Some(&depth),
             RefineMethod::Icp,
         );
-        kpa::colour_image::move_to_colour_image(
+        kpa::pipeline::colour_image::move_to_colour_image(
             &opened.scene,
             &mut renderer,
             &mut expected,

@@ -2,8 +2,10 @@
 //! stays put, and started from a seeded drift it never ends farther from the known pose's
 //! labels than the drifted projection. On the real recordings in ../shared/data (objects
 //! of several shapes, flat ones face-on among them) and on `kpa synth` sequences.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 #[path = "common/real_regions.rs"]

@@ -2,7 +2,10 @@
 //! from it (keypoint names not in the class's schema, a name placed twice, a schema
 //! keypoint left unplaced) is reported by `kpa info`, and the export refuses such an
 //! object by name (the others go on) unless asked to drop the keypoints.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

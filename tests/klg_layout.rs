@@ -1,6 +1,8 @@
 //! ElasticFusion `.klg` logs: both depth encodings, every image encoding, damage.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

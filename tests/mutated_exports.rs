@@ -3,7 +3,10 @@
 //! export turns a panic into an error of its own kind, which must never appear), and when
 //! the export succeeds every label it wrote must refer to a readable frame of the size it
 //! states.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

@@ -1,8 +1,10 @@
 //! Property tests: every parser, fed real and written files mutated in seeded random ways
 //! (bit flips, overwritten ranges, boundary values in length fields, truncation, spliced
 //! chunks, hostile numbers in text), returns a value or an error and never panics.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

@@ -1,7 +1,5 @@
 //! PLY in every encoding and type, ElasticFusion surfel maps byte for byte, OBJ, and the
 //! reconstruction choice rule.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use std::fmt::Write as _;
 use std::path::Path;

@@ -1,8 +1,6 @@
 //! The pose estimator: exact recovery from noise-free keypoints (weak and full
 //! perspective), recovery of known shape coefficients, shape models from instances, the
 //! `.dat` layout, and why confidence weights matter.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use glam::DVec3;
 use kpa::model::Intrinsics;

@@ -2,8 +2,6 @@
 //! confidence, so only the geometry can tell), the pose comes back exactly and the outliers
 //! are named; with none, nothing is called an outlier; with Gaussian noise beside wrong
 //! detections, the right keypoints are not called wrong.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use kpa::model::Intrinsics;
 use kpa::pose::weak_perspective::FitParams;

@@ -1,7 +1,6 @@
 //! `kpa project`: a folder of sequences read as a project, each sequence's state from its
 //! annotation and its labels, as a user sees them after annotating, skipping, exporting
 //! and editing again.
-#![allow(clippy::unwrap_used)]
 
 mod common;
 

@@ -1,7 +1,5 @@
 //! The real RealSense recording in ../shared/data/apc-tabletop-realsense: 7-Scenes layout,
 //! 50 frames with poses, a 3×3 intrinsics file and a double-precision TSDF mesh.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 mod common;
 

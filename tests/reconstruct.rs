@@ -2,8 +2,10 @@
 //! lands on the true surface (parry's point projection onto the scene's true triangles,
 //! not kpa's own code), the sequence then opens with it, and existing files are never
 //! overwritten without --force.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

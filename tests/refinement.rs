@@ -1,7 +1,9 @@
 //! Drift refinement against known truth: ICP on exact and noisy depth, jump-edge on a
 //! silhouette, the accuracy targets on a synthetic sequence, and ICP on the real recording.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 
@@ -80,7 +82,7 @@ fn icp_recovers_a_known_perturbation_of_exact_depth() {
     for (axis, degrees, shift) in [
         (DVec3::Y, 1.0, DVec3::new(0.015, -0.01, 0.01)),
         (
-            DVec3::new(1.0, 1.0, 0.0).normalize(),
+            DVec3::new(1.0, 1.0, 0.0).normalize_or_zero(),
             -1.5,
             DVec3::new(-0.02, 0.0, 0.015),
         ),

@@ -1,7 +1,5 @@
 //! The z-buffer renderer against independent truth: parry's BVH ray casting on the same
 //! mesh, and brute-force ray/disc intersection for surfel maps.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use glam::{DAffine3, DVec3, Vec3};
 use kpa::geometry::render::{NO_FACE, PixelWindow, RenderOutputs, render};
@@ -260,7 +258,7 @@ fn rendered_surfels_match_brute_force_ray_disc_intersection() {
                 rng.random_range(-1.0..1.0),
                 rng.random_range(-1.0..1.0),
             )
-            .normalize()
+            .normalize_or_zero()
         })
         .collect();
     let radii: Vec<f32> = (0..count).map(|_| rng.random_range(0.01..0.05)).collect();

@@ -1,7 +1,5 @@
 //! `kpa review` against a reference with known click noise: the reported statistics equal
 //! an independent computation, and match the noise they were made with.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use std::process::Command;
 
@@ -9,7 +7,10 @@ use kpa::io::coco::{read_coco, write_coco};
 use kpa::synth::random::{normal, stream};
 
 #[test]
-#[allow(clippy::too_many_lines)] // One review, every statistic recomputed in turn.
+#[expect(
+    clippy::too_many_lines,
+    reason = "One review, every statistic recomputed in turn."
+)]
 fn review_statistics_match_an_independent_computation_on_known_noise() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("labels");

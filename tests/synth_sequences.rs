@@ -1,9 +1,10 @@
 //! `kpa synth` sequences: deterministic, loadable, and their ground truth is what kpa's
 //! projection reproduces from the files.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 // COCO visibility flags are the integers 0, 1, 2 stored as JSON numbers: exact compares.
-#![allow(clippy::float_cmp)]
 
 mod common;
 

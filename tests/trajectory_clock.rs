@@ -3,7 +3,10 @@
 //! images alone. The synthetic truth is a trajectory re-stamped by a known offset; the
 //! real case is the shared TUM fr1/rpy frames, whose motion-capture poses fit their depth
 //! best about 17 ms early.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

@@ -1,12 +1,14 @@
 //! `kpa transfer`: an object's keypoints carried from one scene to others holding the same
 //! object instance (another table grain, other clutter, the object turned, the world frame
 //! anywhere), compared with the true keypoints of the other scene.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 #[path = "common/real_regions.rs"]
-#[allow(dead_code)]
+#[expect(dead_code, reason = "this test uses some of the regions")]
 mod real_regions;
 
 use std::fmt::Write as _;
@@ -146,7 +148,7 @@ fn spread_triple(points: &[DVec3]) -> [usize; 3] {
     };
     let a = 0;
     let b = far(&|p| p.distance(points[a]));
-    let axis = (points[b] - points[a]).normalize();
+    let axis = (points[b] - points[a]).normalize_or_zero();
     let c = far(&|p| (p - points[a]).reject_from_normalized(axis).length());
     [a, b, c]
 }
@@ -260,7 +262,7 @@ fn three_clicked_point_pairs_place_the_symmetric_objects_the_search_leaves_unsur
         // A third click 15 cm off, away from the others: no rigid motion fits all three.
         let centre = (here_clicked[0] + here_clicked[1] + here_clicked[2]) / 3.0;
         let mut astray = here_clicked.clone();
-        let outward = (astray[2] - centre).normalize();
+        let outward = (astray[2] - centre).normalize_or_zero();
         astray[2] += outward * 0.15;
         let refused = place_by_points(&from, &object, &to, &there_clicked, &astray, &params);
         assert!(

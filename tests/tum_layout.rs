@@ -1,6 +1,8 @@
 //! The TUM RGB-D layout: lists, association, trajectories, calibration, overrides.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 mod common;
 

@@ -1,6 +1,4 @@
 //! Every visibility reason, each by a constructed case with an obvious answer.
-// Helpers in test files unwrap on purpose: an unexpected error must fail the test loudly.
-#![allow(clippy::unwrap_used)]
 
 use glam::{DAffine3, DVec3};
 use kpa::geometry::render::{PixelWindow, RenderOutputs, render};
@@ -70,7 +68,7 @@ const TOP_FRONT_LEFT: DVec3 = DVec3::new(-0.10, -0.075, 0.15);
 #[test]
 fn a_corner_facing_the_camera_is_visible_at_its_exact_projection() {
     let case = Case::front();
-    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize();
+    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize_or_zero();
     let label = case.label(TOP_FRONT_LEFT, normal, None);
     assert_eq!(label.visibility, Visibility::Visible);
     let in_camera = case
@@ -98,7 +96,7 @@ fn the_back_corner_is_occluded_by_the_model_before_the_normal_test() {
     let bottom_back_left = DVec3::new(-0.10, 0.075, 0.0);
     let label = case.label(
         bottom_back_left,
-        DVec3::new(-1.0, 1.0, -1.0).normalize(),
+        DVec3::new(-1.0, 1.0, -1.0).normalize_or_zero(),
         None,
     );
     assert_eq!(label.visibility, Visibility::OccludedByModel);
@@ -122,7 +120,7 @@ fn a_surface_seen_edge_on_is_occluded_by_its_normal() {
 #[test]
 fn measured_depth_in_front_means_an_unmodelled_occluder_and_noise_does_not() {
     let case = Case::front();
-    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize();
+    let normal = DVec3::new(-1.0, -1.0, 1.0).normalize_or_zero();
     let depth = case
         .world_from_camera
         .inverse()
@@ -233,7 +231,7 @@ fn a_disc_of_the_keypoints_own_surface_in_front_of_it_does_not_hide_it() {
         normals: None,
         colors: None,
     };
-    let towards_camera = DVec3::new(0.0, -1.0, 1.0).normalize();
+    let towards_camera = DVec3::new(0.0, -1.0, 1.0).normalize_or_zero();
     let label = |own_surfels: Vec<u32>, normal: DVec3| {
         let keypoint = PreparedKeypoint {
             position_m,
@@ -306,7 +304,7 @@ fn on_a_surfel_map_an_occluder_the_sensor_does_not_see_does_not_hide_the_keypoin
     let label = |discs_overhang: bool, measured: Option<&kpa::model::DepthImage>| {
         let keypoint = PreparedKeypoint {
             position_m,
-            normal: DVec3::new(0.0, -1.0, 1.0).normalize(),
+            normal: DVec3::new(0.0, -1.0, 1.0).normalize_or_zero(),
             directions: Vec::new(),
             annotated_normal: None,
             own_surfels: Vec::new(),
@@ -338,7 +336,7 @@ fn on_a_surfel_map_an_occluder_the_sensor_does_not_see_does_not_hide_the_keypoin
     // And the rule can be turned off.
     let keypoint = PreparedKeypoint {
         position_m,
-        normal: DVec3::new(0.0, -1.0, 1.0).normalize(),
+        normal: DVec3::new(0.0, -1.0, 1.0).normalize_or_zero(),
         directions: Vec::new(),
         annotated_normal: None,
         own_surfels: Vec::new(),

@@ -3,7 +3,10 @@
 //! class, seen from a camera loop that shows each from some views and hides it in
 //! others, on meshes and surfel maps; and with normals as a click near a corner would
 //! leave them.
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::path::Path;
 
@@ -102,9 +105,15 @@ fn move_like_clicks(folder: &Path) {
         let [a, b, c] = face;
         let centroid = (a + b + c) / 3.0;
         let step = (centroid - p).length().min(0.01) * 0.99;
-        let moved = p + (centroid - p).normalize() * step;
+        let moved = p + (centroid - p).normalize_or_zero() * step;
         keypoint.position_m = moved.as_dvec3().to_array();
-        keypoint.normal = Some((b - a).cross(c - a).normalize().as_dvec3().to_array());
+        keypoint.normal = Some(
+            (b - a)
+                .cross(c - a)
+                .normalize_or_zero()
+                .as_dvec3()
+                .to_array(),
+        );
     }
     kpa::io::annotation::write_annotation(&path, &annotation).unwrap();
 }

@@ -2,7 +2,10 @@
 //! machines without a GPU), shows the sample and writes a PNG of the window. Skipped,
 //! with a printed line, where Xvfb is not installed.
 #![cfg(feature = "gui")]
-#![allow(clippy::unwrap_used)]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a test fails loudly on an unexpected error"
+)]
 
 use std::path::Path;
 use std::process::{Command, Stdio};

@@ -123,28 +123,6 @@ pub(crate) fn check_keypoint_lists(
     Ok(annotation)
 }
 
-/// The labels refer to the frame's colour image: it must be readable and of the depth
-/// images' size (read from its header, not decoded).
-pub(crate) fn check_colour_image(
-    path: &Path,
-    intrinsics: &crate::model::Intrinsics,
-) -> Result<(), String> {
-    let (width, height) = image::ImageReader::open(path)
-        .and_then(image::ImageReader::with_guessed_format)
-        .map_err(|e| format!("{}: {e}", path.display()))?
-        .into_dimensions()
-        .map_err(|e| format!("{}: unreadable image header: {e}", path.display()))?;
-    if (width, height) != (intrinsics.width_px, intrinsics.height_px) {
-        return Err(format!(
-            "{}: the colour image is {width}×{height} px, the depth images {}×{} px",
-            path.display(),
-            intrinsics.width_px,
-            intrinsics.height_px
-        ));
-    }
-    Ok(())
-}
-
 /// Notes the input's errors in the summary; labels made with fallback intrinsics would be
 /// wrong, so what `kpa info` reports about them stops the export.
 pub(crate) fn check_input(

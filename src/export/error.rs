@@ -2,11 +2,11 @@
 
 use std::path::PathBuf;
 
-use crate::export::skip::SkipCounts;
 use crate::export::staging::StagingError;
 use crate::export::summary::describe_skips;
 use crate::export::writer::WriteError;
 use crate::pipeline::OpenError;
+use crate::pipeline::skip::SkipCounts;
 
 /// A sequence could not be exported.
 #[derive(Debug, thiserror::Error)]

@@ -13,7 +13,6 @@ pub mod layout;
 pub mod progress;
 pub mod run;
 pub mod shape_models;
-pub mod skip;
 pub mod split;
 pub mod staging;
 pub mod streamed;

@@ -5,12 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
-use crate::colour_image::move_to_colour_image;
 use crate::export::checks::{
-    check_colour_image, check_input, check_instance_files, check_keypoint_lists,
-    check_output_location, resolved,
+    check_input, check_instance_files, check_keypoint_lists, check_output_location, resolved,
 };
 pub use crate::export::error::ExportError;
 use crate::export::format::Formats;
@@ -19,19 +15,20 @@ use crate::export::frame::{
 };
 use crate::export::layout::ClassLayout;
 use crate::export::progress::Progress;
-use crate::export::skip::{FrameSkip, SkipCounts, SkipReason};
 use crate::export::staging::Staging;
 pub use crate::export::summary::{SequenceSummary, describe_skips};
 use crate::export::writer::{
     FrameSplits, LabelWriter, WriteError, WriterSetup, create_dir, finish_writers, open_writers,
 };
-use crate::geometry::render::Renderer;
 use crate::io::annotation::{ANNOTATION_FILE, read_annotation};
 use crate::io::class_schema::ClassLibrary;
-use crate::io::sequence::{FrameUnusable, ImageSource, OpenOptions, Sequence};
+use crate::io::sequence::{OpenOptions, Sequence};
 use crate::model::annotation::Annotation;
+use crate::pipeline::run::{ColourImage, FrameLabels, FrameOutcome, label_frames, select_frames};
+use crate::pipeline::setup::LabellingSetup;
+use crate::pipeline::skip::FrameSkip;
 use crate::pipeline::{
-    LabellingScene, OpenError, OpenedSequence, PipelineParams, WARM_RUN_FRAMES, WarmStarts,
+    LabellingScene, OpenError, OpenedSequence, PipelineParams, WARM_RUN_FRAMES,
     prepare_for_labelling,
 };
 use crate::refine::RefineMethod;
@@ -222,16 +219,22 @@ fn export_sequence(
         ..Default::default()
     };
     let OpenedSequence {
-        sequence, scene, ..
+        sequence,
+        scene,
+        annotation,
     } = prepare_for_labelling(root, annotation, &open_options, library, options.params)?;
+    summary.setup = Some(LabellingSetup::new(
+        &sequence,
+        &annotation_path(root, options),
+        annotation,
+        library,
+        options.refine,
+        options.every,
+        options.params,
+    ));
     summary.frames = sequence.frames.len();
     check_input(root, &sequence, &mut summary)?;
-    // A trajectory on another clock puts every label where the camera was a moment off;
-    // the estimate reads a few dozen depth images. One that cannot be made says nothing.
-    summary.clock_warning = estimate_trajectory_offset(&sequence, &ClockParams::default())
-        .ok()
-        .flatten()
-        .and_then(|estimate| estimate.advice());
+    summary.clock_warning = clock_warning(&sequence);
     check_instance_files(root, &scene.objects)?;
     let absolute_destination =
         std::path::absolute(&destination).unwrap_or_else(|_| destination.clone());
@@ -240,8 +243,9 @@ fn export_sequence(
         destination: &absolute_destination,
         sequence_root: root,
     };
-    let every = options.every.max(1);
-    let selected = select_frames(&sequence, every, &mut summary.skipped);
+    let selection = select_frames(&sequence, options.every);
+    summary.skipped = selection.skipped;
+    let selected = selection.frames;
     let splits = FrameSplits::for_export(selected.clone());
     let setup = WriterSetup {
         paths,
@@ -342,6 +346,16 @@ fn export_sequence(
     Ok(summary)
 }
 
+/// What the trajectory's clock looks like: a trajectory on another clock puts every label
+/// where the camera was a moment off. The estimate reads a few dozen depth images; one
+/// that cannot be made says nothing.
+fn clock_warning(sequence: &Sequence) -> Option<String> {
+    estimate_trajectory_offset(sequence, &ClockParams::default())
+        .ok()
+        .flatten()
+        .and_then(|estimate| estimate.advice())
+}
+
 /// Writes the image of a frame without an image file (a `.klg` log) to `images/`, then
 /// hands the frame's records to every writer.
 fn add_frame(
@@ -377,33 +391,6 @@ fn add_frame(
     Ok(())
 }
 
-/// The frames to label (every `every`-th); those that cannot be are counted in `skipped`.
-fn select_frames(sequence: &Sequence, every: usize, skipped: &mut SkipCounts) -> Vec<usize> {
-    let mut selected = Vec::new();
-    for (index, frame) in sequence.frames.iter().enumerate() {
-        if index % every != 0 {
-            continue;
-        }
-        let reason = if let Some(unusable) = &frame.unusable {
-            Some(match unusable {
-                FrameUnusable::MissingFile(_) => SkipReason::MissingImage,
-                FrameUnusable::UnreadableDepth(_) => SkipReason::UnreadableDepth,
-            })
-        } else if frame.world_from_camera.is_none() {
-            Some(SkipReason::NoPose)
-        } else if frame.rgb.is_none() {
-            Some(SkipReason::NoColourImage)
-        } else {
-            None
-        };
-        match reason {
-            Some(reason) => *skipped.entry(reason).or_default() += 1,
-            None => selected.push(index),
-        }
-    }
-    selected
-}
-
 /// Where extracted images appear, as a path relative to the sequence folder when the
 /// output lies inside it (the default), absolute otherwise.
 fn extracted_prefix(root: &Path, absolute_destination: &Path) -> String {
@@ -418,11 +405,10 @@ fn extracted_prefix(root: &Path, absolute_destination: &Path) -> String {
     }
 }
 
-/// Decodes and labels frame `index`; frames of a `.klg` log have no image file, so their
-/// colour image comes along to be written as `images/<frame>.png` in the output.
-/// Labels the frames `chunk` of `sequence`: runs of [`WARM_RUN_FRAMES`] frames in order
-/// (each starting ICP from the frame before), the runs in parallel. Chunks are a whole
-/// number of runs, so a run begins at the same frames whatever the number of threads.
+/// Labels the frames `chunk` of `sequence` (a whole number of the run's runs of
+/// [`WARM_RUN_FRAMES`] frames: see [`crate::pipeline::run`]) as the export writes them.
+/// Frames of a `.klg` log have no image file, so their colour image comes along, to be
+/// written as `images/<frame>.png` in the output.
 fn label_chunk(
     sequence: &Sequence,
     scene: &LabellingScene,
@@ -430,83 +416,38 @@ fn label_chunk(
     refine: RefineMethod,
     extracted_prefix: &str,
 ) -> Vec<Result<LabelledFrame, FrameSkip>> {
-    let runs: Vec<Vec<Result<LabelledFrame, FrameSkip>>> = chunk
-        .par_chunks(WARM_RUN_FRAMES)
-        .map_init(Renderer::new, |renderer, run| {
-            let mut warm = WarmStarts::new();
-            run.iter()
-                .map(|&index| {
-                    let labelled = label_sequence_frame(
-                        sequence,
-                        scene,
-                        renderer,
-                        &mut warm,
-                        index,
-                        refine,
-                        extracted_prefix,
-                    );
-                    if labelled.is_err() {
-                        warm.clear();
-                    }
-                    labelled
-                })
-                .collect()
+    label_frames(sequence, scene, chunk, refine)
+        .into_iter()
+        .map(|outcome| match outcome {
+            FrameOutcome::Labelled(labels) => {
+                Ok(labelled_frame(sequence, labels, extracted_prefix))
+            }
+            FrameOutcome::Skipped(skip) => Err(skip),
         })
-        .collect();
-    runs.into_iter().flatten().collect()
+        .collect()
 }
 
-fn label_sequence_frame(
+/// A frame's labels with what the writers need of the frame.
+fn labelled_frame(
     sequence: &Sequence,
-    scene: &LabellingScene,
-    renderer: &mut Renderer,
-    warm: &mut WarmStarts,
-    index: usize,
-    refine: RefineMethod,
+    labels: FrameLabels,
     extracted_prefix: &str,
-) -> Result<LabelledFrame, FrameSkip> {
-    let skip = |reason: SkipReason, detail: String| FrameSkip { reason, detail };
+) -> LabelledFrame {
+    let FrameLabels {
+        frame: index,
+        world_from_camera,
+        objects,
+        colour,
+    } = labels;
     let frame = &sequence.frames[index];
-    let measured = sequence
-        .load_depth(index)
-        .map_err(|e| skip(SkipReason::UnreadableDepth, e.to_string()))?;
-    let world_from_camera = frame
-        .world_from_camera
-        .ok_or_else(|| skip(SkipReason::NoPose, format!("frame {index}: no pose")))?;
-    let mut objects =
-        warm.label_frame(scene, renderer, &world_from_camera, Some(&measured), refine);
-    // Labels are written for the colour image, which may have been taken at another time.
-    move_to_colour_image(
-        scene,
-        renderer,
-        &mut objects,
-        &world_from_camera,
-        &frame.colour_from_depth_camera,
-    );
-    // Frames of a .klg log have no image file: the export writes one, as
-    // `images/<frame>.png` in the output folder.
-    let (rgb, extracted) = match &frame.rgb {
-        Some(ImageSource::File(path)) => {
-            check_colour_image(&sequence.root.join(path), &scene.intrinsics)
-                .map_err(|detail| skip(SkipReason::UnreadableColour, detail))?;
-            (path.to_string_lossy().into_owned(), None)
-        }
-        Some(ImageSource::Klg(_)) => {
-            let image = sequence
-                .load_rgb(index)
-                .map_err(|e| skip(SkipReason::UnreadableColour, e.to_string()))?
-                .ok_or_else(|| {
-                    skip(
-                        SkipReason::NoColourImage,
-                        format!("frame {index}: no colour image"),
-                    )
-                })?;
-            let name = format!("{}/{}", extracted_prefix, extracted_image_name(index));
-            (name, Some(image))
-        }
-        None => (String::new(), None),
+    let (rgb, extracted) = match colour {
+        ColourImage::File(path) => (path.to_string_lossy().into_owned(), None),
+        ColourImage::Decoded(image) => (
+            format!("{}/{}", extracted_prefix, extracted_image_name(index)),
+            Some(image),
+        ),
     };
-    Ok(LabelledFrame {
+    LabelledFrame {
         frame: index,
         image_id: index as u64 + 1,
         rgb,
@@ -516,18 +457,22 @@ fn label_sequence_frame(
         colour_from_depth_camera: crate::model::pose::pose_to_rows(&frame.colour_from_depth_camera),
         objects,
         extracted,
-    })
-}
-
-/// The test hook of [`PANIC_HOOK_VARIABLE`] (debug builds only): a bug in one sequence
-/// must not stop the others.
-fn panic_if_asked(root: &Path) {
-    if cfg!(debug_assertions)
-        && std::env::var_os(PANIC_HOOK_VARIABLE).is_some_and(|v| Path::new(&v) == root)
-    {
-        panic!("{PANIC_HOOK_VARIABLE} asked for a panic");
     }
 }
+
+/// The test hook of [`PANIC_HOOK_VARIABLE`]: a bug in one sequence must not stop the
+/// others. Release builds have no such hook.
+#[cfg(debug_assertions)]
+fn panic_if_asked(root: &Path) {
+    assert!(
+        std::env::var_os(PANIC_HOOK_VARIABLE).is_none_or(|v| Path::new(&v) != root),
+        "{PANIC_HOOK_VARIABLE} asked for a panic"
+    );
+}
+
+/// Release builds have no test hook.
+#[cfg(not(debug_assertions))]
+fn panic_if_asked(_root: &Path) {}
 
 /// Why an annotation marked skipped passes its sequence over, in words.
 fn skip_words(annotation: &Annotation) -> String {

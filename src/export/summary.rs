@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::export::skip::{SkipCounts, serialize_counts};
+use crate::pipeline::skip::{SkipCounts, serialize_counts};
 
 /// What a run did with one sequence.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -47,6 +47,10 @@ pub struct SequenceSummary {
     pub flagged: usize,
     /// Mean ICP fitness of the refined object-frames.
     pub mean_fitness: Option<f64>,
+    /// What the sequence was labelled with, so that a review of the labels labels as the
+    /// run did (`None` for a sequence passed over).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub setup: Option<crate::pipeline::setup::LabellingSetup>,
     /// Frames per second of the labelling (not written to `summary.json`, which must not
     /// depend on the machine).
     #[serde(skip)]
@@ -75,6 +79,7 @@ impl SequenceSummary {
             clock_warning: None,
             flagged: 0,
             mean_fitness: None,
+            setup: None,
             frames_per_second: 0.0,
         }
     }

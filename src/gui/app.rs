@@ -603,7 +603,6 @@ impl KpaApp {
 
     /// Applies one command: the only place the document, the selection, the frame shown
     /// and the jobs change.
-    #[allow(clippy::too_many_lines)] // One arm per command reads best as one match.
     fn apply(&mut self, ctx: &egui::Context, command: Command) {
         match command {
             Command::Open(path) => self.open(ctx, &path),
@@ -685,7 +684,10 @@ impl KpaApp {
 
 /// Applies a command that acts on the open sequence; returns the tab to show, when it
 /// asks for one.
-#[allow(clippy::too_many_lines)] // One arm per command reads best as one match.
+#[expect(
+    clippy::too_many_lines,
+    reason = "One arm per command reads best as one match."
+)]
 fn apply_to_session(
     session: &mut Session,
     library: &ClassLibrary,

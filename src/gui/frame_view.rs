@@ -12,13 +12,13 @@ use std::time::Instant;
 
 use egui::{Color32, Pos2, Rect, Stroke, Vec2};
 
-use crate::colour_image::label_colour_image;
 use crate::geometry::render::{PixelWindow, RenderOutputs, Renderer};
 use crate::geometry::shading::{depth_rgb, face_colors, flat_shaded_rgb};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::Sequence;
 use crate::model::annotation::Annotation;
 use crate::model::labels::{ObjectLabel, Visibility};
+use crate::pipeline::colour_image::label_colour_image;
 use crate::pipeline::{LabellingScene, ObjectResult};
 use crate::refine::RefineMethod;
 

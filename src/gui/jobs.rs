@@ -10,15 +10,13 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-use rayon::prelude::*;
-
 use crate::export::run::{
     ExportError, ExportObserver, ExportOptions, SequenceSummary, export_sequences,
 };
 use crate::export::staging::StagingError;
-use crate::geometry::render::Renderer;
 use crate::io::sequence::Sequence;
-use crate::pipeline::{LabellingScene, PipelineParams, label_frame};
+use crate::pipeline::run::{FrameOutcome, label_frames, select_frames};
+use crate::pipeline::{LabellingScene, PipelineParams, WARM_RUN_FRAMES};
 use crate::reconstruct::ReconstructOptions;
 use crate::reconstruct::run::{RunReport, RunRequest, run_reconstruction, will_track};
 use crate::refine::RefineMethod;
@@ -214,7 +212,8 @@ pub struct DriftSample {
     pub flagged: bool,
 }
 
-/// The drift analysis: ICP on every frame with a pose, in parallel.
+/// The drift analysis: ICP on every frame the export labels, as the export labels them
+/// (its labelling run, warm starts included), in parallel.
 #[derive(Debug)]
 pub struct DriftJob {
     done: Arc<AtomicUsize>,
@@ -234,7 +233,7 @@ impl DriftJob {
         revision: u64,
         ctx: egui::Context,
     ) -> Self {
-        let frames: Vec<usize> = sequence.labelable_frames().map(|(i, _)| i).collect();
+        let frames: Vec<usize> = select_frames(&sequence, 1).frames;
         let total = frames.len();
         let done = Arc::new(AtomicUsize::new(0));
         let cancel = Arc::new(AtomicBool::new(false));
@@ -242,17 +241,18 @@ impl DriftJob {
         let (d, c, s) = (Arc::clone(&done), Arc::clone(&cancel), Arc::clone(&samples));
         std::thread::spawn(move || {
             let mut out = Vec::with_capacity(frames.len());
-            for chunk in frames.chunks(16) {
+            // Whole runs at a time, so that each frame is labelled as the export labels it.
+            for chunk in frames.chunks(4 * WARM_RUN_FRAMES) {
                 if c.load(Ordering::Relaxed) {
                     return;
                 }
-                let part: Vec<DriftSample> = chunk
-                    .par_iter()
-                    .map_init(Renderer::new, |renderer, &frame| {
-                        drift_sample(&sequence, &scene, renderer, frame)
-                    })
-                    .collect();
-                out.extend(part);
+                let outcomes = label_frames(&sequence, &scene, chunk, RefineMethod::Icp);
+                out.extend(
+                    chunk
+                        .iter()
+                        .zip(outcomes)
+                        .map(|(&frame, o)| drift_sample(frame, &o)),
+                );
                 d.fetch_add(chunk.len(), Ordering::Relaxed);
                 ctx.request_repaint();
             }
@@ -293,26 +293,19 @@ impl Drop for DriftJob {
     }
 }
 
-fn drift_sample(
-    sequence: &Sequence,
-    scene: &LabellingScene,
-    renderer: &mut Renderer,
-    frame: usize,
-) -> DriftSample {
+/// What ICP did to the first object of `frame`; a frame that could not be labelled counts
+/// as flagged.
+fn drift_sample(frame: usize, outcome: &FrameOutcome) -> DriftSample {
     let mut sample = DriftSample {
         frame,
         fitness: None,
         correction_mm: None,
         flagged: true,
     };
-    let (Some(pose), Ok(measured)) = (
-        sequence.frames[frame].world_from_camera,
-        sequence.load_depth(frame),
-    ) else {
+    let FrameOutcome::Labelled(labels) = outcome else {
         return sample;
     };
-    let results = label_frame(scene, renderer, &pose, Some(&measured), RefineMethod::Icp);
-    if let Some(first) = results.first() {
+    if let Some(first) = labels.objects.first() {
         sample.flagged = !first.flags.is_empty();
         if let Some(icp) = first.icp {
             sample.fitness = Some(icp.fitness);

@@ -30,7 +30,7 @@ pub struct OrbitCamera {
 /// The rotation of a camera looking along `forward` with `up` up on screen (any up when
 /// the two are parallel).
 fn looking_along(forward: DVec3, up: DVec3) -> DQuat {
-    let forward = forward.normalize();
+    let forward = forward.try_normalize().unwrap_or(DVec3::Z);
     let right = forward
         .cross(up)
         .try_normalize()
@@ -45,7 +45,10 @@ impl OrbitCamera {
     pub fn framing(min_m: DVec3, max_m: DVec3, up: DVec3) -> Self {
         let up = up.try_normalize().unwrap_or(DVec3::Z);
         let helper = if up.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
-        let e1 = up.cross(helper).normalize();
+        let e1 = up
+            .cross(helper)
+            .try_normalize()
+            .unwrap_or_else(|| up.any_orthonormal_vector());
         let e2 = up.cross(e1);
         let (yaw, pitch) = (0.6f64, 0.6f64);
         let towards_eye = pitch.cos() * (yaw.cos() * e1 + yaw.sin() * e2) + pitch.sin() * up;
@@ -135,7 +138,7 @@ impl OrbitCamera {
         let k = Self::intrinsics(width_px, height_px);
         let pose = self.world_from_camera();
         let direction = pose.matrix3 * k.unproject(pixel, 1.0);
-        (pose.translation, direction.normalize())
+        (pose.translation, direction.normalize_or_zero())
     }
 }
 

@@ -96,7 +96,13 @@ fn splat_triangles(reconstruction: &Reconstruction) -> (Vec<Vec3>, Vec<[u32; 3]>
         } else {
             Vec3::Y
         };
-        let a = normal.cross(helper).normalize() * radius * std::f32::consts::PI.sqrt() * 0.5;
+        let a = normal
+            .cross(helper)
+            .try_normalize()
+            .unwrap_or_else(|| normal.any_orthonormal_vector())
+            * radius
+            * std::f32::consts::PI.sqrt()
+            * 0.5;
         let b = normal.cross(a);
         let base = positions.len() as u32;
         positions.extend([

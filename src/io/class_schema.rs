@@ -153,6 +153,13 @@ impl ClassLibrary {
         Self::load(crate::io::settings::user_classes_dir().as_deref(), folders)
     }
 
+    /// Adds `schema`, replacing a class of the same name (one recorded elsewhere, as an
+    /// export's setup records its classes; it has no file).
+    pub fn insert(&mut self, schema: ClassSchema) {
+        self.sources.remove(&schema.name);
+        self.classes.insert(schema.name.clone(), schema);
+    }
+
     /// Adds every `*.toml` schema in `folder`, replacing classes of the same name.
     pub fn add_folder(&mut self, folder: &Path) -> Result<(), ClassSchemaError> {
         for path in schema_files(folder)? {

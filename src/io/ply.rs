@@ -513,9 +513,10 @@ fn header_lines(header: &[u8]) -> usize {
     header.split(|&b| b == b'\n').count() - 1
 }
 
-// The body parser follows the header's elements in order; split, it would hide the
-// format's structure.
-#[allow(clippy::too_many_lines)]
+#[expect(
+    clippy::too_many_lines,
+    reason = "the body parser follows the header's elements in order; split, it would hide the format's structure"
+)]
 fn parse_body(
     path: &Path,
     header: &PlyHeader,

@@ -28,7 +28,7 @@ pub fn world_from_object(keypoints_m: &[DVec3]) -> DAffine3 {
     order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
     let axis = |k: usize| {
         let c = eigen.eigenvectors.column(order[k]);
-        DVec3::new(c[0], c[1], c[2]).normalize()
+        DVec3::new(c[0], c[1], c[2]).normalize_or_zero()
     };
     if eigen.eigenvalues[order[1]] <= 1e-12 * eigen.eigenvalues[order[0]].max(1e-300) {
         return DAffine3::from_translation(centroid);

@@ -174,7 +174,10 @@ pub fn refine_full_perspective(
 }
 
 /// Weighted reprojection residuals (2 per keypoint, pixels) and the Tikhonov terms.
-#[allow(clippy::too_many_arguments)] // The fit's inputs and state, each used once.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "The fit's inputs and state, each used once."
+)]
 fn reprojection_cost(
     model: &ShapeModel,
     pixels: &[Vector2<f64>],
@@ -199,7 +202,10 @@ fn reprojection_cost(
     cost
 }
 
-#[allow(clippy::too_many_arguments)] // The fit's state, passed through once.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "The fit's state, passed through once."
+)]
 fn polish(
     model: &ShapeModel,
     bases: &[Vec<Vector3<f64>>],

@@ -420,7 +420,7 @@ mod tests {
         for v in 0..k.height_px {
             for u in 0..k.width_px {
                 let ray = k.unproject(DVec2::new(f64::from(u), f64::from(v)), 1.0);
-                let dir = ray.normalize();
+                let dir = ray.normalize_or_zero();
                 let b = dir.dot(c);
                 let disc = b * b - (c.length_squared() - r * r);
                 if disc > 0.0 {
@@ -438,13 +438,13 @@ mod tests {
 
     /// A camera at `eye` looking at `target`, y down.
     fn looking_at(eye: DVec3, target: DVec3) -> DAffine3 {
-        let forward = (target - eye).normalize();
+        let forward = (target - eye).normalize_or_zero();
         let up = if forward.z.abs() > 0.9 {
             DVec3::X
         } else {
             DVec3::Z
         };
-        let right = forward.cross(up).normalize();
+        let right = forward.cross(up).normalize_or_zero();
         let down = forward.cross(right);
         DAffine3::from_mat3_translation(glam::DMat3::from_cols(right, down, forward), eye)
     }
@@ -461,13 +461,20 @@ mod tests {
         };
         let (centre, r) = (DVec3::new(0.05, -0.02, 0.03), 0.1);
         let mut volume = TsdfVolume::new(TsdfParams::new(0.004, 3.0));
-        for eye in [DVec3::X, DVec3::Y, DVec3::new(1.0, 1.0, 0.5).normalize()] {
+        for eye in [
+            DVec3::X,
+            DVec3::Y,
+            DVec3::new(1.0, 1.0, 0.5).normalize_or_zero(),
+        ] {
             let pose = looking_at(centre + 0.6 * eye, centre);
             volume.integrate(&sphere_depth(&k, &pose, centre, r), None, &k, &pose);
         }
-        let before = looking_at(centre + 0.6 * DVec3::new(1.0, 0.8, 0.3).normalize(), centre);
+        let before = looking_at(
+            centre + 0.6 * DVec3::new(1.0, 0.8, 0.3).normalize_or_zero(),
+            centre,
+        );
         let now = looking_at(
-            centre + 0.62 * DVec3::new(1.0, 0.9, 0.3).normalize(),
+            centre + 0.62 * DVec3::new(1.0, 0.9, 0.3).normalize_or_zero(),
             centre,
         );
         let plain = super::raycast::raycast(&volume, &k, &now);
@@ -524,10 +531,10 @@ mod tests {
             -DVec3::Y,
             DVec3::Z,
             -DVec3::Z,
-            DVec3::new(1.0, 1.0, 1.0).normalize(),
-            DVec3::new(-1.0, -1.0, 1.0).normalize(),
-            DVec3::new(1.0, -1.0, -1.0).normalize(),
-            DVec3::new(-1.0, 1.0, -1.0).normalize(),
+            DVec3::new(1.0, 1.0, 1.0).normalize_or_zero(),
+            DVec3::new(-1.0, -1.0, 1.0).normalize_or_zero(),
+            DVec3::new(1.0, -1.0, -1.0).normalize_or_zero(),
+            DVec3::new(-1.0, 1.0, -1.0).normalize_or_zero(),
         ];
         for eye in eyes {
             let up = if eye.z.abs() > 0.9 {
@@ -536,7 +543,7 @@ mod tests {
                 DVec3::Z
             };
             let forward = -eye;
-            let right = forward.cross(up).normalize();
+            let right = forward.cross(up).normalize_or_zero();
             let down = forward.cross(right);
             let pose = DAffine3::from_mat3_translation(
                 glam::DMat3::from_cols(right, down, forward),

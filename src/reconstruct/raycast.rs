@@ -190,7 +190,7 @@ pub fn raycast_near(
                     let per_depth = direction_camera.length();
                     let direction = world_from_camera
                         .transform_vector3(direction_camera)
-                        .normalize();
+                        .normalize_or_zero();
                     let near_m = params.min_depth_m * per_depth;
                     let start_m = starts
                         .as_ref()

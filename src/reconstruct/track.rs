@@ -231,7 +231,7 @@ fn level_step(step: u32, depth: &DepthImage) -> u32 {
 /// about `centre`, then translation `v`.
 fn apply(pose: &DAffine3, omega: DVec3, v: DVec3, centre: DVec3) -> DAffine3 {
     let rotation = if omega.length() > 1e-12 {
-        DMat3::from_axis_angle(omega.normalize(), omega.length())
+        DMat3::from_axis_angle(omega.normalize_or_zero(), omega.length())
     } else {
         DMat3::IDENTITY
     };

@@ -118,7 +118,7 @@ mod tests {
             })
             .collect();
         let moved = DAffine3::from_rotation_translation(
-            DQuat::from_axis_angle(DVec3::new(1.0, 2.0, 0.5).normalize(), 0.7),
+            DQuat::from_axis_angle(DVec3::new(1.0, 2.0, 0.5).normalize_or_zero(), 0.7),
             DVec3::new(3.0, -1.0, 2.0),
         );
         let reference = Trajectory {

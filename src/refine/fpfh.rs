@@ -406,7 +406,7 @@ mod tests {
     #[test]
     fn the_swap_uses_the_normal_more_aligned_with_the_line() {
         // n2 is nearly along d, n1 perpendicular to it: roles swap and f2 = −a2.
-        let n2 = DVec3::new(1.0, 0.5, 0.0).normalize();
+        let n2 = DVec3::new(1.0, 0.5, 0.0).normalize_or_zero();
         let f = pair_feature(DVec3::ZERO, DVec3::Z, DVec3::X, n2);
         assert!((f[2] + n2.x).abs() < 1e-12, "{f:?}");
     }

@@ -3,7 +3,8 @@
 //! visibility agreement, and frames that refinement made worse without flagging them.
 //! The statistics are the review's ([`DistanceStats`]), with its percentile rule.
 
-use crate::colour_image::{label_colour_image, move_to_colour_image};
+use crate::pipeline::colour_image::label_colour_image;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Serialize;
@@ -12,9 +13,8 @@ use crate::geometry::render::Renderer;
 use crate::io::coco::read_coco;
 use crate::io::sequence::OpenOptions;
 use crate::model::labels::Visibility;
-use crate::pipeline::{
-    ObjectResult, OpenedSequence, PipelineParams, WARM_RUN_FRAMES, WarmStarts, open_for_labelling,
-};
+use crate::pipeline::run::{FrameOutcome, label_frames, select_frames};
+use crate::pipeline::{ObjectResult, OpenedSequence, PipelineParams, open_for_labelling};
 use crate::refine::RefineMethod;
 use crate::review::DistanceStats;
 
@@ -70,47 +70,34 @@ pub fn evaluate_synthetic(
     let OpenedSequence {
         sequence, scene, ..
     } = open_for_labelling(folder, None, &OpenOptions::default(), params)?;
-    let mut renderer = Renderer::new();
     let mut per_method: Vec<Tally> = vec![Tally::default(); methods.len()];
     let mut baseline_frame_error: Vec<Option<f64>> = Vec::new();
     let mut frame_errors: Vec<Vec<Option<f64>>> = vec![Vec::new(); methods.len()];
     let mut frame_flagged: Vec<Vec<bool>> = vec![Vec::new(); methods.len()];
-    // Frames are labelled in the export's runs (each frame's ICP starting from the one
-    // before, from the trajectory at every WARM_RUN_FRAMES-th frame): what is measured
+    // Every frame the export labels, labelled as the export labels it (its labelling run:
+    // warm-started runs, labels in the colour image, as the truth is): what is measured
     // is what `kpa --export` writes.
-    let mut warm = vec![WarmStarts::new(); methods.len()];
-    for (index, frame) in sequence.frames.iter().enumerate() {
-        if index % WARM_RUN_FRAMES == 0 {
-            warm.iter_mut().for_each(WarmStarts::clear);
-        }
-        let (Some(world_from_camera), Ok(measured)) =
-            (frame.world_from_camera, sequence.load_depth(index))
+    let selection = select_frames(&sequence, 1).frames;
+    let labelled: Vec<BTreeMap<usize, Vec<ObjectResult>>> = methods
+        .iter()
+        .map(|method| {
+            label_frames(&sequence, &scene, &selection, *method)
+                .into_iter()
+                .filter_map(|outcome| match outcome {
+                    FrameOutcome::Labelled(labels) => Some((labels.frame, labels.objects)),
+                    FrameOutcome::Skipped(_) => None,
+                })
+                .collect()
+        })
+        .collect();
+    for &index in &selection {
+        let Some(per_method_results) = labelled
+            .iter()
+            .map(|per_frame| per_frame.get(&index))
+            .collect::<Option<Vec<&Vec<ObjectResult>>>>()
         else {
-            warm.iter_mut().for_each(WarmStarts::clear);
             continue;
         };
-        let per_method_results: Vec<Vec<ObjectResult>> = methods
-            .iter()
-            .zip(&mut warm)
-            .map(|(method, warm)| {
-                let mut results = warm.label_frame(
-                    &scene,
-                    &mut renderer,
-                    &world_from_camera,
-                    Some(&measured),
-                    *method,
-                );
-                // The true labels are those of the colour image.
-                move_to_colour_image(
-                    &scene,
-                    &mut renderer,
-                    &mut results,
-                    &world_from_camera,
-                    &frame.colour_from_depth_camera,
-                );
-                results
-            })
-            .collect();
         let Some(expected) = truth
             .annotations
             .iter()

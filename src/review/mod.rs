@@ -14,18 +14,20 @@ pub mod draw;
 pub mod reference_check;
 pub mod report;
 
-use crate::colour_image::label_colour_image;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::geometry::render::Renderer;
 use crate::io::coco::{CocoDataset, CocoKeypoint, CocoVisibility, read_coco};
 use crate::io::sequence::{ImageSource, OpenOptions};
 use crate::model::labels::Visibility;
-use crate::pipeline::{OpenedSequence, PipelineParams, open_for_labelling};
+use crate::pipeline::run::{FrameOutcome, label_frames, runs_holding, select_frames};
+use crate::pipeline::setup::LabellingSetup;
+use crate::pipeline::{
+    ObjectResult, OpenedSequence, PipelineParams, open_for_labelling, prepare_for_labelling,
+};
 use crate::refine::RefineMethod;
 
 /// Distance statistics, pixels.
@@ -235,12 +237,26 @@ impl Tally {
     }
 }
 
-/// The sequence folder of a review target: itself, or the sequence an export folder's
-/// `summary.json` names.
-fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
+/// What a review labels: a sequence as it is, or the sequence of an export as the export
+/// labelled it.
+enum Target {
+    /// A sequence folder: its annotation, the classes known, the defaults.
+    Sequence(PathBuf),
+    /// An export folder's sequence and the setup its `summary.json` records.
+    Export {
+        /// The sequence folder.
+        sequence: PathBuf,
+        /// What the export labelled with (`None` for an export that records none).
+        setup: Option<Box<LabellingSetup>>,
+    },
+}
+
+/// The review target `target` is: an export folder (one with `summary.json`), or a
+/// sequence.
+fn target_of(target: &Path) -> Result<Target, ReviewError> {
     let summary = target.join("summary.json");
     if !summary.is_file() {
-        return Ok(target.to_owned());
+        return Ok(Target::Sequence(target.to_owned()));
     }
     let error = |message: String| ReviewError::Summary {
         path: summary.clone(),
@@ -248,10 +264,84 @@ fn sequence_of(target: &Path) -> Result<PathBuf, ReviewError> {
     };
     let text = std::fs::read_to_string(&summary).map_err(|e| error(e.to_string()))?;
     let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| error(e.to_string()))?;
-    value["sequence"]
+    let sequence = value["sequence"]
         .as_str()
         .map(PathBuf::from)
-        .ok_or_else(|| error("no `sequence`".to_owned()))
+        .ok_or_else(|| error("no `sequence`".to_owned()))?;
+    let setup = match value.get("setup") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(setup) => Some(Box::new(
+            serde_json::from_value(setup.clone()).map_err(|e| error(format!("`setup`: {e}")))?,
+        )),
+    };
+    Ok(Target::Export { sequence, setup })
+}
+
+/// The target opened for labelling, with the frames a run over it labels (all, for a
+/// sequence; the export's, for an export).
+fn open_target(
+    target: Target,
+    params: &PipelineParams,
+) -> Result<(PathBuf, OpenedSequence, Vec<usize>), ReviewError> {
+    let (root, opened, every) = match target {
+        Target::Export {
+            sequence,
+            setup: Some(setup),
+        } => {
+            let opened = prepare_for_labelling(
+                &sequence,
+                setup.annotation.clone(),
+                &setup.open_options(),
+                &setup.class_library(),
+                setup.params,
+            )?;
+            (sequence, opened, setup.every)
+        }
+        Target::Export {
+            sequence: root,
+            setup: None,
+        }
+        | Target::Sequence(root) => {
+            let opened = open_for_labelling(&root, None, &OpenOptions::default(), *params)?;
+            (root, opened, 1)
+        }
+    };
+    let frames = select_frames(&opened.sequence, every).frames;
+    Ok((root, opened, frames))
+}
+
+/// Every method's labels of the frames of `selection` that `wanted` names, as a run over
+/// the whole selection gives them: per method, per frame, the objects' labels.
+fn label_wanted(
+    opened: &OpenedSequence,
+    selection: &[usize],
+    wanted: &std::collections::BTreeSet<usize>,
+) -> Vec<BTreeMap<usize, Vec<ObjectResult>>> {
+    RefineMethod::ALL
+        .iter()
+        .map(|method| {
+            // Only ICP starts from the frame before; the other methods label a frame
+            // alone.
+            let frames = if method.level() == crate::refine::RefineLevel::Object {
+                runs_holding(selection, |f| wanted.contains(&f))
+            } else {
+                selection
+                    .iter()
+                    .copied()
+                    .filter(|f| wanted.contains(f))
+                    .collect()
+            };
+            label_frames(&opened.sequence, &opened.scene, &frames, *method)
+                .into_iter()
+                .filter_map(|outcome| match outcome {
+                    FrameOutcome::Labelled(labels) if wanted.contains(&labels.frame) => {
+                        Some((labels.frame, labels.objects))
+                    }
+                    _ => None,
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// A review that compared nothing is an error, saying what did not match.
@@ -320,14 +410,11 @@ pub fn review(
     reference: &Path,
     params: PipelineParams,
 ) -> Result<Review, ReviewError> {
-    let root = sequence_of(target)?;
+    let target = target_of(target)?;
     let coco: CocoDataset = read_coco(reference)?;
     check_reference(reference, &coco)?;
-    let OpenedSequence {
-        sequence,
-        annotation,
-        scene,
-    } = open_for_labelling(&root, None, &OpenOptions::default(), params)?;
+    let (root, opened, selection) = open_target(target, &params)?;
+    let sequence = &opened.sequence;
     let frame_of: BTreeMap<String, usize> = sequence
         .frames
         .iter()
@@ -337,6 +424,12 @@ pub fn review(
             _ => None,
         })
         .collect();
+    let wanted: std::collections::BTreeSet<usize> = coco
+        .images
+        .iter()
+        .filter_map(|image| frame_of.get(&image.file_name).copied())
+        .collect();
+    let labelled = label_wanted(&opened, &selection, &wanted);
     let category_names: BTreeMap<u64, String> = coco
         .categories
         .iter()
@@ -344,20 +437,21 @@ pub fn review(
         .collect();
     let mut tallies: BTreeMap<(String, usize), Tally> = BTreeMap::new();
     let (mut matched, mut unmatched) = (0, 0);
-    let mut renderer = Renderer::new();
     let mut comparisons: Vec<FrameComparison> = Vec::new();
     for image in &coco.images {
+        // A frame the run did not label (no pose, an unreadable image, not among the
+        // export's frames) has nothing to compare.
         let Some(&index) = frame_of.get(&image.file_name) else {
             unmatched += 1;
             continue;
         };
-        let (Some(world_from_camera), Ok(measured)) = (
-            sequence.frames[index].world_from_camera,
-            sequence.load_depth(index),
-        ) else {
+        if labelled
+            .iter()
+            .any(|per_frame| !per_frame.contains_key(&index))
+        {
             unmatched += 1;
             continue;
-        };
+        }
         matched += 1;
         let mut comparison = FrameComparison {
             frame: index,
@@ -369,15 +463,8 @@ pub fn review(
             refined: Vec::new(),
         };
         for (m, method) in RefineMethod::ALL.iter().enumerate() {
-            // The reference labels were clicked on the colour image.
-            let results = label_colour_image(
-                &scene,
-                &mut renderer,
-                &world_from_camera,
-                &sequence.frames[index].colour_from_depth_camera,
-                Some(&measured),
-                *method,
-            );
+            // The labels are the colour image's, as the reference was clicked on it.
+            let results = &labelled[m][&index];
             for reference_object in coco.annotations.iter().filter(|a| a.image_id == image.id) {
                 let Some(class) = category_names.get(&reference_object.category_id) else {
                     continue;
@@ -442,7 +529,7 @@ pub fn review(
         .map(|((class, m), tally)| ((class.clone(), RefineMethod::ALL[*m]), tally.all.clone()))
         .collect();
     let classes = class_reviews(&tallies);
-    let annotation_minutes = annotation.annotation_time_s.map(|s| s / 60.0);
+    let annotation_minutes = opened.annotation.annotation_time_s.map(|s| s / 60.0);
     Ok(Review {
         distances,
         worst_frames: comparisons,

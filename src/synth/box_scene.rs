@@ -37,8 +37,11 @@ impl Default for BoxScene {
 /// camera convention x right, y down, z forward.
 #[must_use]
 pub fn look_at(eye_m: DVec3, target_m: DVec3) -> DAffine3 {
-    let forward = (target_m - eye_m).normalize();
-    let right = forward.cross(DVec3::Z).normalize();
+    let forward = (target_m - eye_m).try_normalize().unwrap_or(DVec3::Y);
+    let right = forward
+        .cross(DVec3::Z)
+        .try_normalize()
+        .unwrap_or_else(|| forward.any_orthonormal_vector());
     let down = forward.cross(right);
     DAffine3::from_mat3_translation(DMat3::from_cols(right, down, forward), eye_m)
 }
@@ -244,7 +247,7 @@ mod tests {
     fn look_at_points_the_optical_axis_at_the_target() {
         let pose = look_at(DVec3::new(1.0, 0.0, 0.5), DVec3::ZERO);
         let axis = pose.transform_vector3(DVec3::Z);
-        assert!(axis.abs_diff_eq(-DVec3::new(1.0, 0.0, 0.5).normalize(), 1e-12));
+        assert!(axis.abs_diff_eq(-DVec3::new(1.0, 0.0, 0.5).normalize_or_zero(), 1e-12));
         // y (down) has a negative world z component.
         assert!(pose.transform_vector3(DVec3::Y).z < 0.0);
         assert!((pose.matrix3.determinant() - 1.0).abs() < 1e-12);
@@ -255,7 +258,7 @@ mod tests {
         let mesh = BoxScene::default().mesh(2);
         for t in &mesh.triangles {
             let [a, b, c] = t.map(|i| mesh.positions_m[i as usize]);
-            let face = (b - a).cross(c - a).normalize();
+            let face = (b - a).cross(c - a).normalize_or_zero();
             assert!(face.abs_diff_eq(mesh.normals[t[0] as usize], 1e-6));
         }
     }

@@ -214,7 +214,7 @@ fn build_gas_can(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
 fn build_czech_hedgehog(mesh: &mut MeshBuilder) -> Vec<(String, Vec3)> {
     let half_length = 0.225;
     // Rotate the x, y, z axes so that (1, 1, 1) points up: three ends rest below.
-    let up = Vec3::ONE.normalize();
+    let up = Vec3::ONE.normalize_or_zero();
     let rotation = Mat3::from_quat(glam::Quat::from_rotation_arc(up, Vec3::Z));
     let lift = half_length / 3.0_f32.sqrt() + 0.02;
     let centre = Vec3::new(0.0, 0.0, lift);

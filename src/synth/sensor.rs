@@ -55,7 +55,7 @@ pub fn measure(
                 ((v as f64 - cy_px) / fx_px) as f32,
                 1.0,
             )
-            .normalize();
+            .normalize_or_zero();
             let cos_theta = f64::from(normals_in_camera[i].dot(-ray).abs());
             let p_grazing = ((0.35 - cos_theta) / 0.2).clamp(0.0, 1.0);
             let far_side_of_edge =

@@ -739,7 +739,7 @@ fn simulate_frame(
     let hit: Vec<bool> = colour_depth.iter().map(|d| *d > 0.0).collect();
     let light_in_camera = colour_camera_from_world
         .transform_vector3(sensor::LIGHT_TOWARDS_WORLD.as_dvec3())
-        .normalize()
+        .normalize_or_zero()
         .as_vec3();
     let rgb = sensor::shade_rgb(&albedo, &colour_normals, &hit, light_in_camera, sensor_rng);
     let raw: Vec<u16> = measured

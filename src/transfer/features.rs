@@ -170,7 +170,9 @@ mod tests {
                 let dx = (height(x + e, y) - height(x - e, y)) / (2.0 * e);
                 let dy = (height(x, y + e) - height(x, y - e)) / (2.0 * e);
                 cloud.points_m.push(DVec3::new(x, y, height(x, y)));
-                cloud.normals.push(DVec3::new(-dx, -dy, 1.0).normalize());
+                cloud
+                    .normals
+                    .push(DVec3::new(-dx, -dy, 1.0).normalize_or_zero());
             }
         }
         cloud

@@ -1,5 +1,10 @@
 //! Helpers shared by the integration tests.
-#![allow(dead_code, clippy::unwrap_used, clippy::missing_panics_doc)]
+// Each test binary uses some of these helpers, so which are dead differs between them.
+#![allow(dead_code, reason = "each test binary uses only some of the helpers")]
+#![expect(
+    clippy::unwrap_used,
+    reason = "a helper fails its test loudly on an unexpected error"
+)]
 
 use std::path::PathBuf;
 

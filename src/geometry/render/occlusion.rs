@@ -9,7 +9,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
-use super::{Cluster, NearestBuffer, Projection, ceil, floor};
+use super::triangles::{ceil, floor};
+use super::{Cluster, NearestBuffer, Projection};
 
 /// How much nearer than a cluster's box a drawn surface must be to hide the cluster, as
 /// a fraction of the box's depth: far above the rounding of the depths the rasterisers
@@ -116,8 +117,6 @@ fn hidden(item: &Scheduled, projection: &Projection, nearest: &NearestBuffer<'_>
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
-
     use std::sync::atomic::AtomicU64;
 
     use glam::{Mat3, Vec3};
@@ -172,7 +171,7 @@ mod tests {
         // A tilted square through the near one: its clusters lie partly in front of it.
         let tilted = scene.positions_m.len();
         square(0.3, 1.1, &mut rng, &mut scene);
-        let tilt_normal = Vec3::new(0.5, 0.0, -1.0).normalize();
+        let tilt_normal = Vec3::new(0.5, 0.0, -1.0).normalize_or_zero();
         for (p, n) in scene.positions_m[tilted..]
             .iter_mut()
             .zip(&mut scene.normals[tilted..])

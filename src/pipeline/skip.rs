@@ -1,4 +1,4 @@
-//! Why the export passed over a frame, counted per reason in the run's summary. The
+//! Why a labelling run passed over a frame, counted per reason in the run's summary. The
 //! words for people are here and only here; `summary.json` keys its counts by them.
 
 use std::collections::BTreeMap;
@@ -50,7 +50,7 @@ pub fn serialize_counts<S: serde::Serializer>(
     serializer.collect_map(counts.iter().map(|(reason, n)| (reason.words(), n)))
 }
 
-/// A frame the export could not label: the reason it is counted under, and the details.
+/// A frame a labelling run could not label: the reason it is counted under, and the details.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FrameSkip {
     /// The reason.

@@ -1,8 +1,16 @@
-//! One frame in, labels out: the single path that the headless export, the GUI and the
-//! review all call. For each annotated object it projects the keypoints at the frame's
-//! pose and tests them against the reconstruction rendered at the 2×2 pixels around each,
-//! and hands the object to the chosen refinement ([`crate::refine`]), which compares the
+//! The labelling pipeline: the single path that the headless export, the window and the
+//! review all call. Opening a sequence for labelling prepares its scene; [`run`] selects
+//! the frames and labels them in order, with skip reasons ([`skip`]) and warm starts, and
+//! moves the labels to the colour image ([`colour_image`]); [`label_frame`] labels one
+//! frame. For each annotated object it projects the keypoints at the frame's pose and
+//! tests them against the reconstruction rendered at the 2×2 pixels around each, and
+//! hands the object to the chosen refinement ([`crate::refine`]), which compares the
 //! frame's measured depth with the object's surroundings.
+
+pub mod colour_image;
+pub mod run;
+pub mod setup;
+pub mod skip;
 
 use glam::{DAffine3, DVec3, Vec3};
 use serde::{Deserialize, Serialize};
@@ -271,7 +279,7 @@ pub fn prepare_for_labelling(
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ObjectResult {
     /// Labels at the trajectory's pose, in the depth image (in the colour image once
-    /// [`crate::colour_image::move_to_colour_image`] has moved them).
+    /// [`crate::pipeline::colour_image::move_to_colour_image`] has moved them).
     pub projected: ObjectLabel,
     /// Labels after refinement (the projected ones when it failed or was not asked for).
     pub refined: ObjectLabel,
