@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use egui::{Event, Key, Modifiers, PointerButton, Pos2};
-use kpa::gui::app::{KpaApp, Tab, ViewDrawing};
+use kpa::gui::app::{KpaApp, ViewDrawing};
+use kpa::gui::command::Tab;
 use kpa::refine::RefineMethod;
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
 

@@ -116,7 +116,8 @@ fn main() -> anyhow::Result<()> {
 #[cfg(feature = "gui")]
 fn open_window(cli: &Cli) -> anyhow::Result<()> {
     use kpa::cli::WindowTab;
-    use kpa::gui::app::{ScreenshotPlan, Tab};
+    use kpa::gui::command::Tab;
+    use kpa::gui::screenshot::ScreenshotPlan;
     let screenshot = cli.screenshot.clone().map(|path| {
         let tab = match cli.tab {
             WindowTab::Scene => Tab::Scene,

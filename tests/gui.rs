@@ -817,7 +817,7 @@ fn the_review_panel_opens_the_worst_frame_with_the_reference_keypoints() {
             .is_some_and(|p| p.frame == worst.frame)
     });
     let app = harness.state();
-    assert_eq!(app.tab, kpa::gui::app::Tab::Frame);
+    assert_eq!(app.tab, kpa::gui::command::Tab::Frame);
     let session = app.session.as_ref().unwrap();
     assert_eq!(
         session.reference_overlay,

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 
 use glam::DVec3;
 
-use crate::gui::app::Tab;
 use crate::refine::RefineMethod;
 
 /// One action.
@@ -202,4 +201,15 @@ impl Commands {
     pub fn take(&mut self) -> Vec<Command> {
         std::mem::take(&mut self.0)
     }
+}
+
+/// The main tabs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tab {
+    /// The reconstruction, where keypoints are placed.
+    Scene,
+    /// One recorded frame with its labels.
+    Frame,
+    /// Comparison with reference labels.
+    Review,
 }

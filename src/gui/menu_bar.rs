@@ -1,6 +1,7 @@
 //! The menu bar: File (open, recent, quit), Edit (undo, redo) and the tab switches.
 
-use crate::gui::app::{OPEN, REDO, Tab, UNDO};
+use crate::gui::app::{OPEN, REDO, UNDO};
+use crate::gui::command::Tab;
 use crate::gui::command::{Command, Commands};
 use crate::gui::recent::RecentSequences;
 use crate::gui::session::Session;

@@ -25,8 +25,11 @@ pub mod recent;
 pub mod review_tab;
 pub mod scene_tab;
 pub mod scene_view;
+pub mod screenshot;
 pub mod session;
+mod session_commands;
 pub mod side_panel;
+mod welcome;
 pub mod widgets;
 
 use std::path::Path;
@@ -36,7 +39,7 @@ use std::path::Path;
 /// `class_folders` (`--classes`) add class schemas to the built-in and the user's.
 pub fn run(
     sequence: Option<&Path>,
-    screenshot: Option<app::ScreenshotPlan>,
+    screenshot: Option<screenshot::ScreenshotPlan>,
     class_folders: &[std::path::PathBuf],
 ) -> anyhow::Result<()> {
     // A folder given that does not read is refused before the window opens.
