@@ -7,8 +7,12 @@
 # saves the window's pixels and closes.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --release
-kpa=target/release/kpa
+# KPA names another build of kpa to use (a debug build draws the same pixels, slower,
+# and its frame times in the bars say so).
+if [ -z "${KPA:-}" ]; then
+    cargo build --release
+fi
+kpa=${KPA:-target/release/kpa}
 out=assets/screenshots
 
 # A settings folder of its own, so that the user's recent folders and project stay as

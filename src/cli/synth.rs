@@ -63,7 +63,7 @@ fn parse_resolution(text: &str) -> Result<(u32, u32), String> {
             "{w}x{h}: at most 4096 px a side for synthetic sequences"
         ));
     }
-    crate::model::camera::check_image_size(w, h)?;
+    crate::model::camera::check_image_size(w, h).map_err(|e| e.to_string())?;
     Ok((w, h))
 }
 

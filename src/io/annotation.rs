@@ -52,9 +52,9 @@ pub fn parse_annotation(path: &Path, text: &str) -> Result<Annotation, Annotatio
         })?;
     annotation
         .validate()
-        .map_err(|message| AnnotationError::Invalid {
+        .map_err(|problem| AnnotationError::Invalid {
             path: path.to_owned(),
-            message,
+            message: problem.to_string(),
         })?;
     Ok(annotation)
 }
@@ -64,9 +64,9 @@ pub fn parse_annotation(path: &Path, text: &str) -> Result<Annotation, Annotatio
 pub fn write_annotation(path: &Path, annotation: &Annotation) -> Result<(), AnnotationError> {
     annotation
         .validate()
-        .map_err(|message| AnnotationError::Invalid {
+        .map_err(|problem| AnnotationError::Invalid {
             path: path.to_owned(),
-            message,
+            message: problem.to_string(),
         })?;
     let mut text =
         serde_json::to_string_pretty(annotation).map_err(|e| AnnotationError::Invalid {

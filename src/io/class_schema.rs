@@ -94,7 +94,7 @@ pub fn parse_class_schema(path: &Path, text: &str) -> Result<ClassSchema, ClassS
         });
         invalid(format!("line {line}: {}", e.message()))
     })?;
-    schema.validate().map_err(invalid)?;
+    schema.validate().map_err(|p| invalid(p.to_string()))?;
     Ok(schema)
 }
 
@@ -200,7 +200,7 @@ impl ClassLibrary {
             path: path.clone(),
             message,
         };
-        schema.validate().map_err(invalid)?;
+        schema.validate().map_err(|p| invalid(p.to_string()))?;
         let text = toml::to_string(schema).map_err(|e| invalid(e.to_string()))?;
         let file_error = |source| crate::io::FileError {
             path: dir.to_owned(),

@@ -111,7 +111,7 @@ pub fn read_intrinsics_matrix(
         width_px,
         height_px,
     };
-    intrinsics.validate().map_err(invalid)?;
+    intrinsics.validate().map_err(|e| invalid(e.to_string()))?;
     let warning = (k[0][1] != 0.0).then(|| format!("skew {} ignored", k[0][1]));
     Ok((intrinsics, warning))
 }

@@ -74,29 +74,34 @@ impl Annotation {
 
     /// Checks what JSON cannot: finite positions, unit-able normals, unique instance names
     /// and keypoint names within an object.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), AnnotationProblem> {
         for (i, object) in self.objects.iter().enumerate() {
             if object.instance.trim().is_empty() {
-                return Err(format!("object {i} has an empty instance name"));
+                return Err(AnnotationProblem::EmptyInstance { object: i });
             }
             if self.objects[..i]
                 .iter()
                 .any(|o| o.instance == object.instance)
             {
-                return Err(format!("instance name {:?} is used twice", object.instance));
+                return Err(AnnotationProblem::InstanceTwice {
+                    instance: object.instance.clone(),
+                });
             }
             for (k, keypoint) in object.keypoints.iter().enumerate() {
-                let place = format!("object {:?}, keypoint {:?}", object.instance, keypoint.name);
+                let place = || KeypointPlace {
+                    instance: object.instance.clone(),
+                    keypoint: keypoint.name.clone(),
+                };
                 if object.keypoints[..k]
                     .iter()
                     .any(|o| o.name == keypoint.name)
                 {
-                    return Err(format!("{place} is annotated twice"));
+                    return Err(AnnotationProblem::KeypointTwice(place()));
                 }
                 if keypoint.position_m.iter().any(|v| !v.is_finite()) {
-                    return Err(format!(
-                        "{place}: position {:?} is not finite",
-                        keypoint.position_m
+                    return Err(AnnotationProblem::PositionNotFinite(
+                        place(),
+                        keypoint.position_m,
                     ));
                 }
                 if keypoint
@@ -104,21 +109,71 @@ impl Annotation {
                     .iter()
                     .any(|v| v.abs() > MAX_COORDINATE_M)
                 {
-                    return Err(format!(
-                        "{place}: position {:?} is farther than {MAX_COORDINATE_M} m from the origin; positions are in metres",
-                        keypoint.position_m
+                    return Err(AnnotationProblem::PositionTooFar(
+                        place(),
+                        keypoint.position_m,
                     ));
                 }
                 if let Some(n) = keypoint.normal {
                     let length = n.iter().map(|v| v * v).sum::<f64>().sqrt();
                     if !(length.is_finite() && length > 1e-9) {
-                        return Err(format!("{place}: normal {n:?} has no direction"));
+                        return Err(AnnotationProblem::NormalWithoutDirection(place(), n));
                     }
                 }
             }
         }
         Ok(())
     }
+}
+
+/// Which keypoint of which object.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeypointPlace {
+    /// The object's instance name.
+    pub instance: String,
+    /// The keypoint's name.
+    pub keypoint: String,
+}
+
+impl std::fmt::Display for KeypointPlace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "object {:?}, keypoint {:?}",
+            self.instance, self.keypoint
+        )
+    }
+}
+
+/// What JSON cannot say is wrong with an annotation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AnnotationProblem {
+    /// An object has no instance name.
+    #[error("object {object} has an empty instance name")]
+    EmptyInstance {
+        /// The object's index in the file.
+        object: usize,
+    },
+    /// Two objects have one instance name.
+    #[error("instance name {instance:?} is used twice")]
+    InstanceTwice {
+        /// The name.
+        instance: String,
+    },
+    /// An object has two keypoints of one name.
+    #[error("{0} is annotated twice")]
+    KeypointTwice(KeypointPlace),
+    /// A position is NaN or infinite.
+    #[error("{0}: position {1:?} is not finite")]
+    PositionNotFinite(KeypointPlace, [f64; 3]),
+    /// A position is implausibly far for metres.
+    #[error(
+        "{0}: position {1:?} is farther than {MAX_COORDINATE_M} m from the origin; positions are in metres"
+    )]
+    PositionTooFar(KeypointPlace, [f64; 3]),
+    /// A normal of length zero (or not finite).
+    #[error("{0}: normal {1:?} has no direction")]
+    NormalWithoutDirection(KeypointPlace, [f64; 3]),
 }
 
 #[cfg(test)]

@@ -93,21 +93,55 @@ impl Intrinsics {
             && pixel.y < f64::from(self.height_px) - 0.5
     }
 
-    /// Checks that the numbers describe a usable camera; returns what is wrong otherwise.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks that the numbers describe a usable camera; says what is wrong otherwise.
+    pub fn validate(&self) -> Result<(), CameraError> {
         let values = [self.fx_px, self.fy_px, self.cx_px, self.cy_px];
         if values.iter().any(|v| !v.is_finite()) {
-            return Err(format!("intrinsics are not finite: {values:?}"));
+            return Err(CameraError::NotFinite(values));
         }
         if self.fx_px <= 0.0 || self.fy_px <= 0.0 {
-            return Err(format!(
-                "focal lengths must be positive (fx {}, fy {})",
-                self.fx_px, self.fy_px
-            ));
+            return Err(CameraError::FocalLengthNotPositive {
+                fx_px: self.fx_px,
+                fy_px: self.fy_px,
+            });
         }
         check_image_size(self.width_px, self.height_px)?;
         Ok(())
     }
+}
+
+/// What makes a camera unusable.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    /// A focal length or the principal point is NaN or infinite.
+    #[error("intrinsics are not finite: {0:?}")]
+    NotFinite([f64; 4]),
+    /// A focal length is zero or negative.
+    #[error("focal lengths must be positive (fx {fx_px}, fy {fy_px})")]
+    FocalLengthNotPositive {
+        /// Horizontal focal length, pixels.
+        fx_px: f64,
+        /// Vertical focal length, pixels.
+        fy_px: f64,
+    },
+    /// The image has no pixels.
+    #[error("image size {width_px}×{height_px} is empty")]
+    EmptyImage {
+        /// Width, pixels.
+        width_px: u32,
+        /// Height, pixels.
+        height_px: u32,
+    },
+    /// The image is larger than kpa holds.
+    #[error(
+        "image size {width_px}×{height_px} is beyond kpa's limit of {MAX_IMAGE_SIDE_PX} px a side"
+    )]
+    ImageTooLarge {
+        /// Width, pixels.
+        width_px: u32,
+        /// Height, pixels.
+        height_px: u32,
+    },
 }
 
 /// The largest image side kpa reads or writes, pixels (beyond any depth camera's).
@@ -115,14 +149,18 @@ pub const MAX_IMAGE_SIDE_PX: u32 = 16_384;
 
 /// Whether an image of `width_px` × `height_px` is one kpa can hold: neither side zero
 /// nor above [`MAX_IMAGE_SIDE_PX`].
-pub fn check_image_size(width_px: u32, height_px: u32) -> Result<(), String> {
+pub fn check_image_size(width_px: u32, height_px: u32) -> Result<(), CameraError> {
     if width_px == 0 || height_px == 0 {
-        return Err(format!("image size {width_px}×{height_px} is empty"));
+        return Err(CameraError::EmptyImage {
+            width_px,
+            height_px,
+        });
     }
     if width_px > MAX_IMAGE_SIDE_PX || height_px > MAX_IMAGE_SIDE_PX {
-        return Err(format!(
-            "image size {width_px}×{height_px} is beyond kpa's limit of {MAX_IMAGE_SIDE_PX} px a side"
-        ));
+        return Err(CameraError::ImageTooLarge {
+            width_px,
+            height_px,
+        });
     }
     Ok(())
 }

@@ -3,6 +3,38 @@
 
 use serde::{Deserialize, Serialize};
 
+/// What makes a class schema unusable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SchemaProblem {
+    /// The class has no name.
+    #[error("class name is empty")]
+    EmptyName,
+    /// The class lists no keypoints.
+    #[error("class {class:?} has no keypoints")]
+    NoKeypoints {
+        /// The class.
+        class: String,
+    },
+    /// A keypoint name appears twice in the class's list.
+    #[error("class {class:?}: keypoint {keypoint:?} is listed twice")]
+    KeypointTwice {
+        /// The class.
+        class: String,
+        /// The name.
+        keypoint: String,
+    },
+    /// A skeleton edge or flip pair names a keypoint the class does not list.
+    #[error("class {class:?}: {list} names {keypoint:?}, which is not one of its keypoints")]
+    UnknownKeypoint {
+        /// The class.
+        class: String,
+        /// `skeleton` or `flip_pairs`.
+        list: &'static str,
+        /// The name.
+        keypoint: String,
+    },
+}
+
 /// A class of objects and its keypoints.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -30,32 +62,34 @@ impl ClassSchema {
     }
 
     /// Checks names are unique and that edges and pairs name keypoints of the class.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SchemaProblem> {
         if self.name.trim().is_empty() {
-            return Err("class name is empty".to_owned());
+            return Err(SchemaProblem::EmptyName);
         }
+        let class = || self.name.clone();
         if self.keypoints.is_empty() {
-            return Err(format!("class {:?} has no keypoints", self.name));
+            return Err(SchemaProblem::NoKeypoints { class: class() });
         }
         for (i, name) in self.keypoints.iter().enumerate() {
             if self.keypoints[..i].contains(name) {
-                return Err(format!(
-                    "class {:?}: keypoint {name:?} is listed twice",
-                    self.name
-                ));
+                return Err(SchemaProblem::KeypointTwice {
+                    class: class(),
+                    keypoint: name.clone(),
+                });
             }
         }
-        for (what, pairs) in [
+        for (list, pairs) in [
             ("skeleton", &self.skeleton),
             ("flip_pairs", &self.flip_pairs),
         ] {
             for pair in pairs {
                 for name in pair {
                     if self.index_of(name).is_none() {
-                        return Err(format!(
-                            "class {:?}: {what} names {name:?}, which is not one of its keypoints",
-                            self.name
-                        ));
+                        return Err(SchemaProblem::UnknownKeypoint {
+                            class: class(),
+                            list,
+                            keypoint: name.clone(),
+                        });
                     }
                 }
             }
