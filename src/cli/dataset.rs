@@ -64,3 +64,9 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<DatasetSummary> {
         &args.splits.options(args.force),
     )?)
 }
+
+/// `kpa dataset`: merges the exports and prints the summary line.
+pub fn main(args: &DatasetArgs) -> anyhow::Result<std::process::ExitCode> {
+    println!("{}", run(args)?.line());
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -81,6 +81,17 @@ pub struct ExportCommand {
     pub options: ExportArgs,
 }
 
+/// `kpa --export` and `kpa export`: runs the export and prints a summary per sequence;
+/// fails when a sequence failed.
+#[must_use]
+pub fn main(sequences: &[PathBuf], args: &ExportArgs) -> std::process::ExitCode {
+    if run(sequences, args) {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
+}
+
 /// Runs the export and prints a summary per sequence; returns whether every sequence
 /// succeeded.
 #[must_use]

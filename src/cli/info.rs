@@ -341,3 +341,18 @@ pub fn format_text(report: &InfoReport) -> String {
     }
     out
 }
+
+/// `kpa info`: prints the report (as JSON with `--json`); fails when it lists an error.
+pub fn main(args: &InfoArgs) -> anyhow::Result<std::process::ExitCode> {
+    let report = report(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", format_text(&report));
+    }
+    Ok(if report.has_errors() {
+        std::process::ExitCode::FAILURE
+    } else {
+        std::process::ExitCode::SUCCESS
+    })
+}

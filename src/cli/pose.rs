@@ -762,3 +762,39 @@ pub fn run_shape_model(args: &ShapeModelArgs) -> anyhow::Result<ShapeModel> {
     model.write(folder, &name)?;
     Ok(model)
 }
+
+/// `kpa pose`: writes the poses to `--out`, or prints them (as JSON with `--json`).
+pub fn main(args: &PoseArgs) -> anyhow::Result<std::process::ExitCode> {
+    let poses = run_pose(args)?;
+    if let Some(path) = &args.out {
+        write_poses_json(path, &poses, args.force)?;
+        eprintln!("{} poses written to {}", poses.len(), path.display());
+    } else if args.json {
+        println!("{}", serde_json::to_string_pretty(&poses)?);
+    } else {
+        print!("{}", format_poses(&poses));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// `kpa shape-model`: builds the model and prints what it holds.
+pub fn shape_model_main(args: &ShapeModelArgs) -> anyhow::Result<std::process::ExitCode> {
+    let model = run_shape_model(args)?;
+    let variance: Vec<String> = model
+        .explained_variance
+        .iter()
+        .map(|v| format!("{:.1}%", 100.0 * v))
+        .collect();
+    println!(
+        "{} keypoints from {} instances, {} modes (explained variance: {})",
+        model.mean_shape_m.len(),
+        model.instances.len(),
+        model.modes.len(),
+        if variance.is_empty() {
+            "none".to_owned()
+        } else {
+            variance.join(", ")
+        }
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -74,3 +74,10 @@ fn name_of(path: &std::path::Path) -> String {
         |n| n.to_string_lossy().into_owned(),
     )
 }
+
+/// `kpa project`: prints where each sequence stands.
+pub fn main(args: &ProjectArgs) -> anyhow::Result<std::process::ExitCode> {
+    let (project, statuses) = run(args)?;
+    print!("{}", format_text(&project, &statuses));
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -168,3 +168,9 @@ fn describe_tracking(
     }
     words
 }
+
+/// `kpa reconstruct`: reconstructs and prints the summary.
+pub fn main(args: &ReconstructArgs) -> anyhow::Result<std::process::ExitCode> {
+    println!("{}", run(args)?);
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -30,3 +30,14 @@ pub fn run(args: &ReviewArgs) -> anyhow::Result<Review> {
     }
     Ok(result)
 }
+
+/// `kpa review`: prints the review's tables (as JSON with `--json`).
+pub fn main(args: &ReviewArgs) -> anyhow::Result<std::process::ExitCode> {
+    let result = run(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print!("{}", crate::review::to_markdown(&result));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}

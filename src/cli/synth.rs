@@ -83,3 +83,20 @@ pub fn run(args: &SynthArgs) -> Result<SceneFacts, SynthError> {
     };
     write_synthetic_sequence(&args.out, &options, args.force)
 }
+
+/// `kpa synth`: writes the sequence and prints what it holds.
+pub fn main(args: &SynthArgs) -> anyhow::Result<std::process::ExitCode> {
+    let facts = run(args)?;
+    println!(
+        "wrote {}: {} frames of a {} ({}), drift up to {:.1} mm and {:.2}°, hand in frames {}–{}",
+        args.out.display(),
+        facts.frames,
+        facts.class,
+        facts.reconstruction,
+        facts.drift_peak_translation_m * 1e3,
+        facts.drift_peak_rotation_deg,
+        facts.hand_frames[0],
+        facts.hand_frames[1]
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}

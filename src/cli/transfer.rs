@@ -226,3 +226,28 @@ fn carry_to(
     outcome.written = Some(path);
     Ok(())
 }
+
+/// `kpa transfer`: carries the object and prints one line per target (JSON with
+/// `--json`); fails when a target could not be read or written.
+pub fn main(args: &TransferArgs) -> anyhow::Result<std::process::ExitCode> {
+    let outcomes = run(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&outcomes)?);
+    } else {
+        for outcome in &outcomes {
+            println!("{}", outcome.line());
+        }
+        let unsure = outcomes.iter().filter(|o| !o.confident).count();
+        if unsure > 0 {
+            println!(
+                "{unsure} of {} need a look: open them in the window",
+                outcomes.len()
+            );
+        }
+    }
+    Ok(if outcomes.iter().any(|o| o.error.is_some()) {
+        std::process::ExitCode::FAILURE
+    } else {
+        std::process::ExitCode::SUCCESS
+    })
+}
