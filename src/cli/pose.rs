@@ -744,8 +744,7 @@ pub fn run_shape_model(args: &ShapeModelArgs) -> anyhow::Result<ShapeModel> {
             instances.len().saturating_sub(1)
         );
     }
-    let model = ShapeModel::from_instances(&args.class, &names, &instances, args.modes)
-        .map_err(anyhow::Error::msg)?;
+    let model = ShapeModel::from_instances(&args.class, &names, &instances, args.modes)?;
     let stem = args
         .out
         .clone()

@@ -319,7 +319,7 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<PlyHeader, PlyError> {
 
 /// Sequential access to body values, binary or text.
 trait ValueSource {
-    fn scalar(&mut self, kind: ScalarType) -> Result<f64, String>;
+    fn scalar(&mut self, kind: ScalarType) -> Result<f64, ValueProblem>;
     fn location(&self) -> Location;
     fn remaining_bytes(&self) -> usize;
 }
@@ -331,14 +331,33 @@ struct BinarySource<'a> {
     big_endian: bool,
 }
 
+/// Why the body holds no value where the header promises one.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+enum ValueProblem {
+    /// A binary body ends early.
+    #[error("file ends here ({file_bytes} bytes in all), but the header promises more data")]
+    EndOfBinaryData {
+        /// The file's size.
+        file_bytes: usize,
+    },
+    /// An ascii body ends early.
+    #[error("file ends here, but the header promises more values")]
+    EndOfText,
+    /// An ascii token is not a number.
+    #[error("{0:?} is not a number")]
+    NotANumber(String),
+    /// An integer property holds a fraction.
+    #[error("{0:?} is not a whole number")]
+    NotAWholeNumber(String),
+}
+
 impl ValueSource for BinarySource<'_> {
-    fn scalar(&mut self, kind: ScalarType) -> Result<f64, String> {
+    fn scalar(&mut self, kind: ScalarType) -> Result<f64, ValueProblem> {
         let size = kind.size();
         let Some(raw) = self.bytes.get(self.position..self.position + size) else {
-            return Err(format!(
-                "file ends here ({} bytes in all), but the header promises more data",
-                self.base_offset + self.bytes.len()
-            ));
+            return Err(ValueProblem::EndOfBinaryData {
+                file_bytes: self.base_offset + self.bytes.len(),
+            });
         };
         self.position += size;
         let mut buffer = [0u8; 8];
@@ -380,7 +399,7 @@ struct AsciiSource<'a> {
 }
 
 impl ValueSource for AsciiSource<'_> {
-    fn scalar(&mut self, kind: ScalarType) -> Result<f64, String> {
+    fn scalar(&mut self, kind: ScalarType) -> Result<f64, ValueProblem> {
         while let Some(&b) = self.text.get(self.position) {
             if b == b'\n' {
                 self.line += 1;
@@ -399,14 +418,14 @@ impl ValueSource for AsciiSource<'_> {
             self.position += 1;
         }
         if start == self.position {
-            return Err("file ends here, but the header promises more values".to_owned());
+            return Err(ValueProblem::EndOfText);
         }
         let token = std::str::from_utf8(&self.text[start..self.position]).unwrap_or("");
         let value: f64 = token
             .parse()
-            .map_err(|_| format!("{token:?} is not a number"))?;
+            .map_err(|_| ValueProblem::NotANumber(token.to_owned()))?;
         if kind.is_integer() && value.fract() != 0.0 {
-            return Err(format!("{token:?} is not a whole number"));
+            return Err(ValueProblem::NotAWholeNumber(token.to_owned()));
         }
         Ok(value)
     }
@@ -587,11 +606,15 @@ fn parse_body(
             for (property_index, property) in element.properties.iter().enumerate() {
                 match property.kind {
                     PropertyType::Scalar(kind) => {
-                        let value = source.scalar(kind).map_err(|m| data_error(source, m))?;
+                        let value = source
+                            .scalar(kind)
+                            .map_err(|p| data_error(source, p.to_string()))?;
                         values.push(value);
                     }
                     PropertyType::List { count, item } => {
-                        let n = source.scalar(count).map_err(|m| data_error(source, m))?;
+                        let n = source
+                            .scalar(count)
+                            .map_err(|p| data_error(source, p.to_string()))?;
                         if n < 0.0 || n.fract() != 0.0 {
                             return Err(data_error(
                                 source,
@@ -613,7 +636,9 @@ fn parse_body(
                             polygon.clear();
                         }
                         for _ in 0..n {
-                            let index = source.scalar(item).map_err(|m| data_error(source, m))?;
+                            let index = source
+                                .scalar(item)
+                                .map_err(|p| data_error(source, p.to_string()))?;
                             if keep {
                                 if index < 0.0
                                     || index >= vertex_count as f64

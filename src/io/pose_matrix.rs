@@ -28,35 +28,68 @@ pub enum MatrixFileError {
 
 fn read_matrix<const N: usize>(path: &Path) -> Result<[[f64; N]; N], MatrixFileError> {
     let text = crate::io::read_text(path)?;
-    parse_matrix::<N>(&text).map_err(|message| MatrixFileError::Invalid {
+    parse_matrix::<N>(&text).map_err(|problem| MatrixFileError::Invalid {
         path: path.to_owned(),
-        message,
+        message: problem.to_string(),
     })
 }
 
 /// Parses an N×N matrix written as N rows of N numbers (extra blank or comment lines allowed).
-pub fn parse_matrix<const N: usize>(text: &str) -> Result<[[f64; N]; N], String> {
+pub fn parse_matrix<const N: usize>(text: &str) -> Result<[[f64; N]; N], MatrixProblem> {
     let rows = text_table::rows(text);
     if rows.len() != N {
-        return Err(format!(
-            "expected {N} rows of {N} numbers, found {} non-empty rows",
-            rows.len()
-        ));
+        return Err(MatrixProblem::RowCount {
+            expected: N,
+            found: rows.len(),
+        });
     }
     let mut matrix = [[0.0; N]; N];
     for (r, row) in rows.iter().enumerate() {
-        let values =
-            text_table::parse_floats(row).map_err(|m| format!("line {}: {m}", row.line))?;
+        let values = text_table::parse_floats(row).map_err(|source| MatrixProblem::NotANumber {
+            line: row.line,
+            source,
+        })?;
         if values.len() != N {
-            return Err(format!(
-                "line {}: expected {N} numbers, found {}",
-                row.line,
-                values.len()
-            ));
+            return Err(MatrixProblem::RowLength {
+                line: row.line,
+                expected: N,
+                found: values.len(),
+            });
         }
         matrix[r].copy_from_slice(&values);
     }
     Ok(matrix)
+}
+
+/// Why text is not an N×N matrix.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MatrixProblem {
+    /// Not N non-empty rows.
+    #[error("expected {expected} rows of {expected} numbers, found {found} non-empty rows")]
+    RowCount {
+        /// N.
+        expected: usize,
+        /// Rows found.
+        found: usize,
+    },
+    /// A field is not a number.
+    #[error("line {line}: {source}")]
+    NotANumber {
+        /// The line.
+        line: usize,
+        /// The field.
+        source: text_table::NotANumber,
+    },
+    /// A row has not N numbers.
+    #[error("line {line}: expected {expected} numbers, found {found}")]
+    RowLength {
+        /// The line.
+        line: usize,
+        /// N.
+        expected: usize,
+        /// Numbers found.
+        found: usize,
+    },
 }
 
 /// Reads a row-major 4×4 `world_from_camera` pose file and checks it is rigid.

@@ -76,6 +76,7 @@ pub fn find_reconstructions(folder: &Path) -> (Vec<ReconstructionCandidate>, Vec
             Some(ReconstructionKind::Mesh)
         } else {
             match read_header_prefix(&path)
+                .map_err(|e| e.to_string())
                 .and_then(|bytes| parse_header(&path, &bytes).map_err(|e| e.to_string()))
             {
                 Ok(header) => Some(header.kind()),
@@ -112,12 +113,10 @@ pub fn find_reconstructions(folder: &Path) -> (Vec<ReconstructionCandidate>, Vec
 }
 
 /// The first 64 KiB of a file: enough for any real PLY header.
-fn read_header_prefix(path: &Path) -> Result<Vec<u8>, String> {
+fn read_header_prefix(path: &Path) -> std::io::Result<Vec<u8>> {
     use std::io::Read as _;
-    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let file = std::fs::File::open(path)?;
     let mut bytes = Vec::new();
-    file.take(64 * 1024)
-        .read_to_end(&mut bytes)
-        .map_err(|e| e.to_string())?;
+    file.take(64 * 1024).read_to_end(&mut bytes)?;
     Ok(bytes)
 }

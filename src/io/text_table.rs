@@ -30,15 +30,26 @@ pub fn rows(text: &str) -> Vec<Row<'_>> {
         .collect()
 }
 
+/// A field of a row that is not a number.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("field {column} ({field:?}) is not a number")]
+pub struct NotANumber {
+    /// The field's place in the row, from 1.
+    pub column: usize,
+    /// The field as written.
+    pub field: String,
+}
+
 /// Parses every field of a row as a float, or says which field is not a number.
-pub fn parse_floats(row: &Row<'_>) -> Result<Vec<f64>, String> {
+pub fn parse_floats(row: &Row<'_>) -> Result<Vec<f64>, NotANumber> {
     row.fields
         .iter()
         .enumerate()
         .map(|(column, field)| {
-            field
-                .parse::<f64>()
-                .map_err(|_| format!("field {} ({field:?}) is not a number", column + 1))
+            field.parse::<f64>().map_err(|_| NotANumber {
+                column: column + 1,
+                field: (*field).to_owned(),
+            })
         })
         .collect()
 }

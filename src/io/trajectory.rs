@@ -56,8 +56,8 @@ pub fn parse_tum_trajectory(path: &Path, text: &str) -> Trajectory {
     for row in text_table::rows(text) {
         let values = match text_table::parse_floats(&row) {
             Ok(values) => values,
-            Err(message) => {
-                problems.push(reject(row.line, message));
+            Err(not_a_number) => {
+                problems.push(reject(row.line, not_a_number.to_string()));
                 continue;
             }
         };

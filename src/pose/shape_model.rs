@@ -102,6 +102,30 @@ pub enum ShapeModelError {
     },
 }
 
+/// Why instances make no shape model.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InstancesProblem {
+    /// There is no instance of the class.
+    #[error("no instance of class {class:?}")]
+    NoInstance {
+        /// The class.
+        class: String,
+    },
+    /// An instance has another number of keypoints than the class.
+    #[error("instance {instance:?} does not have the {keypoints} keypoints of class {class:?}")]
+    WrongKeypointCount {
+        /// The class.
+        class: String,
+        /// The instance.
+        instance: String,
+        /// The class's keypoint count.
+        keypoints: usize,
+    },
+    /// The principal components could not be computed (non-finite positions).
+    #[error("PCA failed")]
+    PcaFailed,
+}
+
 impl ShapeModel {
     /// The shape for coefficients `c` (missing ones are 0), one point per keypoint.
     #[must_use]
@@ -125,15 +149,19 @@ impl ShapeModel {
         keypoint_names: &[String],
         instances: &[(String, Vec<DVec3>)],
         modes: usize,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, InstancesProblem> {
         let n = keypoint_names.len();
         if instances.is_empty() {
-            return Err(format!("no instance of class {class:?}"));
+            return Err(InstancesProblem::NoInstance {
+                class: class.to_owned(),
+            });
         }
         if let Some((name, _)) = instances.iter().find(|(_, p)| p.len() != n) {
-            return Err(format!(
-                "instance {name:?} does not have the {n} keypoints of class {class:?}"
-            ));
+            return Err(InstancesProblem::WrongKeypointCount {
+                class: class.to_owned(),
+                instance: name.clone(),
+                keypoints: n,
+            });
         }
         let to_na = |p: &DVec3| nalgebra::Vector3::new(p.x, p.y, p.z);
         // The first instance's object frame is the model's frame.
@@ -188,7 +216,7 @@ impl ShapeModel {
                 }
             }
             let svd = deviations.svd(true, false);
-            let u = svd.u.ok_or("PCA failed")?;
+            let u = svd.u.ok_or(InstancesProblem::PcaFailed)?;
             let total: f64 = svd
                 .singular_values
                 .iter()

@@ -529,13 +529,23 @@ pub fn carried_object(
     Some(carried)
 }
 
+/// The target's annotation already has an object of the carried instance.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("it already has object {instance:?} ({keypoints} keypoints); pass --force to replace it")]
+pub struct AlreadyAnnotated {
+    /// The instance.
+    pub instance: String,
+    /// Keypoints the object there has.
+    pub keypoints: usize,
+}
+
 /// Adds `carried` to `annotation`: refused when an object of the same instance is there
 /// already, unless `replace` (then it takes that object's place).
 pub fn add_object(
     annotation: &mut Annotation,
     carried: AnnotatedObject,
     replace: bool,
-) -> Result<(), String> {
+) -> Result<(), AlreadyAnnotated> {
     match annotation
         .objects
         .iter()
@@ -545,11 +555,10 @@ pub fn add_object(
             annotation.objects[i] = carried;
             Ok(())
         }
-        Some(i) => Err(format!(
-            "it already has object {:?} ({} keypoints); pass --force to replace it",
-            carried.instance,
-            annotation.objects[i].keypoints.len()
-        )),
+        Some(i) => Err(AlreadyAnnotated {
+            instance: carried.instance,
+            keypoints: annotation.objects[i].keypoints.len(),
+        }),
         None => {
             annotation.objects.push(carried);
             Ok(())
