@@ -18,10 +18,12 @@ out=assets/screenshots
 # A settings folder of its own, so that the user's recent folders and project stay as
 # they are.
 settings=$(mktemp -d)
-project=$(mktemp -d)
+scratch=$(mktemp -d)
+project=$scratch/recordings
+mkdir "$project"
 Xvfb :99 -screen 0 1600x1000x24 &
 xvfb=$!
-trap 'kill "$xvfb"; rm -rf "$project" "$settings"' EXIT
+trap 'kill "$xvfb"; rm -rf "$scratch" "$settings"' EXIT
 export KPA_CONFIG_DIR=$settings DISPLAY=:99
 sleep 1
 
