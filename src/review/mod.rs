@@ -404,7 +404,10 @@ fn check_reference(reference: &Path, coco: &CocoDataset) -> Result<(), ReviewErr
 }
 
 /// Reviews the labels of `target` (a sequence, or an export folder of one) against
-/// `reference`, computing every refinement method.
+/// `reference`, computing every refinement method through the labelling run. A sequence
+/// is labelled with `params`; an export with the setup its `summary.json` records (its
+/// own parameters, frames, classes and trajectory), so that the review measures the
+/// labels the export wrote.
 pub fn review(
     target: &Path,
     reference: &Path,
