@@ -169,7 +169,7 @@ fn main() {
         let sequence = session.sequence.clone();
         let scene = session.scene.clone();
         let annotation = std::sync::Arc::new(session.document.annotation().clone());
-        let colors = kpa::geometry::shading::face_colors(&scene.reconstruction);
+        let colors = kpa::gui::shading::face_colors(&scene.reconstruction);
         let rows: Vec<(RefineMethod, f64)> = [RefineMethod::None, RefineMethod::Icp]
             .into_iter()
             .map(|method| {
@@ -311,7 +311,7 @@ fn real_recording_scrubbing(dir: &std::path::Path) {
         kpa::pipeline::PipelineParams::default(),
     )
     .unwrap();
-    let colors = kpa::geometry::shading::face_colors(&opened.scene.reconstruction);
+    let colors = kpa::gui::shading::face_colors(&opened.scene.reconstruction);
     let annotation = std::sync::Arc::new(opened.annotation.clone());
     println!(
         "real RealSense tabletop ({} frames, {} triangles, the open box annotated):",

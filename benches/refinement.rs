@@ -56,9 +56,9 @@ fn reference_checks() {
         let (sequence, mesh) = real_regions::tum_with_reconstruction(&tum);
         // The same frames with their poses looked up at the clock offset the depth
         // suggests (what `kpa info` estimates), the model fused there.
-        let offset_s = kpa::trajectory_clock::estimate_trajectory_offset(
+        let offset_s = kpa::io::trajectory_clock::estimate_trajectory_offset(
             &sequence,
-            &kpa::trajectory_clock::ClockParams::default(),
+            &kpa::io::trajectory_clock::ClockParams::default(),
         )
         .expect("estimate")
         .map(|e| e.best_offset_s);

@@ -18,7 +18,6 @@
 //! - [`pipeline`]: one frame in, labels out, for the export, the window and the review;
 //! - [`refine`]: drift refinement: jump-edge, FPFH, ICP;
 
-//! - [`trajectory_clock`]: the trajectory's clock offset, estimated from the depth;
 //! - [`synth`]: synthetic recordings with ground truth independent of the renderer;
 //! - [`geometry`]: normals, the CPU renderer, visibility, snapping;
 //! - [`io`]: readers and writers, one file per format, and sequence discovery;
@@ -41,5 +40,4 @@ pub mod reconstruct;
 pub mod refine;
 pub mod review;
 pub mod synth;
-pub mod trajectory_clock;
 pub mod transfer;

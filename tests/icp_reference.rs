@@ -366,9 +366,9 @@ fn at_the_estimated_clock_offset_icp_moves_fewer_tum_frames_unflagged() {
         return;
     };
     let plain = Sequence::open(&path, &OpenOptions::default()).unwrap();
-    let estimate = kpa::trajectory_clock::estimate_trajectory_offset(
+    let estimate = kpa::io::trajectory_clock::estimate_trajectory_offset(
         &plain,
-        &kpa::trajectory_clock::ClockParams::default(),
+        &kpa::io::trajectory_clock::ClockParams::default(),
     )
     .unwrap()
     .unwrap();

@@ -13,8 +13,8 @@ mod common;
 use std::path::Path;
 
 use kpa::io::sequence::{OpenOptions, Sequence};
+use kpa::io::trajectory_clock::{ClockParams, estimate_trajectory_offset};
 use kpa::synth::sequence::{SynthOptions, write_synthetic_sequence};
-use kpa::trajectory_clock::{ClockParams, estimate_trajectory_offset};
 
 /// Writes `groundtruth.txt`'s poses to `out` with every timestamp moved by `shift_s`.
 fn restamp(groundtruth: &Path, out: &Path, shift_s: f64) {

@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use crate::io::sequence::{AssociationSummary, OpenOptions, Sequence, Sourced, TrajectorySummary};
 use crate::io::sequence_config::Layout;
+use crate::io::trajectory_clock::{ClockEstimate, ClockParams, estimate_trajectory_offset};
 use crate::model::{Intrinsics, Problem, ReconstructionKind, Severity};
-use crate::trajectory_clock::{ClockEstimate, ClockParams, estimate_trajectory_offset};
 
 /// Arguments of `kpa info`.
 #[derive(Debug, Clone, clap::Args)]
@@ -160,7 +160,7 @@ pub fn report(args: &InfoArgs) -> Result<InfoReport, crate::io::sequence::Sequen
     })
 }
 
-/// Estimates the trajectory's clock offset ([`crate::trajectory_clock`]) and warns when
+/// Estimates the trajectory's clock offset ([`crate::io::trajectory_clock`]) and warns when
 /// the depth images fit another offset clearly better than the one in use.
 fn check_trajectory_clock(sequence: &mut Sequence) -> Option<ClockEstimate> {
     match estimate_trajectory_offset(sequence, &ClockParams::default()) {

@@ -23,6 +23,7 @@ use crate::export::writer::{
 use crate::io::annotation::{ANNOTATION_FILE, read_annotation};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::{OpenOptions, Sequence};
+use crate::io::trajectory_clock::{ClockParams, estimate_trajectory_offset};
 use crate::model::annotation::Annotation;
 use crate::pipeline::run::{ColourImage, FrameLabels, FrameOutcome, label_frames, select_frames};
 use crate::pipeline::setup::LabellingSetup;
@@ -32,7 +33,6 @@ use crate::pipeline::{
     prepare_for_labelling,
 };
 use crate::refine::RefineMethod;
-use crate::trajectory_clock::{ClockParams, estimate_trajectory_offset};
 
 /// Options of a labelling run.
 #[derive(Debug, Clone)]

@@ -39,7 +39,7 @@ pub struct SequenceSummary {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub keypoint_warnings: Vec<String>,
     /// The trajectory's clock, when the depth images fit another `trajectory_offset_s`
-    /// clearly better ([`crate::trajectory_clock`]): the labels then sit where the camera
+    /// clearly better ([`crate::io::trajectory_clock`]): the labels then sit where the camera
     /// was a moment before or after each image.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub clock_warning: Option<String>,

@@ -4,7 +4,6 @@
 pub mod keypoint_normals;
 pub mod normals;
 pub mod render;
-pub mod shading;
 pub mod snapping;
 pub mod surface_normal;
 pub mod visibility;

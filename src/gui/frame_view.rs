@@ -13,7 +13,7 @@ use std::time::Instant;
 use egui::{Color32, Pos2, Rect, Stroke, Vec2};
 
 use crate::geometry::render::{PixelWindow, RenderOutputs, Renderer};
-use crate::geometry::shading::{depth_rgb, face_colors, flat_shaded_rgb};
+use crate::gui::shading::{depth_rgb, face_colors, flat_shaded_rgb};
 use crate::io::class_schema::ClassLibrary;
 use crate::io::sequence::Sequence;
 use crate::model::annotation::Annotation;
@@ -155,7 +155,7 @@ fn color_image(width: u32, height: u32, rgb: &[u8]) -> egui::ColorImage {
 }
 
 /// Decodes, renders and labels one frame; `face_colors` (from
-/// [`crate::geometry::shading::face_colors`]) colour the side view.
+/// [`crate::gui::shading::face_colors`]) colour the side view.
 #[must_use]
 pub fn prepare(
     sequence: &Sequence,

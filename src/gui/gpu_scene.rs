@@ -22,7 +22,7 @@ const POINT_RADIUS_M: f32 = 0.004;
 /// Colour of geometry without colours (as the CPU view's).
 const UNCOLOURED_RGB: [u8; 3] = [200, 200, 200];
 /// The view's background (as the CPU view's).
-const BACKGROUND_RGB: [u8; 3] = crate::geometry::shading::BACKGROUND_RGB;
+const BACKGROUND_RGB: [u8; 3] = crate::gui::shading::BACKGROUND_RGB;
 /// Format of the offscreen depth buffer.
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Format of the offscreen colour: the shaded colours as the CPU view writes them

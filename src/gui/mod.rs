@@ -28,6 +28,7 @@ pub mod scene_view;
 pub mod screenshot;
 pub mod session;
 mod session_commands;
+pub mod shading;
 pub mod side_panel;
 mod welcome;
 pub mod widgets;

@@ -90,7 +90,7 @@ impl PointFix {
                 |n| n.to_string_lossy().into_owned(),
             ),
             face_normals: crate::pipeline::face_normals_of(&source),
-            face_colors: crate::geometry::shading::face_colors(&source),
+            face_colors: crate::gui::shading::face_colors(&source),
             picker: SurfacePicker::new(&source),
             source,
             view,

@@ -11,9 +11,9 @@ use egui::{Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use glam::{DAffine3, DVec2, DVec3};
 
 use crate::geometry::render::{PixelWindow, RenderOutputs, RenderedView, Renderer};
-use crate::geometry::shading::{flat_shaded_rgb, shaded_rgb};
 use crate::gui::orbit::OrbitCamera;
 use crate::gui::picking::{SurfaceHit, SurfacePicker};
+use crate::gui::shading::{flat_shaded_rgb, shaded_rgb};
 use crate::model::{Intrinsics, Reconstruction};
 
 /// Colour of another recording's surface drawn over the view.

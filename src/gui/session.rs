@@ -191,7 +191,7 @@ impl Session {
         );
         let first_frame = sequence.labelable_frames().next().map_or(0, |(i, _)| i);
         let annotation = document.annotation().clone();
-        let face_colors = crate::geometry::shading::face_colors(&scene.reconstruction);
+        let face_colors = crate::gui::shading::face_colors(&scene.reconstruction);
         Ok(Self {
             root: root.to_owned(),
             sequence,

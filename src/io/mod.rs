@@ -15,6 +15,7 @@ pub mod sequence_config;
 pub mod settings;
 pub mod text_table;
 pub mod trajectory;
+pub mod trajectory_clock;
 pub mod tum_camera;
 pub mod tum_lists;
 

@@ -165,7 +165,7 @@ fn the_gpu_draws_meshes_and_surfel_maps_as_the_cpu_renderer_does() {
             "the CPU renderer did not draw the view"
         );
         let cpu = scene_view_pixels(&mut harness);
-        let background = kpa::geometry::shading::BACKGROUND_RGB;
+        let background = kpa::gui::shading::BACKGROUND_RGB;
         let drawn = gpu.iter().filter(|p| **p != background).count();
         let differing = gpu
             .iter()
