@@ -99,19 +99,13 @@ fn opens_window(command: &str) -> bool {
         .split_whitespace()
         .skip_while(|a| *a == "kpa")
         .collect();
-    let subcommands = [
-        "export",
-        "info",
-        "synth",
-        "pose",
-        "review",
-        "shape-model",
-        "reconstruct",
-        "project",
-        "transfer",
-        "dataset",
-        "help",
-    ];
+    // The subcommands as the binary's own argument parser knows them (and clap's `help`).
+    let cli = <kpa::cli::Cli as clap::CommandFactory>::command();
+    let subcommands: Vec<&str> = cli
+        .get_subcommands()
+        .map(clap::Command::get_name)
+        .chain(["help"])
+        .collect();
     !args
         .iter()
         .any(|a| subcommands.contains(a) || a.starts_with("--export"))
